@@ -1,0 +1,28 @@
+# Quick start:  make demo   (set-up + the main job)
+#               make test   (set-up + the whole suite)
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+ROOT := $(CURDIR)
+RUN := source $(ROOT)/.venv/bin/activate && source $(ROOT)/ros2_ws/install/setup.bash &&
+
+.PHONY: help setup demo test bench clean
+
+help:
+	@echo "make demo   set up (venv, apt, colcon) and run the demo"
+	@echo "make test   set up and run the whole test suite"
+	@echo "make bench  set up and run the benchmarks (prints figures)"
+
+setup:
+	@bash scripts/setup.sh
+
+demo: setup
+	@$(RUN) ros2 run uesf_bringup demo
+
+test: setup
+	@$(RUN) python -m pytest -p no:cacheprovider tests
+
+bench: setup
+	@$(RUN) bash benchmarks/run_all.sh
+
+clean:
+	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log outputs

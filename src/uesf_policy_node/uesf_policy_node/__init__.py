@@ -1,0 +1,1 @@
+"""uesf_policy_node."""

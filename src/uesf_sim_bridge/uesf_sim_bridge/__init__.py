@@ -1,0 +1,1 @@
+"""uesf_sim_bridge."""
