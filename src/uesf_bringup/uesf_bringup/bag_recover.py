@@ -1,0 +1,34 @@
+"""`ros2 run uesf_bringup bag_recover BAG [--out DIR]`: make a killed bag readable again.
+
+A recorder that was killed (SIGKILL, power loss) leaves a bag directory with an
+MCAP file that has no summary section or footer and no metadata.yaml.  This tool
+reads the file sequentially with the mcap library (it never seeks to the
+missing summary), keeps every complete chunk, stops at the first truncated
+record and writes a valid, closed bag: in place by default (the damaged file is
+kept as <name>.mcap.damaged), or into --out.  Plain Python, no rclpy.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .bagio import BagError, recover_bag
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="bag_recover", description=__doc__.splitlines()[0])
+    ap.add_argument("bag", help="bag directory (or its .mcap file)")
+    ap.add_argument("--out", default=None,
+                    help="write the recovered bag here instead of rewriting BAG in place")
+    args = ap.parse_args(argv)
+    try:
+        report = recover_bag(args.bag, args.out)
+    except BagError as exc:
+        print(f"bag_recover: error: {exc}", file=sys.stderr)
+        return 2
+    print(report.summary())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

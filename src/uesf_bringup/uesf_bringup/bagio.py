@@ -1,0 +1,605 @@
+"""rosbag2 (MCAP storage, metadata version 9) writing, reading and recovery.
+
+Plain Python, no rclpy: the recorder hands in raw CDR bytes exactly as they came
+off DDS (``raw=True`` subscriptions); rclpy's ``serialize_message`` and rosbags'
+CDR serialiser produce the same encoding (CDR little endian, encapsulation
+header ``00 01 00 00``; the two differ only in the contents of alignment
+padding bytes), so no per-field conversion is needed and any rosbag2 / MCAP
+tool reads what we write.  Decoding for analysis uses rosbags' ROS 2 Jazzy
+typestore.
+
+Crash safety (what a SIGKILL leaves):
+- rosbags' MCAP writer collects messages in an in-memory chunk and writes a
+  chunk record (with its message indexes) to the file when the chunk passes
+  ~1 MiB.  ``BagWriter`` additionally closes the pending chunk every
+  ``flush_interval_s`` and flushes the file after every chunk, so at most that
+  much (or one chunk) is lost.
+- A killed bag directory holds ``<name>.mcap`` without summary section and
+  footer, and no ``metadata.yaml`` (rosbags writes it on close), plus our
+  sidecar ``custom_data.json``.  ``recover_bag`` streams the file with the
+  mcap library's sequential (non-seeking) reader, stops cleanly at the first
+  truncated record and rewrites a valid MCAP and metadata.yaml.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import struct
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Iterator
+
+import yaml
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
+                                QosReliability, QosTime)
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from .topics import LATCHED_DEPTH, RELIABLE_DEPTH, SENSOR_DEPTH
+
+# ROS 2 Jazzy message definitions: type hashes for metadata.yaml and decoding.
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+# rosbag2 metadata version written (the Jazzy default; spec: version 9).
+BAG_VERSION = 9
+# Close the pending MCAP chunk at least this often, so a killed recorder loses
+# at most this much of low-rate topics (camera frames fill a chunk far sooner).
+FLUSH_INTERVAL_S = 1.0
+# Sidecar written when a bag opens, so a killed bag keeps its custom data.
+CUSTOM_DATA_FILE = "custom_data.json"
+METADATA_FILE = "metadata.yaml"
+# "Unspecified" QoS durations (rmw: 0 = the implementation default, infinite).
+_NO_DURATION = QosTime(0, 0)
+
+
+class BagError(Exception):
+    """A bag cannot be opened, read or written: the message is one line with the fix."""
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """The parts of a QoS profile that decide compatibility and replay."""
+
+    reliability: str = "reliable"        # 'reliable' | 'best_effort'
+    durability: str = "volatile"         # 'volatile' | 'transient_local'
+    depth: int = RELIABLE_DEPTH
+
+    def __post_init__(self):
+        if self.reliability not in ("reliable", "best_effort"):
+            raise ValueError(f"reliability {self.reliability!r}: use 'reliable' or 'best_effort'")
+        if self.durability not in ("volatile", "transient_local"):
+            raise ValueError(f"durability {self.durability!r}: use 'volatile' or 'transient_local'")
+        if self.depth < 1:
+            raise ValueError(f"QoS depth {self.depth} must be >= 1")
+
+    @classmethod
+    def for_class(cls, qos_class: str) -> "QosSpec":
+        """The default profile of a topics.QOS_CLASSES entry."""
+        if qos_class == "sensor":
+            return cls("best_effort", "volatile", SENSOR_DEPTH)
+        if qos_class == "latched":
+            return cls("reliable", "transient_local", LATCHED_DEPTH)
+        if qos_class == "reliable":
+            return cls("reliable", "volatile", RELIABLE_DEPTH)
+        raise ValueError(f"unknown QoS class {qos_class!r}")
+
+    def to_rosbags(self) -> Qos:
+        return Qos(
+            history=QosHistory.KEEP_LAST, depth=self.depth,
+            reliability=QosReliability[self.reliability.upper()],
+            durability=QosDurability[self.durability.upper()],
+            deadline=_NO_DURATION, lifespan=_NO_DURATION,
+            liveliness=QosLiveliness.AUTOMATIC,
+            liveliness_lease_duration=_NO_DURATION,
+            avoid_ros_namespace_conventions=False)
+
+    @classmethod
+    def from_rosbags(cls, qos: Qos) -> "QosSpec":
+        rel = "best_effort" if qos.reliability == QosReliability.BEST_EFFORT else "reliable"
+        dur = ("transient_local" if qos.durability == QosDurability.TRANSIENT_LOCAL
+               else "volatile")
+        return cls(rel, dur, max(1, int(qos.depth or 1)))
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "QosSpec":
+        """From one entry of metadata v9 ``offered_qos_profiles``."""
+        rel = "best_effort" if str(d.get("reliability", "")).lower() == "best_effort" else "reliable"
+        dur = ("transient_local" if str(d.get("durability", "")).lower() == "transient_local"
+               else "volatile")
+        return cls(rel, dur, max(1, int(d.get("depth") or 1)))
+
+
+@dataclass
+class BagMessage:
+    """One stored message: raw CDR bytes and its receive time [ns]."""
+
+    topic: str
+    msgtype: str
+    t_ns: int
+    data: bytes
+
+    def decode(self):
+        """The message as a rosbags object (fields as in the .msg)."""
+        return decode(self.msgtype, self.data, self.topic)
+
+
+def decode(msgtype: str, data: bytes, topic: str = "?"):
+    if msgtype not in TYPESTORE.types:
+        raise BagError(f"cannot decode type {msgtype!r} on {topic}: not a ROS 2 Jazzy type "
+                       "known to rosbags' typestore; leave the topic out with --topics")
+    try:
+        return TYPESTORE.deserialize_cdr(data, msgtype)
+    except Exception as exc:  # rosbags raises assorted struct/index errors
+        raise BagError(f"message on {topic} does not decode as {msgtype} "
+                       f"({type(exc).__name__}: {exc}); the bag is corrupt") from None
+
+
+def checkpoint_hash(checkpoint_dir: Path | str) -> str:
+    """sha256 over a checkpoint directory's files (names + contents), hex.
+
+    Stored in each recorded bag (custom_data 'checkpoint_sha256') so a replay
+    check knows whether it runs against the checkpoint that recorded the bag.
+    """
+    import hashlib
+    root = Path(checkpoint_dir)
+    h = hashlib.sha256()
+    for f in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
+        h.update(str(f.relative_to(root)).encode())
+        with open(f, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+class BagWriter:
+    """Writes one rosbag2 directory (MCAP, v9).  Not thread safe: one writer thread.
+
+    >>> w = BagWriter("out/bag"); w.add_topic("/a", "std_msgs/msg/String", [QosSpec()])
+    >>> w.write("/a", t_ns, raw_cdr); w.close()
+    """
+
+    def __init__(self, path: Path | str, custom_data: dict[str, str] | None = None,
+                 flush_interval_s: float = FLUSH_INTERVAL_S):
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagError(f"bag {self.path} exists already: choose another --out or remove it")
+        if flush_interval_s <= 0:
+            raise ValueError("flush_interval_s must be > 0")
+        self.flush_interval_s = flush_interval_s
+        self.custom_data: dict[str, str] = {}
+        self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._connections: dict[str, object] = {}
+        self.counts: dict[str, int] = {}
+        self._last_flush = time.monotonic()
+        self._n_chunks = 0
+        self.closed = False
+        for k, v in (custom_data or {}).items():
+            self.set_custom(k, v)
+
+    @property
+    def topics(self) -> list[str]:
+        return list(self._connections)
+
+    def set_custom(self, key: str, value) -> None:
+        """Key/value in metadata.yaml custom_data (and the crash-safe sidecar)."""
+        self.custom_data[str(key)] = str(value)
+        tmp = self.path / (CUSTOM_DATA_FILE + ".tmp")
+        tmp.write_text(json.dumps(self.custom_data, indent=1, sort_keys=True))
+        tmp.replace(self.path / CUSTOM_DATA_FILE)
+
+    def add_topic(self, topic: str, msgtype: str, qos: Iterable[QosSpec] = ()) -> None:
+        if topic in self._connections:
+            return
+        if msgtype not in TYPESTORE.types:
+            raise BagError(f"cannot record {topic}: type {msgtype!r} is not a ROS 2 Jazzy type "
+                           "known to rosbags; leave it out with --topics")
+        self._connections[topic] = self._writer.add_connection(
+            topic, msgtype, typestore=TYPESTORE,
+            offered_qos_profiles=[q.to_rosbags() for q in qos])
+        self.counts[topic] = 0
+
+    def write(self, topic: str, t_ns: int, data: bytes) -> None:
+        conn = self._connections.get(topic)
+        if conn is None:
+            raise BagError(f"topic {topic} was not added to bag {self.path}")
+        self._writer.write(conn, int(t_ns), data)
+        self.counts[topic] += 1
+        storage = self._writer.storage
+        # rosbags closes a chunk itself past 1 MiB: push it to the disk now.
+        if len(storage.chunks) != self._n_chunks:
+            self._n_chunks = len(storage.chunks)
+            storage.bio.flush()
+            self._last_flush = time.monotonic()
+        self.flush_if_due()
+
+    def flush_if_due(self) -> None:
+        """Close the pending chunk and flush when flush_interval_s has passed."""
+        if time.monotonic() - self._last_flush >= self.flush_interval_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the pending chunk to disk (rosbags internals: McapWriter.close_chunk)."""
+        storage = self._writer.storage
+        if storage is None:
+            return
+        if storage.chunk.bio.tell():
+            storage.close_chunk()
+            self._n_chunks = len(storage.chunks)
+        storage.bio.flush()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        """Finish the MCAP (summary, footer) and write metadata.yaml."""
+        if self.closed:
+            return
+        for k, v in self.custom_data.items():
+            self._writer.set_custom_data(k, v)
+        self._writer.close()
+        self.closed = True
+
+
+def _mcap_files(path: Path) -> list[Path]:
+    return sorted(p for p in path.glob("*.mcap"))
+
+
+class BagReader:
+    """Read a rosbag2 directory (rosbags' reader), with one-line errors."""
+
+    def __init__(self, path: Path | str):
+        self.path = Path(path)
+        if not self.path.exists():
+            raise BagError(f"bag {self.path} does not exist: give a rosbag2 directory "
+                           "(the folder holding metadata.yaml)")
+        if self.path.is_file():
+            if self.path.name == METADATA_FILE or self.path.suffix == ".mcap":
+                self.path = self.path.parent
+            else:
+                raise BagError(f"{self.path} is not a rosbag2 directory: give the folder that "
+                               "holds metadata.yaml and the .mcap file")
+        if not (self.path / METADATA_FILE).exists():
+            if _mcap_files(self.path):
+                raise BagError(
+                    f"bag {self.path} has no {METADATA_FILE}: it was not closed (recorder killed?); "
+                    f"recover it with `ros2 run uesf_bringup bag_recover {self.path}`")
+            raise BagError(f"{self.path} is not a rosbag2 directory (no {METADATA_FILE}, no .mcap)")
+        try:
+            self._reader = Reader(self.path)
+            self._reader.open()
+        except Exception as exc:
+            raise BagError(
+                f"bag {self.path} is truncated or corrupt ({type(exc).__name__}: "
+                f"{str(exc).splitlines()[0] if str(exc) else ''}); try "
+                f"`ros2 run uesf_bringup bag_recover {self.path}`") from None
+        self.topics: dict[str, str] = {}
+        self.qos: dict[str, list[QosSpec]] = {}
+        self.counts: dict[str, int] = {}
+        for c in self._reader.connections:
+            self.topics[c.topic] = c.msgtype
+            profiles = getattr(c.ext, "offered_qos_profiles", []) or []
+            self.qos[c.topic] = [QosSpec.from_rosbags(q) for q in profiles if isinstance(q, Qos)]
+            self.counts[c.topic] = self.counts.get(c.topic, 0) + c.msgcount
+
+    @property
+    def custom_data(self) -> dict[str, str]:
+        meta = getattr(self._reader.storage, "metadata", None)  # rosbags DirectoryReader
+        return dict(getattr(meta, "custom", None) or {})
+
+    @property
+    def start_ns(self) -> int:
+        return self._reader.start_time
+
+    @property
+    def duration_ns(self) -> int:
+        return max(0, self._reader.end_time - self._reader.start_time)
+
+    @property
+    def message_count(self) -> int:
+        return self._reader.message_count
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+        """Messages in receive-time order (ties: file order)."""
+        conns = self._reader.connections
+        if topics is not None:
+            wanted = set(topics)
+            conns = [c for c in conns if c.topic in wanted]
+        if not conns:
+            return
+        try:
+            for conn, t_ns, data in self._reader.messages(connections=conns):
+                yield BagMessage(conn.topic, conn.msgtype, t_ns, bytes(data))
+        except BagError:
+            raise
+        except Exception as exc:
+            raise BagError(f"bag {self.path} is truncated or corrupt while reading "
+                           f"({type(exc).__name__}: {exc}); try "
+                           f"`ros2 run uesf_bringup bag_recover {self.path}`") from None
+
+    def close(self) -> None:
+        self._reader.close()
+
+    def __enter__(self) -> "BagReader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# --------------------------------------------------------------------- recovery
+@dataclass
+class RecoverReport:
+    """What bag_recover found in a damaged MCAP file."""
+
+    source: Path
+    output: Path
+    messages: int = 0
+    topics: dict[str, int] = field(default_factory=dict)
+    had_footer: bool = False
+    stopped_at: str = ""     # why reading stopped early ('' = clean end of file)
+
+    def summary(self) -> str:
+        state = "complete" if self.had_footer else f"truncated ({self.stopped_at})"
+        tops = ", ".join(f"{t}: {n}" for t, n in sorted(self.topics.items()))
+        return (f"recovered {self.messages} messages from {self.source} [{state}] into "
+                f"{self.output}; {tops}")
+
+
+def _qos_from_channel_metadata(meta: dict[str, str]) -> list[QosSpec]:
+    text = meta.get("offered_qos_profiles", "")
+    if not text:
+        return []
+    try:
+        profiles = yaml.safe_load(text) or []
+    except yaml.YAMLError:
+        return []
+    return [QosSpec.from_dict(p) for p in profiles if isinstance(p, dict)]
+
+
+def recover_bag(src: Path | str, dst: Path | str | None = None) -> RecoverReport:
+    """Rewrite a (possibly killed) bag's MCAP as a valid, closed rosbag2 bag.
+
+    src: a bag directory (or its .mcap).  dst: the new bag directory; None =
+    in place (the damaged file is kept beside it as <name>.mcap.damaged).
+    """
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Footer, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    src = Path(src)
+    if not src.exists():
+        raise BagError(f"{src} does not exist: give a bag directory or its .mcap file")
+    mcap_file = src if src.is_file() else None
+    bag_dir = src.parent if src.is_file() else src
+    if mcap_file is None:
+        files = _mcap_files(bag_dir)
+        if not files:
+            raise BagError(f"{bag_dir} holds no .mcap file: nothing to recover")
+        if len(files) > 1:
+            raise BagError(f"{bag_dir} holds {len(files)} .mcap files: give one of them")
+        mcap_file = files[0]
+    in_place = dst is None
+    out = Path(dst) if dst is not None else bag_dir.with_name(bag_dir.name + ".recovering")
+    if out.exists():
+        raise BagError(f"output {out} exists already: remove it or choose another")
+
+    custom: dict[str, str] = {}
+    sidecar = bag_dir / CUSTOM_DATA_FILE
+    if sidecar.exists():
+        try:
+            custom = {str(k): str(v) for k, v in json.loads(sidecar.read_text()).items()}
+        except (json.JSONDecodeError, AttributeError):
+            custom = {}
+    custom["recovered_from"] = mcap_file.name
+
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    report = RecoverReport(source=mcap_file, output=bag_dir if in_place else out)
+    writer = BagWriter(out)
+    try:
+        with open(mcap_file, "rb") as fh:
+            reader = StreamReader(fh, validate_crcs=True)
+            try:
+                for rec in reader.records:
+                    if isinstance(rec, Schema):
+                        schemas[rec.id] = rec
+                    elif isinstance(rec, Channel):
+                        channels[rec.id] = rec
+                    elif isinstance(rec, Message):
+                        ch = channels.get(rec.channel_id)
+                        if ch is None or ch.schema_id not in schemas:
+                            continue
+                        msgtype = schemas[ch.schema_id].name
+                        if ch.topic not in writer.counts:
+                            writer.add_topic(ch.topic, msgtype,
+                                             _qos_from_channel_metadata(ch.metadata))
+                        writer.write(ch.topic, rec.log_time, rec.data)
+                        report.messages += 1
+                    elif isinstance(rec, Footer):
+                        report.had_footer = True
+            except (McapError, struct.error, EOFError, ValueError) as exc:
+                report.stopped_at = f"{type(exc).__name__} {exc}".strip()
+        if not report.had_footer and not report.stopped_at:
+            report.stopped_at = "end of file before footer"
+        for k, v in custom.items():
+            writer.set_custom(k, v)
+        writer.close()
+    except BaseException:
+        shutil.rmtree(out, ignore_errors=True)
+        raise
+    report.topics = {t: n for t, n in writer.counts.items()}
+    if in_place:
+        damaged = mcap_file.with_name(mcap_file.name + ".damaged")
+        mcap_file.replace(damaged)
+        new_mcap = out / f"{out.name}.mcap"
+        # metadata.yaml names the file: keep the bag's own name for it.
+        text = (out / METADATA_FILE).read_text().replace(new_mcap.name, mcap_file.name)
+        new_mcap.replace(mcap_file)
+        (bag_dir / METADATA_FILE).write_text(text)
+        (out / CUSTOM_DATA_FILE).replace(bag_dir / CUSTOM_DATA_FILE)
+        shutil.rmtree(out, ignore_errors=True)
+    return report
+
+
+# ------------------------------------------------------------ threaded recorder
+# Bytes the recorder may hold in memory before it drops: ~9 s of 640x480 rgb8
+# at 30 Hz (921,600 B a frame), far more than a disk write stall should need.
+DEFAULT_QUEUE_BYTES = 256 * 2**20
+# Prefix of the per-episode bag directories when splitting on episodes.
+EPISODE_BAG_PREFIX = "episode_"
+
+
+def episode_event(data: bytes) -> dict | None:
+    """The JSON dict of a raw /uesf/episode std_msgs/String message, or None."""
+    try:
+        text = TYPESTORE.deserialize_cdr(data, "std_msgs/msg/String").data
+        event = json.loads(text)
+    except Exception:  # a malformed event is recorded, never acted on
+        return None
+    return event if isinstance(event, dict) else None
+
+
+@dataclass
+class SinkStats:
+    received: int = 0
+    written: int = 0
+    dropped: int = 0
+    bags: list[str] = field(default_factory=list)
+
+
+class BagSink:
+    """Records raw messages into rosbag2 bags from a background thread.
+
+    ``put`` never blocks the caller (a DDS callback): it appends to a queue
+    bounded in bytes and counts a drop when the queue is full.  The writer
+    thread drains the queue into a BagWriter.  With split_on_episode, ``out``
+    is a folder of bags episode_000, episode_001, ...: a bag is closed after
+    the /uesf/episode "end" event and the next message opens the next bag;
+    without it, ``out`` is the bag.
+    """
+
+    def __init__(self, out: Path | str, *, split_on_episode: bool = False,
+                 episode_topic: str = "/uesf/episode",
+                 custom_data: dict[str, str] | None = None,
+                 max_queue_bytes: int = DEFAULT_QUEUE_BYTES,
+                 flush_interval_s: float = FLUSH_INTERVAL_S):
+        import collections
+        import threading
+        if max_queue_bytes < 2**20:
+            raise ValueError(f"max_queue_bytes={max_queue_bytes}: give at least 1 MiB")
+        self.out = Path(out)
+        if self.out.exists() and (not split_on_episode or any(self.out.iterdir())):
+            raise BagError(f"output {self.out} exists already: choose another --out or remove it")
+        self.split = split_on_episode
+        self.episode_topic = episode_topic
+        self.custom_data = dict(custom_data or {})
+        self.max_queue_bytes = max_queue_bytes
+        self.flush_interval_s = flush_interval_s
+        self.stats = SinkStats()
+        self._topics: dict[str, tuple[str, list[QosSpec]]] = {}
+        self._queue: collections.deque = collections.deque()
+        self._queued_bytes = 0
+        self._cv = threading.Condition()
+        self._closing = False
+        self._writer: BagWriter | None = None
+        self._episode_ids: list[str] = []
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="bag-writer", daemon=True)
+        self._thread.start()
+
+    # --- producer side (any thread) ---------------------------------------
+    def add_topic(self, topic: str, msgtype: str, qos: list[QosSpec]) -> None:
+        with self._cv:
+            self._queue.append(("topic", topic, msgtype, list(qos)))
+            self._cv.notify()
+
+    def put(self, topic: str, t_ns: int, data: bytes) -> bool:
+        """Queue one message; False (and a counted drop) when the queue is full."""
+        with self._cv:
+            self.stats.received += 1
+            if self._closing or self._queued_bytes + len(data) > self.max_queue_bytes:
+                self.stats.dropped += 1
+                return False
+            self._queue.append(("msg", topic, t_ns, data))
+            self._queued_bytes += len(data)
+            self._cv.notify()
+        return True
+
+    def close(self, timeout: float = 30.0) -> SinkStats:
+        """Write everything queued, close the bag(s); idempotent."""
+        with self._cv:
+            self._closing = True
+            self._cv.notify()
+        self._thread.join(timeout)
+        if self._error is not None:
+            raise BagError(f"bag writer failed: {self._error}")
+        return self.stats
+
+    @property
+    def error(self) -> BaseException | None:
+        return self._error
+
+    # --- writer thread -----------------------------------------------------
+    def _bag_path(self) -> Path:
+        if not self.split:
+            return self.out
+        self.out.mkdir(parents=True, exist_ok=True)
+        return self.out / f"{EPISODE_BAG_PREFIX}{len(self.stats.bags):03d}"
+
+    def _open(self) -> BagWriter:
+        w = BagWriter(self._bag_path(), self.custom_data, self.flush_interval_s)
+        for topic, (msgtype, qos) in self._topics.items():
+            w.add_topic(topic, msgtype, qos)
+        self.stats.bags.append(str(w.path))
+        self._episode_ids = []
+        return w
+
+    def _close_bag(self) -> None:
+        if self._writer is None:
+            return
+        w, self._writer = self._writer, None
+        w.set_custom("recorder_dropped", self.stats.dropped)
+        if self._episode_ids:
+            w.set_custom("episode_ids", ",".join(self._episode_ids))
+        w.close()
+
+    def _handle(self, item) -> None:
+        if item[0] == "topic":
+            _, topic, msgtype, qos = item
+            self._topics[topic] = (msgtype, qos)
+            if self._writer is not None:
+                self._writer.add_topic(topic, msgtype, qos)
+            return
+        _, topic, t_ns, data = item
+        if self._writer is None:
+            self._writer = self._open()
+        self._writer.write(topic, t_ns, data)
+        self.stats.written += 1
+        if topic == self.episode_topic:
+            event = episode_event(data) or {}
+            if event.get("event") == "start" and event.get("episode_id"):
+                self._episode_ids.append(str(event["episode_id"]))
+                self._writer.set_custom("episode_id", str(event["episode_id"]))
+            if self.split and event.get("event") == "end":
+                self._close_bag()
+
+    def _run(self) -> None:
+        try:
+            while True:
+                with self._cv:
+                    while not self._queue and not self._closing:
+                        self._cv.wait(timeout=self.flush_interval_s)
+                        if not self._queue and self._writer is not None:
+                            self._writer.flush_if_due()
+                    if not self._queue and self._closing:
+                        break
+                    item = self._queue.popleft()
+                    if item[0] == "msg":
+                        self._queued_bytes -= len(item[3])
+                self._handle(item)
+        except BaseException as exc:  # reported by close(); the recorder logs it
+            self._error = exc
+        finally:
+            try:
+                self._close_bag()
+            except BaseException as exc:
+                self._error = self._error or exc

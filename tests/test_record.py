@@ -1,0 +1,266 @@
+"""Recording: bagio (rosbags MCAP writer/reader), recovery of killed bags, and
+the `record` node over real DDS (QoS matching, SIGINT/SIGTERM, split per episode)."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from uesf_bringup.bagio import (BagError, BagReader, BagSink, BagWriter, QosSpec,
+                                recover_bag)
+
+PY = sys.executable
+
+
+def _image(i: int, h: int = 48, w: int = 64):
+    from sensor_msgs.msg import Image
+    m = Image(height=h, width=w, encoding="rgb8", step=3 * w, data=bytes([i % 256]) * (h * w * 3))
+    m.header.stamp.sec = i
+    m.header.frame_id = "camera_optical"
+    return m
+
+
+def _string(text: str):
+    from std_msgs.msg import String
+    return String(data=text)
+
+
+# ------------------------------------------------------------------ plain bagio
+def test_bag_roundtrip_readable_by_rosbags_and_mcap(tmp_path):
+    from rclpy.serialization import serialize_message, deserialize_message
+    from sensor_msgs.msg import Image
+    bag = tmp_path / "bag"
+    w = BagWriter(bag, {"checkpoint_sha256": "deadbeef"})
+    w.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", [QosSpec.for_class("sensor")])
+    w.add_topic("/uesf/instruction", "std_msgs/msg/String", [QosSpec.for_class("latched")])
+    w.write("/uesf/instruction", 1_000, serialize_message(_string("find the man")))
+    for i in range(12):
+        w.write("/camera/image_raw", 2_000 + i * 100_000_000, serialize_message(_image(i)))
+    w.close()
+
+    r = BagReader(bag)
+    assert r.topics == {"/camera/image_raw": "sensor_msgs/msg/Image",
+                        "/uesf/instruction": "std_msgs/msg/String"}
+    assert r.counts["/camera/image_raw"] == 12
+    assert r.custom_data["checkpoint_sha256"] == "deadbeef"
+    assert r.qos["/uesf/instruction"][0].durability == "transient_local"
+    assert r.qos["/camera/image_raw"][0].reliability == "best_effort"
+    msgs = list(r.messages(["/camera/image_raw"]))
+    assert [m.decode().header.stamp.sec for m in msgs] == list(range(12))
+    # The stored bytes are rclpy CDR: rclpy itself deserialises them.
+    back = deserialize_message(msgs[5].data, Image)
+    assert back.width == 64 and bytes(back.data[:3]) == bytes([5, 5, 5])
+
+    # Any MCAP reader opens it, with a summary (indexed, closed file).
+    from mcap.reader import make_reader
+    with open(bag / "bag.mcap", "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary.statistics.message_count == 13
+    assert {c.topic for c in summary.channels.values()} == set(r.topics)
+    meta = (bag / "metadata.yaml").read_text()
+    assert "version: 9" in meta and "storage_identifier: mcap" in meta
+
+
+def test_bad_paths_give_one_line_errors(tmp_path):
+    with pytest.raises(BagError, match="does not exist"):
+        BagReader(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(BagError, match="not a rosbag2 directory"):
+        BagReader(tmp_path / "empty")
+    bag = tmp_path / "b"
+    w = BagWriter(bag)
+    w.add_topic("/a", "std_msgs/msg/String", [QosSpec()])
+    from rclpy.serialization import serialize_message
+    for i in range(200):
+        w.write("/a", i, serialize_message(_string("x" * 5000)))
+    w.close()
+    # Truncate the closed file: summary and footer gone, metadata.yaml still there.
+    f = bag / "b.mcap"
+    f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    with pytest.raises(BagError, match="truncated or corrupt") as exc:
+        r = BagReader(bag)
+        list(r.messages())
+    assert "\n" not in str(exc.value)
+    with pytest.raises(BagError, match="exists already"):
+        BagWriter(bag)
+
+
+_KILLED_WRITER = r"""
+import os, signal, sys, time
+from rclpy.serialization import serialize_message
+from std_msgs.msg import String
+from uesf_bringup.bagio import BagWriter, QosSpec
+w = BagWriter(sys.argv[1], {"checkpoint_sha256": "cafe"}, flush_interval_s=0.2)
+w.add_topic("/uesf/phase", "std_msgs/msg/String", [QosSpec()])
+for i in range(int(sys.argv[2])):
+    w.write("/uesf/phase", i * 100_000_000, serialize_message(String(data=f"seek {i}")))
+time.sleep(0.3)
+w.write("/uesf/phase", 10**10, serialize_message(String(data="last")))   # flush is due
+print("written", flush=True)
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def test_sigkilled_writer_leaves_a_recoverable_bag(tmp_path, ros2_cmd):
+    bag = tmp_path / "killed"
+    script = tmp_path / "writer.py"
+    script.write_text(_KILLED_WRITER)
+    proc = subprocess.run([PY, str(script), str(bag), "40"], capture_output=True, text=True)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    assert not (bag / "metadata.yaml").exists()
+    with pytest.raises(BagError, match="bag_recover"):
+        BagReader(bag)
+    out = subprocess.run([ros2_cmd, "run", "uesf_bringup", "bag_recover", str(bag)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "truncated" in out.stdout
+    r = BagReader(bag)
+    texts = [m.decode().data for m in r.messages()]
+    # Everything up to the last time-based flush survived the SIGKILL.
+    assert texts[:40] == [f"seek {i}" for i in range(40)]
+    assert r.custom_data["checkpoint_sha256"] == "cafe"
+    assert (bag / "killed.mcap.damaged").exists()
+    # Recovering a healthy bag into a new folder keeps every message.
+    out2 = subprocess.run([ros2_cmd, "run", "uesf_bringup", "bag_recover", str(bag),
+                           "--out", str(tmp_path / "copy")], capture_output=True, text=True)
+    assert out2.returncode == 0 and "complete" in out2.stdout, out2.stdout + out2.stderr
+    assert BagReader(tmp_path / "copy").message_count == r.message_count
+    bad = subprocess.run([ros2_cmd, "run", "uesf_bringup", "bag_recover", str(tmp_path / "nope")],
+                         capture_output=True, text=True)
+    assert bad.returncode != 0 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_sink_splits_on_episode_end_and_counts_drops(tmp_path):
+    from rclpy.serialization import serialize_message
+    sink = BagSink(tmp_path / "eps", split_on_episode=True)
+    sink.add_topic("/uesf/episode", "std_msgs/msg/String", [QosSpec.for_class("latched")])
+    sink.add_topic("/uesf/phase", "std_msgs/msg/String", [QosSpec()])
+    t = 0
+    for ep in ("ep_a", "ep_b"):
+        for ev, n in (({"event": "start", "episode_id": ep}, 3), ({"event": "end"}, 0)):
+            sink.put("/uesf/episode", t, serialize_message(_string(json.dumps(ev))))
+            t += 1
+            for _ in range(n):
+                assert sink.put("/uesf/phase", t, serialize_message(_string("seek")))
+                t += 1
+    stats = sink.close()
+    assert stats.dropped == 0 and stats.written == 10
+    assert [Path(b).name for b in stats.bags] == ["episode_000", "episode_001"]
+    for bag, ep in zip(stats.bags, ("ep_a", "ep_b")):
+        r = BagReader(bag)
+        assert r.custom_data["episode_id"] == ep
+        assert r.counts == {"/uesf/episode": 2, "/uesf/phase": 3}
+    # A queue smaller than the burst drops (and counts) instead of blocking.
+    tiny = BagSink(tmp_path / "tiny", max_queue_bytes=2**20)
+    tiny.add_topic("/x", "std_msgs/msg/String", [QosSpec()])
+    blob = serialize_message(_string("y" * 400_000))
+    accepted = sum(tiny.put("/x", i, blob) for i in range(50))
+    s = tiny.close()
+    assert s.dropped == 50 - accepted and s.dropped > 0
+    assert BagReader(tmp_path / "tiny").counts["/x"] == accepted
+
+
+# ------------------------------------------------------------- record over DDS
+def _publishers(node):
+    from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy,
+                           qos_profile_sensor_data)
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import String
+    from geometry_msgs.msg import Twist
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    events = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return {
+        "cam": node.create_publisher(Image, "/camera/image_raw", qos_profile_sensor_data),
+        "instr": node.create_publisher(String, "/uesf/instruction", latched),
+        "episode": node.create_publisher(String, "/uesf/episode", events),
+        "cmd": node.create_publisher(Twist, "/cmd_vel", 10),
+    }
+
+
+def _wait_subscribed(node, topics, timeout=20.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if all(node.count_subscribers(t) > 0 for t in topics):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_record_node_matches_qos_and_closes_on_signal(rclpy_node, spawn, ros2_cmd, tmp_path, sig):
+    from geometry_msgs.msg import Twist
+    pubs = _publishers(rclpy_node)
+    # Published before the recorder exists: only transient local delivers it.
+    pubs["instr"].publish(_string("Find the tall woman in the kitchen and follow her."))
+    bag = tmp_path / "rec"
+    rec = spawn([ros2_cmd, "run", "uesf_bringup", "record", "--out", str(bag),
+                 "--meta", "checkpoint_sha256=abc123"], "record")
+    assert _wait_subscribed(rclpy_node, ["/camera/image_raw", "/uesf/instruction", "/cmd_vel"]), \
+        rec.output()
+    assert rec.wait_for("subscribed /uesf/instruction [std_msgs/msg/String] reliable "
+                        "transient_local", 10), rec.output()
+    assert rec.wait_for("subscribed /camera/image_raw [sensor_msgs/msg/Image] best_effort", 10)
+    n = 20
+    for i in range(n):
+        pubs["cam"].publish(_image(i))
+        pubs["cmd"].publish(Twist())
+        time.sleep(0.03)
+    time.sleep(0.5)
+    assert rec.stop(sig) == 0, rec.log_path.read_text()
+    assert "0 dropped" in rec.log_path.read_text()
+    r = BagReader(bag)
+    assert r.custom_data["checkpoint_sha256"] == "abc123"
+    instr = [m.decode().data for m in r.messages(["/uesf/instruction"])]
+    assert instr == ["Find the tall woman in the kitchen and follow her."]
+    stamps = [m.decode().header.stamp.sec for m in r.messages(["/camera/image_raw"])]
+    assert stamps == list(range(n))      # localhost best effort: none lost, in order
+    assert r.counts["/cmd_vel"] == n
+    assert r.qos["/camera/image_raw"][0].reliability == "best_effort"
+    assert r.qos["/uesf/instruction"][0].durability == "transient_local"
+
+
+@pytest.mark.ros
+def test_record_split_and_sigkill_recovery(rclpy_node, spawn, ros2_cmd, tmp_path):
+    pubs = _publishers(rclpy_node)
+    out = tmp_path / "episodes"
+    rec = spawn([ros2_cmd, "run", "uesf_bringup", "record", "--out", str(out),
+                 "--split-on-episode", "--topics", "/camera/image_raw", "/uesf/episode",
+                 "--ros-args", "-p", "flush_interval_s:=0.2"], "record")
+    assert _wait_subscribed(rclpy_node, ["/camera/image_raw", "/uesf/episode"]), rec.output()
+    assert rec.wait_for("subscribed /camera/image_raw", 10)
+    frame = 0
+    for ep in ("ep_0", "ep_1", "ep_2"):
+        pubs["episode"].publish(_string(json.dumps({"event": "start", "episode_id": ep})))
+        time.sleep(0.1)
+        for _ in range(5):
+            pubs["cam"].publish(_image(frame))
+            frame += 1
+            time.sleep(0.03)
+        time.sleep(0.2)
+        if ep != "ep_2":            # the third episode is cut by the SIGKILL
+            pubs["episode"].publish(_string(json.dumps({"event": "end", "outcome": "lost"})))
+            time.sleep(0.3)
+    time.sleep(0.6)                 # > flush_interval_s: ep_2's frames reach the disk
+    rec.stop(signal.SIGKILL)
+    bags = sorted(p.name for p in out.iterdir())
+    assert bags == ["episode_000", "episode_001", "episode_002"], rec.log_path.read_text()
+    for name, ep in (("episode_000", "ep_0"), ("episode_001", "ep_1")):
+        r = BagReader(out / name)
+        assert r.custom_data["episode_id"] == ep
+        assert r.counts["/camera/image_raw"] == 5
+    with pytest.raises(BagError, match="bag_recover"):
+        BagReader(out / "episode_002")
+    report = recover_bag(out / "episode_002")
+    assert not report.had_footer
+    r = BagReader(out / "episode_002")
+    assert [m.decode().header.stamp.sec for m in r.messages(["/camera/image_raw"])] == \
+        list(range(10, 15))
