@@ -1,0 +1,182 @@
+"""Checkpoint directory: config.json + model.safetensors + tokenizer.json.  No pickle anywhere.
+
+`ros2 run uesf_policy_node make_default_checkpoint [--out DIR] [--head dual-td] [--seed 0]`
+writes the shipped default (tiny, random weights, "trained": false).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+from tokenizers import Tokenizer
+
+from .configuration_seekfollow import CHECKPOINT_FORMAT, CHECKPOINT_FORMAT_VERSION, HEADS, SeekFollowConfig
+from .modeling_seekfollow import SeekFollowVLA
+from .presets import make_config, preset_names
+from .tokenization import TOKENIZER_FILE, load_tokenizer, train_tiny_tokenizer
+
+CONFIG_FILE = "config.json"
+WEIGHTS_FILE = "model.safetensors"
+# The shipped default lives inside the package (setup.py installs it as package data).
+DEFAULT_CHECKPOINT_DIR = Path(__file__).resolve().parent / "default_checkpoint"
+# Shipped default must stay small enough to commit (issue 2).
+MAX_DEFAULT_BYTES = 25 * 1024 * 1024
+FIX_DEFAULT = "run `ros2 run uesf_policy_node make_default_checkpoint`"
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be used; the message is one line: what is wrong + how to fix it."""
+
+
+def default_checkpoint_dir() -> Path:
+    return DEFAULT_CHECKPOINT_DIR
+
+
+def _fix_hint(directory: Path) -> str:
+    if directory.resolve() == DEFAULT_CHECKPOINT_DIR:
+        return FIX_DEFAULT
+    return f"re-export it, or {FIX_DEFAULT} --out {directory}"
+
+
+def save_checkpoint(model: SeekFollowVLA, tokenizer: Tokenizer, directory: str | Path,
+                    dtype: torch.dtype = torch.float32) -> Path:
+    """Write config.json, model.safetensors (in `dtype`) and tokenizer.json into `directory`."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    config = model.config
+    d = config.to_dict()
+    # The checkpoint carries every size, so it loads without the local pretrained dirs.
+    d["dino_path"] = d["siglip_path"] = d["qwen3_path"] = None
+    d["weights_dtype"] = str(dtype).replace("torch.", "")
+    (directory / CONFIG_FILE).write_text(json.dumps(d, indent=2, sort_keys=True) + "\n")
+    state = {k: v.detach().to("cpu", dtype).contiguous() for k, v in model.state_dict().items()}
+    save_file(state, str(directory / WEIGHTS_FILE), metadata={"format": CHECKPOINT_FORMAT,
+                                                              "format_version": str(CHECKPOINT_FORMAT_VERSION)})
+    tokenizer.save(str(directory / TOKENIZER_FILE))
+    return directory
+
+
+def load_config(directory: str | Path) -> SeekFollowConfig:
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise CheckpointError(f"checkpoint directory {directory} does not exist: pass an existing checkpoint "
+                              f"directory, or {FIX_DEFAULT} --out {directory}")
+    path = directory / CONFIG_FILE
+    if not path.is_file():
+        raise CheckpointError(f"{path} is missing (incomplete checkpoint): {_fix_hint(directory)}")
+    try:
+        d = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise CheckpointError(f"{path} is not valid JSON ({e.msg if hasattr(e, 'msg') else e}): "
+                              f"{_fix_hint(directory)}") from None
+    if not isinstance(d, dict):
+        raise CheckpointError(f"{path} must hold a JSON object: {_fix_hint(directory)}")
+    fmt, ver = d.get("format"), d.get("format_version")
+    if fmt != CHECKPOINT_FORMAT or ver != CHECKPOINT_FORMAT_VERSION:
+        raise CheckpointError(f"{path} has format {fmt!r} version {ver!r}, expected {CHECKPOINT_FORMAT!r} "
+                              f"version {CHECKPOINT_FORMAT_VERSION}: {_fix_hint(directory)}")
+    d.pop("weights_dtype", None)
+    try:
+        return SeekFollowConfig.from_dict(d)
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{path} is invalid ({e}): {_fix_hint(directory)}") from None
+
+
+def load_checkpoint(directory: str | Path | None = None,
+                    device: str | torch.device = "cpu") -> tuple[SeekFollowVLA, Tokenizer, SeekFollowConfig]:
+    """Load (model in eval mode on `device`, tokenizer, config); CheckpointError on any problem."""
+    directory = DEFAULT_CHECKPOINT_DIR if directory is None else Path(directory)
+    config = load_config(directory)
+    weights, tok_path = directory / WEIGHTS_FILE, directory / TOKENIZER_FILE
+    for path in (weights, tok_path):
+        if not path.is_file():
+            raise CheckpointError(f"{path} is missing (incomplete checkpoint): {_fix_hint(directory)}")
+    try:
+        tokenizer = load_tokenizer(directory)
+    except Exception as e:  # tokenizers raises a bare Exception on a malformed file
+        raise CheckpointError(f"{tok_path} cannot be read ({str(e).splitlines()[0][:120]}): "
+                              f"{_fix_hint(directory)}") from None
+    try:
+        state = load_file(str(weights))
+    except (SafetensorError, OSError, ValueError) as e:
+        raise CheckpointError(f"{weights} is not a readable safetensors file ({str(e).splitlines()[0][:120]}): "
+                              f"{_fix_hint(directory)}") from None
+    # Built on CPU (random init is cheap at tiny size), then every tensor comes from the file;
+    # non-persistent buffers (rotary frequencies, position ids) are recomputed by the constructors.
+    model = SeekFollowVLA(config)
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    if missing or unexpected:
+        raise CheckpointError(f"{weights} does not match config.json ({len(missing)} missing tensors, e.g. "
+                              f"{missing[:1]}, {len(unexpected)} unexpected, e.g. {unexpected[:1]}): "
+                              f"{_fix_hint(directory)}")
+    for name, tensor in expected.items():
+        if tuple(state[name].shape) != tuple(tensor.shape):
+            raise CheckpointError(f"{weights}: tensor {name} has shape {tuple(state[name].shape)} but config.json "
+                                  f"implies {tuple(tensor.shape)}: {_fix_hint(directory)}")
+    vocab = config.qwen3_config.get("vocab_size")
+    if vocab is not None and tokenizer.get_vocab_size() > vocab:
+        raise CheckpointError(f"{tok_path} has {tokenizer.get_vocab_size()} tokens but the backbone only "
+                              f"{vocab}: use the tokenizer the checkpoint was trained with")
+    if config.eos_token and tokenizer.token_to_id(config.eos_token) is None:
+        raise CheckpointError(f"{tok_path} has no token {config.eos_token!r} (config eos_token): "
+                              f"use the tokenizer the checkpoint was trained with")
+    model.load_state_dict({k: v.to(torch.float32) for k, v in state.items()}, strict=True)
+    return model.to(device).eval(), tokenizer, config
+
+
+# ---------------------------------------------------------------------------
+def build_random_model(preset: str = "tiny", head: str = "dual-td", seed: int = 0,
+                       **overrides) -> tuple[SeekFollowVLA, Tokenizer]:
+    """A randomly initialised model (deterministic from `seed`) and its tokenizer.
+
+    tiny: a fresh BPE tokenizer trained on template instructions.  open/paper: needs
+    qwen3_path (tokenizer.json of the local Qwen3 dir).
+    """
+    config = make_config(preset, head, **overrides)
+    if preset == "tiny":
+        tokenizer = train_tiny_tokenizer(config.qwen3_config["vocab_size"], seed=seed)
+    elif config.qwen3_path:
+        tokenizer = load_tokenizer(config.qwen3_path)
+    else:
+        raise ValueError(f"preset {preset!r} needs qwen3_path (a local Qwen3 directory with tokenizer.json)")
+    torch.manual_seed(seed)
+    model = SeekFollowVLA(config).eval()
+    return model, tokenizer
+
+
+def make_default_checkpoint(out: str | Path = DEFAULT_CHECKPOINT_DIR, head: str = "dual-td",
+                            seed: int = 0) -> Path:
+    """Write the shipped default: tiny, random weights (seeded), config "trained": false."""
+    model, tokenizer = build_random_model("tiny", head, seed)
+    model.config.trained = False
+    out = save_checkpoint(model, tokenizer, out)
+    size = sum(p.stat().st_size for p in Path(out).iterdir() if p.is_file())
+    if size > MAX_DEFAULT_BYTES:
+        raise RuntimeError(f"default checkpoint is {size / 2**20:.1f} MB > 25 MB: shrink presets.TINY_*")
+    return out
+
+
+def make_default_main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="make_default_checkpoint",
+                                     description="Write the tiny random-weight SeekFollow-VLA checkpoint "
+                                                 "(marked untrained).")
+    parser.add_argument("--out", type=Path, default=DEFAULT_CHECKPOINT_DIR, help="output directory")
+    parser.add_argument("--head", choices=HEADS, default="dual-td")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    out = make_default_checkpoint(args.out, args.head, args.seed)
+    size = sum(p.stat().st_size for p in out.iterdir() if p.is_file())
+    print(f"wrote {out} (tiny {args.head}, seed {args.seed}, untrained, {size / 2**20:.1f} MB; "
+          f"presets: {', '.join(preset_names())})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(make_default_main())

@@ -1,0 +1,192 @@
+"""SeekFollow-VLA configuration (lerobot ACT style: a dataclass, validated in __post_init__).
+
+Every number the model, the runtime and the controller need lives here, and the
+whole dataclass is written to a checkpoint's config.json, so a checkpoint fully
+describes how to build, feed and drive its model.  See docs/model.md.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+# Checkpoint format tag and version written to config.json; a loader refuses others.
+CHECKPOINT_FORMAT = "seekfollow-vla"
+CHECKPOINT_FORMAT_VERSION = 1
+
+PRESETS = ("tiny", "open", "paper", "custom")
+HEADS = ("single", "dual-pa", "dual-td")
+# We pad the start of an episode by repeating the first frame (model.md allows
+# "repeat" or "mask"); a trainer may still mask history via `history_mask`.
+PADDING_MODES = ("repeat_first",)
+# Token order fed to Qwen3: all visual tokens (oldest history frame first, the
+# current frame's 64 fine tokens last), then the instruction tokens; E_T is
+# taken at the last instruction token.
+TOKEN_ORDERS = ("visual_then_text",)
+
+# ImageNet statistics (DINOv3's processor) and SigLIP's (0.5, 0.5, 0.5) ones.
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+SIGLIP_MEAN = (0.5, 0.5, 0.5)
+SIGLIP_STD = (0.5, 0.5, 0.5)
+
+# Waypoint scales (x [m], y [m], theta [rad]).  The expert's horizon is
+# M * dt = 1 s at v <= 1.2 m/s and |omega| <= 2 rad/s, so over 1 s:
+#   x  <= 1.2 m (straight ahead), >= -0.3 m (reversing),
+#   |y| <= max over arcs of (v/w)(1 - cos(w t)) = 0.6 * (1 - cos 2) ~= 0.85 m,
+#   |theta| <= 2 rad.
+# Dividing by 1.5 / 1.1 / 2.5 puts every expert target inside +-0.8 of the tanh
+# range, where tanh still has a useful gradient (>= 0.36) and is not saturated.
+DEFAULT_WAYPOINT_SCALE = (1.5, 1.1, 2.5)
+
+# Spec limits (task-and-metrics.md): v in [-0.3, 1.2] m/s, |omega| <= 2 rad/s.
+SPEC_MAX_LINEAR = 1.2
+SPEC_MIN_LINEAR = -0.3
+SPEC_MAX_ANGULAR = 2.0
+
+
+def _is_square(n: int) -> bool:
+    r = int(round(math.sqrt(n)))
+    return r * r == n
+
+
+@dataclass
+class SeekFollowConfig:
+    """Configuration of a SeekFollow-VLA policy (model + window + controller)."""
+
+    # --- identity -----------------------------------------------------------
+    preset: str = "tiny"  # tiny | open | paper | custom
+    head: str = "dual-td"  # single | dual-pa | dual-td
+    trained: bool = False  # False for random weights (the shipped default until training)
+
+    # --- input --------------------------------------------------------------
+    image_size: int = 128  # square input of both towers [px]
+    dino_mean: tuple[float, float, float] = IMAGENET_MEAN
+    dino_std: tuple[float, float, float] = IMAGENET_STD
+    siglip_mean: tuple[float, float, float] = SIGLIP_MEAN
+    siglip_std: tuple[float, float, float] = SIGLIP_STD
+    window: int = 32  # frames in the window: window - 1 history + the current one
+    padding: str = "repeat_first"
+    token_order: str = "visual_then_text"
+    max_instruction_tokens: int = 64  # longer instructions are truncated
+    eos_token: str | None = "[EOS]"  # appended to the instruction; E_T is read there
+
+    # --- vision tokens ------------------------------------------------------
+    grid_size: int = 8  # H_p = W_p of the aligned patch grid
+    fine_tokens: int = 64  # GridPool size of the current frame (a square)
+    coarse_tokens: int = 4  # GridPool size of each history frame (a square)
+
+    # --- heads --------------------------------------------------------------
+    num_waypoints: int = 10  # M
+    action_dim: int = 3  # x, y, theta
+    head_hidden: int = 256  # ActionHead hidden width
+    router_hidden: int = 128  # router MLP hidden width
+    dt: float = 0.1  # time between waypoints [s] (= the control period)
+    waypoint_scale: tuple[float, float, float] = DEFAULT_WAYPOINT_SCALE
+    beta_nav: float = 10.0  # dual-td: L = beta_nav * L_wp + CE(g, z)
+
+    # --- controller (controller.py) -----------------------------------------
+    ctrl_lookahead: int = 5  # 1-based waypoint index the controller steers to
+    max_linear: float = SPEC_MAX_LINEAR
+    min_linear: float = SPEC_MIN_LINEAR
+    max_angular: float = SPEC_MAX_ANGULAR
+
+    # --- sub-models ---------------------------------------------------------
+    # transformers config dicts (DINOv3ViTConfig / SiglipVisionConfig / Qwen3Config
+    # keyword arguments).  With a *_path set, the config and the weights come from
+    # that LOCAL directory (from_pretrained(..., local_files_only=True)).
+    dino_config: dict[str, Any] = field(default_factory=dict)
+    siglip_config: dict[str, Any] = field(default_factory=dict)
+    qwen3_config: dict[str, Any] = field(default_factory=dict)
+    dino_path: str | None = None
+    siglip_path: str | None = None
+    qwen3_path: str | None = None
+    pad_token_id: int = 0
+
+    # --- format -------------------------------------------------------------
+    format: str = CHECKPOINT_FORMAT
+    format_version: int = CHECKPOINT_FORMAT_VERSION
+
+    def __post_init__(self) -> None:
+        # JSON gives lists; keep tuples inside.
+        for name in ("dino_mean", "dino_std", "siglip_mean", "siglip_std", "waypoint_scale"):
+            value = getattr(self, name)
+            if not isinstance(value, (list, tuple)) or len(value) != 3:
+                raise ValueError(f"{name} must be 3 numbers, got {value!r}: give one value per RGB channel "
+                                 "(or x, y, theta for waypoint_scale)")
+            setattr(self, name, tuple(float(v) for v in value))
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset {self.preset!r} unknown: use one of {PRESETS}")
+        if self.head not in HEADS:
+            raise ValueError(f"head {self.head!r} unknown: use one of {HEADS}")
+        if self.padding not in PADDING_MODES:
+            raise ValueError(f"padding {self.padding!r} unknown: use one of {PADDING_MODES}")
+        if self.token_order not in TOKEN_ORDERS:
+            raise ValueError(f"token_order {self.token_order!r} unknown: use one of {TOKEN_ORDERS}")
+        if self.format != CHECKPOINT_FORMAT or self.format_version != CHECKPOINT_FORMAT_VERSION:
+            raise ValueError(f"format {self.format!r} v{self.format_version} is not {CHECKPOINT_FORMAT!r} "
+                             f"v{CHECKPOINT_FORMAT_VERSION}: re-export the checkpoint with this version")
+        if self.image_size < 16:
+            raise ValueError(f"image_size={self.image_size} too small: use >= 16 px (one DINOv3 patch)")
+        if self.window < 1:
+            raise ValueError(f"window={self.window} must be >= 1 (32 = 31 history frames + the current one)")
+        for name in ("fine_tokens", "coarse_tokens"):
+            n = getattr(self, name)
+            if n < 1 or not _is_square(n):
+                raise ValueError(f"{name}={n} must be a positive square (GridPool pools to sqrt(n) x sqrt(n))")
+            if int(math.isqrt(n)) > self.grid_size:
+                raise ValueError(f"{name}={n} needs a grid of at least {math.isqrt(n)}x{math.isqrt(n)}, "
+                                 f"grid_size is {self.grid_size}: raise image_size or lower {name}")
+        if self.num_waypoints < 1 or self.action_dim != 3:
+            raise ValueError("num_waypoints must be >= 1 and action_dim must be 3 (x, y, theta)")
+        if any(s <= 0 for s in self.waypoint_scale):
+            raise ValueError(f"waypoint_scale {self.waypoint_scale} must be positive")
+        if not (self.dt > 0):
+            raise ValueError(f"dt={self.dt} must be > 0 s")
+        if not 1 <= self.ctrl_lookahead <= self.num_waypoints:
+            raise ValueError(f"ctrl_lookahead={self.ctrl_lookahead} must be in 1..num_waypoints="
+                             f"{self.num_waypoints}")
+        if not (self.min_linear <= 0.0 <= self.max_linear and self.max_angular >= 0.0):
+            raise ValueError(f"controller limits need min_linear <= 0 <= max_linear and max_angular >= 0, got "
+                             f"[{self.min_linear}, {self.max_linear}], {self.max_angular}")
+        if self.head_hidden < 1 or self.router_hidden < 1 or self.max_instruction_tokens < 1:
+            raise ValueError("head_hidden, router_hidden and max_instruction_tokens must be >= 1")
+        if not self.qwen3_config and not self.qwen3_path:
+            raise ValueError("no backbone: give qwen3_config (a Qwen3Config dict) or qwen3_path (a local dir); "
+                             "presets.make_config('tiny') fills both towers and the backbone")
+        if not self.dino_config and not self.dino_path:
+            raise ValueError("no DINOv3 tower: give dino_config or dino_path (see presets.py)")
+        if not self.siglip_config and not self.siglip_path:
+            raise ValueError("no SigLIP tower: give siglip_config or siglip_path (see presets.py)")
+
+    # ------------------------------------------------------------------------
+    @property
+    def history(self) -> int:
+        """Number of history frames (window - 1 = 31)."""
+        return self.window - 1
+
+    @property
+    def num_visual_tokens(self) -> int:
+        """(window - 1) * coarse_tokens + fine_tokens = 31 * 4 + 64 = 188."""
+        return self.history * self.coarse_tokens + self.fine_tokens
+
+    @property
+    def is_dual(self) -> bool:
+        return self.head != "single"
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        for k, v in d.items():
+            if isinstance(v, tuple):
+                d[k] = list(v)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "SeekFollowConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"unknown config keys {unknown}: the checkpoint was written by another version; "
+                             "re-export it or remove those keys")
+        return cls(**d)

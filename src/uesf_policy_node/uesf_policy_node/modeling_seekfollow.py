@@ -1,0 +1,298 @@
+"""SeekFollow-VLA in plain torch + transformers (model.md; paper Sec. 4.3-4.5).
+
+Frame -> DINOv3 + SigLIP patch grids, aligned to one H_p x W_p grid, channels
+concatenated (C = C_dino + C_siglip) -> GridPool to 64 (current frame) or 4
+(history frame) tokens -> Projector (C -> D) -> Qwen3 with
+inputs_embeds = [visual tokens (188); instruction embeddings] -> E_T = final
+hidden state at the last valid position -> action head(s) (+ router) ->
+M x 3 waypoints in tanh units (multiply by `waypoint_scale` for metres/radians).
+
+Shapes: B batch, N frames, T window (32), K history (31), M waypoints (10),
+C vision channels, D backbone width, L instruction tokens.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+from transformers import (DINOv3ViTConfig, DINOv3ViTModel, Qwen3Config, Qwen3Model, SiglipVisionConfig,
+                          SiglipVisionModel)
+
+from .configuration_seekfollow import SeekFollowConfig
+
+# Keys of a transformers config dict that describe the file, not the model.
+_CONFIG_META_KEYS = ("transformers_version", "architectures", "_name_or_path", "torch_dtype", "dtype",
+                     "_attn_implementation_autoset", "model_type")
+# Attention kernel for every sub-model: PyTorch SDPA (exact; fast on CPU and GPU).
+ATTN_IMPLEMENTATION = "sdpa"
+# Router output order: index 0 = seek head, 1 = follow head (matches z: 0 seek, 1 follow).
+SEEK, FOLLOW = 0, 1
+
+
+def _clean_config_dict(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in d.items() if k not in _CONFIG_META_KEYS and not k.startswith("_")}
+
+
+def _build_submodel(model_cls, config_cls, config_dict: dict[str, Any], path: str | None):
+    """Build one transformers sub-model: from a LOCAL pretrained dir if `path`, else from the dict.
+
+    Returns (model, config dict actually used), so a checkpoint records the real sizes.
+    """
+    if path:
+        # local_files_only: never fetch anything at run time (model.md, Presets).
+        model = model_cls.from_pretrained(path, local_files_only=True, attn_implementation=ATTN_IMPLEMENTATION,
+                                          torch_dtype=torch.float32)
+        return model, _clean_config_dict(model.config.to_diff_dict())
+    cfg = config_cls(**_clean_config_dict(config_dict), attn_implementation=ATTN_IMPLEMENTATION)
+    return model_cls(cfg), dict(config_dict)
+
+
+# ---------------------------------------------------------------------------
+# Patch grids
+def tokens_to_grid(tokens: torch.Tensor, h: int, w: int) -> torch.Tensor:
+    """(N, h*w, C) patch tokens in row-major order -> (N, C, h, w)."""
+    n, hw, c = tokens.shape
+    if hw != h * w:
+        raise ValueError(f"{hw} patch tokens do not form a {h}x{w} grid")
+    return tokens.transpose(1, 2).reshape(n, c, h, w)
+
+
+def align_grid(grid: torch.Tensor, size: int) -> torch.Tensor:
+    """Resample a (N, C, h, w) patch grid to (N, C, size, size).
+
+    Coarser grids are upsampled bilinearly; finer ones are area-averaged
+    (adaptive average pooling), e.g. SigLIP's 27 x 27 -> 24 x 24 at 384 px.
+    """
+    h, w = grid.shape[-2:]
+    if (h, w) == (size, size):
+        return grid
+    if h >= size and w >= size:
+        return F.adaptive_avg_pool2d(grid, (size, size))
+    return F.interpolate(grid, size=(size, size), mode="bilinear", align_corners=False)
+
+
+def grid_pool(grid: torch.Tensor, n: int) -> torch.Tensor:
+    """GridPool(V, n): adaptive average pool of (N, C, H, W) to sqrt(n) x sqrt(n) -> (N, n, C), row-major."""
+    side = math.isqrt(n)
+    if side * side != n:
+        raise ValueError(f"GridPool needs a square token count, got {n}")
+    pooled = F.adaptive_avg_pool2d(grid, (side, side))  # (N, C, s, s)
+    return pooled.flatten(2).transpose(1, 2)  # (N, s*s, C)
+
+
+class VisionTowers(nn.Module):
+    """DINOv3 + SigLIP at the same input size -> one aligned (N, C_dino + C_siglip, H_p, W_p) grid."""
+
+    def __init__(self, config: SeekFollowConfig):
+        super().__init__()
+        self.dino, config.dino_config = _build_submodel(DINOv3ViTModel, DINOv3ViTConfig, config.dino_config,
+                                                        config.dino_path)
+        self.siglip, config.siglip_config = _build_submodel(SiglipVisionModel, SiglipVisionConfig,
+                                                            config.siglip_config, config.siglip_path)
+        self.grid_size = config.grid_size
+        dcfg, scfg = self.dino.config, self.siglip.config
+        # CLS + register tokens come first in DINOv3's sequence; we drop them.
+        self.dino_prefix = 1 + int(getattr(dcfg, "num_register_tokens", 0))
+        self.dino_grid = config.image_size // dcfg.patch_size
+        self.siglip_grid = config.image_size // scfg.patch_size
+        if scfg.image_size != config.image_size:
+            raise ValueError(f"SigLIP was built for {scfg.image_size} px but image_size is {config.image_size}: "
+                             "use the same input size for both towers")
+        self.channels = dcfg.hidden_size + scfg.hidden_size  # C
+
+    def forward(self, dino_pixels: torch.Tensor, siglip_pixels: torch.Tensor) -> torch.Tensor:
+        # dino_pixels, siglip_pixels: (N, 3, S, S), each normalised with its tower's statistics
+        d = self.dino(pixel_values=dino_pixels).last_hidden_state[:, self.dino_prefix:]  # (N, gd*gd, Cd)
+        s = self.siglip(pixel_values=siglip_pixels).last_hidden_state  # (N, gs*gs, Cs); no CLS in SigLIP
+        d = align_grid(tokens_to_grid(d, self.dino_grid, self.dino_grid), self.grid_size)
+        s = align_grid(tokens_to_grid(s, self.siglip_grid, self.siglip_grid), self.grid_size)
+        return torch.cat([d, s], dim=1)  # (N, C, H_p, W_p)
+
+
+class Projector(nn.Module):
+    """Two-layer MLP C -> D (Linear, GELU, Linear)."""
+
+    def __init__(self, c_in: int, d: int):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(c_in, d), nn.GELU(), nn.Linear(d, d))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+class ActionHead(nn.Module):
+    """LayerNorm, Linear, GELU, Linear, GELU, Linear -> M*3, tanh, reshape (M, 3)."""
+
+    def __init__(self, d: int, hidden: int, num_waypoints: int, action_dim: int = 3):
+        super().__init__()
+        self.m, self.a = num_waypoints, action_dim
+        self.net = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, hidden), nn.GELU(), nn.Linear(hidden, hidden),
+                                 nn.GELU(), nn.Linear(hidden, num_waypoints * action_dim))
+
+    def forward(self, e: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.net(e)).view(e.shape[0], self.m, self.a)  # (B, M, 3)
+
+
+class Router(nn.Module):
+    """Phase-aware / task-driven router: 3-layer MLP -> 2 logits (seek, follow)."""
+
+    def __init__(self, d: int, hidden: int):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(d, hidden), nn.GELU(), nn.Linear(hidden, hidden), nn.GELU(),
+                                 nn.Linear(hidden, 2))
+
+    def forward(self, e: torch.Tensor) -> torch.Tensor:
+        return self.net(e)  # (B, 2)
+
+
+def masked_waypoint_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean squared error over the valid entries; exactly 0 (not NaN) when none is valid.
+
+    pred, target: (B, M, 3); mask: (B, M) or (B, M, 3) bool/0-1.  Invalid targets may hold NaN.
+    """
+    if mask.dim() == pred.dim() - 1:
+        mask = mask.unsqueeze(-1)
+    mask = mask.to(torch.bool).expand_as(pred)
+    diff = torch.where(mask, pred - torch.nan_to_num(target), torch.zeros_like(pred))
+    count = mask.sum()
+    return (diff * diff).sum() / count.clamp(min=1).to(pred.dtype)
+
+
+class SeekFollowVLA(nn.Module):
+    """The full policy.  `config` is updated in place with the sub-model sizes actually built."""
+
+    def __init__(self, config: SeekFollowConfig):
+        super().__init__()
+        self.config = config
+        self.vision = VisionTowers(config)
+        self.backbone, config.qwen3_config = _build_submodel(Qwen3Model, Qwen3Config, config.qwen3_config,
+                                                             config.qwen3_path)
+        d = self.backbone.config.hidden_size  # backbone width D
+        self.hidden_size = d
+        self.projector = Projector(self.vision.channels, d)
+        m = config.num_waypoints
+        if config.is_dual:
+            self.seek_head = ActionHead(d, config.head_hidden, m)
+            self.follow_head = ActionHead(d, config.head_hidden, m)
+            self.router = Router(d, config.router_hidden)
+        else:
+            self.head = ActionHead(d, config.head_hidden, m)
+        self.register_buffer("waypoint_scale", torch.tensor(config.waypoint_scale, dtype=torch.float32),
+                             persistent=False)
+
+    # ------------------------------------------------------------------ vision
+    def encode_frames(self, dino_pixels: torch.Tensor,
+                      siglip_pixels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Encode N frames once: -> fine (N, fine_tokens, C), coarse (N, coarse_tokens, C).
+
+        A trainer encodes every frame of an episode once and gathers windows with
+        `window_tokens`; the runtime caches these per frame.
+        """
+        grid = self.vision(dino_pixels, siglip_pixels)  # (N, C, H_p, W_p)
+        return grid_pool(grid, self.config.fine_tokens), grid_pool(grid, self.config.coarse_tokens)
+
+    @staticmethod
+    def window_tokens(fine: torch.Tensor, coarse: torch.Tensor,
+                      frame_index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Gather windows from per-frame tokens: frame_index (B, T) long, oldest first, last = current.
+
+        fine (N, n_f, C), coarse (N, n_c, C) -> current fine (B, n_f, C), history coarse (B, T-1, n_c, C).
+        """
+        return fine[frame_index[:, -1]], coarse[frame_index[:, :-1]]
+
+    def visual_tokens(self, fine: torch.Tensor, coarse_history: torch.Tensor) -> torch.Tensor:
+        """Token order: history coarse tokens oldest first, then the current frame's fine tokens.
+
+        fine (B, 64, C), coarse_history (B, 31, 4, C) -> projected (B, 31*4 + 64 = 188, D).
+        """
+        b = fine.shape[0]
+        seq = torch.cat([coarse_history.reshape(b, -1, coarse_history.shape[-1]), fine], dim=1)  # (B, 188, C)
+        return self.projector(seq)
+
+    # ---------------------------------------------------------------- backbone
+    def forward_tokens(self, fine: torch.Tensor, coarse_history: torch.Tensor, input_ids: torch.Tensor,
+                       attention_mask: torch.Tensor | None = None,
+                       history_mask: torch.Tensor | None = None) -> dict[str, torch.Tensor | None]:
+        """Run backbone and heads from cached vision tokens.
+
+        fine (B, 64, C); coarse_history (B, 31, 4, C); input_ids (B, L) right-padded;
+        attention_mask (B, L) 1 = real token; history_mask (B, 31) 1 = real history frame
+        (the runtime repeats the first frame instead and passes None).
+        Returns waypoints (B, M, 3) in tanh units, alpha (B, 2) | None, logits (B, 2) | None, e_t (B, D).
+        """
+        b = fine.shape[0]
+        vis = self.visual_tokens(fine, coarse_history)  # (B, V, D)
+        txt = self.backbone.embed_tokens(input_ids)  # (B, L, D)
+        embeds = torch.cat([vis, txt.to(vis.dtype)], dim=1)  # (B, V + L, D)
+        if attention_mask is None and history_mask is None:
+            # Every position is real (the runtime's case): plain causal attention, E_T = last position.
+            # (No data-dependent mask checks either, so this path also runs on the meta device.)
+            hidden = self.backbone(inputs_embeds=embeds).last_hidden_state  # (B, V + L, D)
+            return self.heads(hidden[:, -1])
+        n_coarse = coarse_history.shape[1] * coarse_history.shape[2]
+        vis_mask = torch.ones(b, vis.shape[1], dtype=torch.long, device=vis.device)
+        if history_mask is not None:
+            vis_mask[:, :n_coarse] = history_mask.to(torch.long).repeat_interleave(coarse_history.shape[2], dim=1)
+        if attention_mask is None:
+            attention_mask = torch.ones_like(input_ids)
+        mask = torch.cat([vis_mask, attention_mask.to(torch.long)], dim=1)  # (B, V + L)
+        hidden = self.backbone(inputs_embeds=embeds, attention_mask=mask).last_hidden_state  # (B, V+L, D)
+        # E_T: the last VALID position (right padding in a batch).
+        pos = torch.arange(mask.shape[1], device=mask.device)
+        last = (mask * pos).argmax(dim=1)  # (B,)
+        e_t = hidden[torch.arange(b, device=hidden.device), last]  # (B, D)
+        return self.heads(e_t)
+
+    def heads(self, e_t: torch.Tensor) -> dict[str, torch.Tensor | None]:
+        if not self.config.is_dual:
+            return {"waypoints": self.head(e_t), "alpha": None, "logits": None, "e_t": e_t}
+        logits = self.router(e_t)  # (B, 2)
+        alpha = logits.softmax(dim=-1)
+        w_seek, w_follow = self.seek_head(e_t), self.follow_head(e_t)  # (B, M, 3) each
+        w = alpha[:, SEEK, None, None] * w_seek + alpha[:, FOLLOW, None, None] * w_follow
+        return {"waypoints": w, "alpha": alpha, "logits": logits, "e_t": e_t}
+
+    def forward_pixels(self, dino_pixels: torch.Tensor, siglip_pixels: torch.Tensor, input_ids: torch.Tensor,
+                       attention_mask: torch.Tensor | None = None,
+                       history_mask: torch.Tensor | None = None) -> dict[str, torch.Tensor | None]:
+        """Whole windows from pixels: dino_pixels, siglip_pixels (B, T, 3, S, S), oldest first."""
+        b, t = dino_pixels.shape[:2]
+        fine, coarse = self.encode_frames(dino_pixels.flatten(0, 1), siglip_pixels.flatten(0, 1))
+        fine = fine.view(b, t, *fine.shape[1:])[:, -1]  # (B, 64, C)
+        coarse = coarse.view(b, t, *coarse.shape[1:])[:, :-1]  # (B, T-1, 4, C)
+        return self.forward_tokens(fine, coarse, input_ids, attention_mask, history_mask)
+
+    # ------------------------------------------------------------------ losses
+    def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+        """Training forward (lerobot style) -> (loss, loss_dict).
+
+        batch: either "fine" (B, 64, C) + "coarse" (B, 31, 4, C) or "dino_pixels" + "siglip_pixels"
+        (B, T, 3, S, S); "input_ids" (B, L), optional "attention_mask" (B, L), "history_mask" (B, 31);
+        "waypoints" (B, M, 3) METRIC targets (divided by waypoint_scale here), "waypoint_mask" (B, M)
+        or (B, M, 3); "stage" (B,) long z_T, needed by dual-td.
+        """
+        args = (batch["input_ids"], batch.get("attention_mask"), batch.get("history_mask"))
+        if "fine" in batch:
+            out = self.forward_tokens(batch["fine"], batch["coarse"], *args)
+        else:
+            out = self.forward_pixels(batch["dino_pixels"], batch["siglip_pixels"], *args)
+        target = batch["waypoints"] / self.waypoint_scale.to(batch["waypoints"].dtype)
+        l_wp = masked_waypoint_mse(out["waypoints"], target, batch["waypoint_mask"])
+        loss_dict = {"l_wp": float(l_wp.detach())}
+        if self.config.head == "dual-td":
+            if "stage" not in batch:
+                raise KeyError("dual-td needs batch['stage'] (B,) long: z_T, 0 = seek, 1 = follow")
+            ce = F.cross_entropy(out["logits"], batch["stage"].long())
+            loss = self.config.beta_nav * l_wp + ce
+            loss_dict["ce"] = float(ce.detach())
+        else:
+            loss = l_wp
+        loss_dict["loss"] = float(loss.detach())
+        return loss, loss_dict
+
+    def metric_waypoints(self, waypoints: torch.Tensor) -> torch.Tensor:
+        """tanh units (B, M, 3) -> metres / radians in the robot frame at t."""
+        return waypoints * self.waypoint_scale.to(waypoints.dtype)

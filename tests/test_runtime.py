@@ -1,0 +1,120 @@
+"""PolicyRuntime: the API other modules use, the frame cache, padding, determinism."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from uesf_policy_node.checkpoint import CheckpointError
+from uesf_policy_node.runtime import PolicyRuntime, StepResult
+
+INSTRUCTION = "Find the tall woman with a brown ponytail in a red hoodie in the kitchen and follow her."
+
+
+@pytest.fixture(scope="module")
+def runtime() -> PolicyRuntime:
+    return PolicyRuntime.from_checkpoint(None)
+
+
+def _frames(n: int, seed: int = 0, shape=(96, 160, 3)) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return [rng.integers(0, 256, shape, dtype=np.uint8) for _ in range(n)]
+
+
+def test_default_checkpoint_api(runtime):
+    cfg = runtime.config
+    assert cfg.head == "dual-td" and cfg.preset == "tiny" and cfg.trained is False
+    assert cfg.window == 32 and cfg.num_waypoints == 10 and cfg.dt == pytest.approx(0.1)
+    assert runtime.checkpoint_dir.is_dir() and runtime.device == "cpu"
+    runtime.reset(INSTRUCTION)
+    assert runtime.frames_in_window == 0
+    res = runtime.step(_frames(1, shape=(480, 640, 3))[0])
+    assert isinstance(res, StepResult)
+    assert res.waypoints.shape == (10, 3) and res.finite
+    assert res.phase in ("seek", "follow")
+    p_seek, p_follow = res.router_weights
+    assert p_seek + p_follow == pytest.approx(1.0, abs=1e-5)
+    assert res.phase == ("seek" if p_seek >= p_follow else "follow")
+    assert cfg.min_linear <= res.v <= cfg.max_linear and abs(res.omega) <= cfg.max_angular
+    assert res.inference_ms > 0
+    assert runtime.frames_in_window == 1
+
+
+def test_window_fills_and_caps(runtime):
+    runtime.reset(INSTRUCTION)
+    for i, f in enumerate(_frames(35), start=1):
+        runtime.step(f)
+        assert runtime.frames_in_window == min(i, 32)
+    runtime.reset("find the man in the office and follow him")
+    assert runtime.frames_in_window == 0
+
+
+def test_bad_inputs(runtime):
+    with pytest.raises(ValueError):
+        runtime.reset("   ")
+    runtime.reset(INSTRUCTION)
+    with pytest.raises(ValueError):
+        runtime.step(np.zeros((10, 10), np.uint8))
+    with pytest.raises(ValueError):
+        runtime.step(np.zeros((10, 10, 3), np.float32))
+    with pytest.raises(ValueError):
+        runtime.step(np.zeros((0, 10, 3), np.uint8))
+    fresh = PolicyRuntime(runtime.model, runtime.tokenizer, runtime.config)
+    with pytest.raises(RuntimeError):
+        fresh.step(_frames(1)[0])
+
+
+def test_missing_checkpoint_raises(tmp_path):
+    with pytest.raises(CheckpointError):
+        PolicyRuntime.from_checkpoint(tmp_path / "nope")
+
+
+def test_cached_step_equals_full_window_encoding(runtime):
+    """Encoding each frame once (cache) == re-encoding the whole window each step."""
+    uncached = PolicyRuntime(runtime.model, runtime.tokenizer, runtime.config, cache_frames=False)
+    frames = _frames(36, seed=1)
+    runtime.reset(INSTRUCTION)
+    uncached.reset(INSTRUCTION)
+    for i, f in enumerate(frames):
+        a, b = runtime.step(f), uncached.step(f)
+        if i in (0, 5, 31, 32, 35):  # padded, partly padded, full, sliding
+            np.testing.assert_allclose(a.waypoints, b.waypoints, rtol=1e-4, atol=1e-5)
+            np.testing.assert_allclose(a.router_weights, b.router_weights, rtol=1e-4, atol=1e-5)
+            assert a.v == pytest.approx(b.v, abs=1e-4) and a.omega == pytest.approx(b.omega, abs=1e-4)
+
+
+def test_padding_repeats_first_frame(runtime):
+    """One frame in the window == a window of 32 copies of it, built directly through the model."""
+    frame = _frames(1, seed=2)[0]
+    runtime.reset(INSTRUCTION)
+    res = runtime.step(frame)
+    dino, siglip = runtime.preprocess([frame] * 32)
+    ids = runtime._input_ids
+    with torch.inference_mode():
+        out = runtime.model.forward_pixels(dino[None], siglip[None], ids)
+    wp = runtime.model.metric_waypoints(out["waypoints"])[0].numpy()
+    np.testing.assert_allclose(res.waypoints, wp, rtol=1e-4, atol=1e-5)
+
+
+def test_deterministic_and_history_matters(runtime):
+    frames = _frames(10, seed=3)
+    outs = []
+    for _ in range(2):
+        runtime.reset(INSTRUCTION)
+        outs.append([runtime.step(f).waypoints for f in frames])
+    np.testing.assert_array_equal(np.stack(outs[0]), np.stack(outs[1]))
+    # A different history with the same current frame gives a different output.
+    runtime.reset(INSTRUCTION)
+    for f in _frames(9, seed=4):
+        runtime.step(f)
+    other = runtime.step(frames[-1]).waypoints
+    assert not np.allclose(other, outs[0][-1])
+
+
+def test_instruction_matters(runtime):
+    frame = _frames(1, seed=5)[0]
+    runtime.reset(INSTRUCTION)
+    a = runtime.step(frame).waypoints
+    runtime.reset("Search the bathroom for the short man with glasses and keep following him.")
+    b = runtime.step(frame).waypoints
+    assert not np.allclose(a, b)
