@@ -162,21 +162,14 @@ def load_episode_file(path: str | Path) -> list:
 
 
 def resolve_episode_id(episode_id: str):
-    """An id as ``EpisodeSpec.episode_id`` prints it -> the EpisodeSpec."""
+    """An id as ``EpisodeSpec.episode_id`` prints it (SPLIT-SETTING-INDEX) -> the EpisodeSpec."""
     episodes = _episodes_module()
-    finder = getattr(episodes, "spec_from_id", None) or getattr(episodes, "episode_from_id", None)
-    if finder is None:
-        raise EpisodeSelectionError(
-            "this version of uesf_sim_bridge.episodes cannot look episodes up by id; "
-            "use episode_file or split/setting/episode_index")
     try:
-        spec = finder(episode_id)
-    except Exception as exc:
+        split, setting, index = episodes.parse_episode_id(episode_id)
+        return episodes.generate_episode(split, setting, index)
+    except ValueError as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise EpisodeSelectionError(f"unknown episode id {episode_id!r}: {reason}") from None
-    if spec is None or getattr(spec, "episode_id", episode_id) != episode_id:
-        raise EpisodeSelectionError(f"unknown episode id {episode_id!r}")
-    return spec
 
 
 def select_episodes(cfg: BridgeConfig) -> list:
