@@ -33,6 +33,8 @@ CLOCK_PERIOD_S = 0.025
 # Default wait after creating the publishers, so subscribers discover them
 # before the first (possibly best-effort) message goes out.
 DEFAULT_DELAY_S = 1.0
+# Longest wait for --wait-subscribers before playing anyway [s].
+WAIT_TIMEOUT_S = 30.0
 
 
 def _qos_profile(spec: QosSpec):
@@ -64,6 +66,18 @@ def select_topics(bag: BagReader, topics: list[str] | None, policy_inputs: bool,
     if clock:
         chosen = [t for t in chosen if t != CLOCK_TOPIC]
     return chosen
+
+
+def _wait_matched(pub, n: int) -> None:
+    """Block until `pub` has matched n subscriptions (DDS endpoint discovery done)."""
+    deadline = time.monotonic() + WAIT_TIMEOUT_S
+    while pub is not None and pub.get_subscription_count() < n:
+        if time.monotonic() > deadline:
+            print(f"[replay] only {pub.get_subscription_count()} of {n} subscribers matched "
+                  f"{pub.topic_name} after {WAIT_TIMEOUT_S:g} s; playing anyway",
+                  file=sys.stderr)
+            return
+        time.sleep(0.05)
 
 
 def _publishers(node, bag: BagReader, chosen: list[str], explicit: bool):
@@ -140,6 +154,9 @@ def main(args: list[str] | None = None) -> int:
                     help=f"the camera topic the bag must hold (default {CAMERA_TOPIC})")
     ap.add_argument("--delay", type=float, default=DEFAULT_DELAY_S,
                     help="seconds to wait for subscribers before the first message")
+    ap.add_argument("--wait-subscribers", type=int, default=0, metavar="N",
+                    help="first wait (up to WAIT_TIMEOUT_S) until N subscribers matched the camera "
+                         "publisher, then --delay")
     opts = ap.parse_args(cli)
     if not opts.rate > 0:
         print(f"replay: error: --rate {opts.rate}: give a rate > 0", file=sys.stderr)
@@ -161,6 +178,8 @@ def main(args: list[str] | None = None) -> int:
         node.get_logger().info(
             f"replaying {bag.path} ({bag.duration_ns / 1e9:.1f} s, {bag.message_count} "
             f"messages) at rate {opts.rate}: {', '.join(pubs)}")
+        if opts.wait_subscribers > 0:
+            _wait_matched(pubs.get(opts.camera_topic), opts.wait_subscribers)
         time.sleep(max(0.0, opts.delay))
         t = time.monotonic()
         n = play(node, bag, pubs, rate=opts.rate, clock=opts.clock, loop=opts.loop,

@@ -1,0 +1,382 @@
+"""`ros2 run uesf_bringup replay_check BAG [--checkpoint DIR] [--tolerance T]`: replay regression.
+
+Plain Python, no DDS: reads the camera frames and the instruction from an
+episode bag, feeds them through PolicyRuntime in-process, in the order the
+policy node saw them, and compares what the runtime produces with what the node
+published (commands, phase, router weights, waypoints).  Prints the first
+divergence (time, topic, expected, got) and exits 1 on a mismatch, 0 when every
+tick matches, 2 on bad input.
+
+How bag messages map to the node's control ticks (uesf_policy_node.node):
+every tick publishes /cmd_vel first, then /uesf/phase, and (unless idle)
+/uesf/router_weights and /uesf/waypoints.  So each recorded /cmd_vel opens a
+tick, and the messages that follow it up to the next /cmd_vel are that tick's
+outputs.  A tick with phase 'idle' ran no model (no instruction, no image for
+image_timeout_s, non-finite output) and must command zero.  Any other tick
+stepped the model iff a camera frame newer than the last used one had arrived
+(bag order) before the tick's /cmd_vel - the node appends only the newest frame
+per tick, and holds its last output when no new frame came; a new instruction
+resets the window and lets the latest frame start it.  In lockstep mode the
+bridge publishes frame k+1 only after the command for frame k, so this order is
+exact.
+
+Tolerances (absolute): commands and router weights DEFAULT_TOL, waypoints
+DEFAULT_TOL metres / radians; the phase must be equal unless the router is
+within the tolerance of a tie.
+"""
+from __future__ import annotations
+
+import argparse
+import bisect
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .bagio import BagError, BagReader, checkpoint_hash
+from .topics import (CAMERA_TOPIC, CLOCK_TOPIC, CMD_TOPIC, INSTRUCTION_TOPIC, PHASE_TOPIC, ROUTER_TOPIC,
+                     WAYPOINTS_TOPIC)
+
+# Absolute tolerance for v [m/s], omega [rad/s], p_seek/p_follow and waypoints
+# [m, rad].  The same CPU and torch give bit-equal results; other BLAS builds
+# or thread counts differ in float32 summation order by ~1e-6, far below this,
+# while a changed model or controller moves commands by >1e-2.
+DEFAULT_TOL = 1e-3
+PHASE_IDLE = "idle"
+# Image encodings the policy node accepts -> channels (node.py ENCODING_CHANNELS).
+ENCODING_CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "mono8": 1}
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    cmd: float = DEFAULT_TOL        # v [m/s] and omega [rad/s]
+    weights: float = DEFAULT_TOL    # p_seek, p_follow
+    waypoints: float = DEFAULT_TOL  # x, y [m], theta [rad]
+
+    def __post_init__(self):
+        for name in ("cmd", "weights", "waypoints"):
+            value = getattr(self, name)
+            if not (value >= 0 and math.isfinite(value)):
+                raise ValueError(f"tolerance {name}={value}: give a finite value >= 0")
+
+
+@dataclass
+class Divergence:
+    t_s: float
+    tick: int
+    topic: str
+    field: str
+    expected: object   # what the bag holds (the node at recording time)
+    got: object        # what the runtime produces now
+
+    def line(self) -> str:
+        def fmt(x):
+            return f"{x:.6f}" if isinstance(x, float) else repr(x)
+        return (f"first divergence at t={self.t_s:.3f} s (tick {self.tick}) on {self.topic} "
+                f"{self.field}: expected {fmt(self.expected)} (bag), got {fmt(self.got)} (runtime)")
+
+
+@dataclass
+class CheckReport:
+    bag: Path
+    ticks: int = 0
+    steps: int = 0
+    idle_ticks: int = 0
+    episodes: int = 0
+    max_err: dict = field(default_factory=lambda: {"cmd": 0.0, "weights": 0.0, "waypoints": 0.0})
+    divergence: Divergence | None = None
+    elapsed_s: float = 0.0
+    dt: float = 0.1
+    checkpoint: str = ""
+    checkpoint_note: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.divergence is None
+
+    @property
+    def realtime_factor(self) -> float:
+        """Episode time the model steps cover / wall time the check took."""
+        return self.steps * self.dt / self.elapsed_s if self.elapsed_s > 0 else float("inf")
+
+    def summary(self, tol: Tolerances) -> str:
+        errs = ", ".join(f"{k} {v:.2e}" for k, v in self.max_err.items())
+        return (f"{self.ticks} ticks ({self.steps} model steps, {self.idle_ticks} idle) in "
+                f"{self.episodes} episode(s); max |error| {errs} (tolerance cmd {tol.cmd:g}, "
+                f"weights {tol.weights:g}, waypoints {tol.waypoints:g}); {self.steps} steps in "
+                f"{self.elapsed_s:.2f} s = {self.realtime_factor:.1f}x real time")
+
+
+@dataclass
+class _Tick:
+    t_ns: int
+    cmd: tuple[float, float]
+    frame_seq: int
+    frame: object            # the newest camera message (rosbags object) at the tick
+    phase: str | None = None
+    weights: tuple[float, float] | None = None
+    waypoints: np.ndarray | None = None   # (M, 3) x, y, theta
+    stamp_ns: int | None = None           # header stamp of the tick's outputs (node clock)
+
+
+def _stamp_ns(stamp) -> int:
+    return int(stamp.sec) * 10**9 + int(stamp.nanosec)
+
+
+def image_to_rgb(img) -> np.ndarray:
+    """A decoded sensor_msgs/Image -> (H, W, 3) uint8 RGB, as the policy node converts it."""
+    channels = ENCODING_CHANNELS.get(img.encoding)
+    if channels is None or img.height <= 0 or img.width <= 0:
+        raise BagError(f"camera frame with encoding {img.encoding!r} and size {img.width}x"
+                       f"{img.height} cannot be fed to the policy")
+    data = np.asarray(img.data, dtype=np.uint8)
+    if data.size != img.step * img.height:
+        raise BagError(f"camera frame data length {data.size} != step*height")
+    rows = data.reshape(img.height, img.step)                               # (H, step)
+    px = rows[:, :img.width * channels].reshape(img.height, img.width, channels)
+    if img.encoding == "bgr8":
+        px = px[..., ::-1]
+    elif img.encoding == "rgba8":
+        px = px[..., :3]
+    elif img.encoding == "mono8":
+        px = np.repeat(px, 3, axis=2)
+    return np.ascontiguousarray(px)                                         # (H, W, 3)
+
+
+def _cmd(msg) -> tuple[float, float]:
+    twist = getattr(msg, "twist", msg)      # TwistStamped or Twist
+    return float(twist.linear.x), float(twist.angular.z)
+
+
+def _waypoints(path) -> np.ndarray:
+    out = []
+    for ps in path.poses:
+        q = ps.pose.orientation
+        out.append((ps.pose.position.x, ps.pose.position.y, 2.0 * math.atan2(q.z, q.w)))
+    return np.asarray(out, dtype=float).reshape(-1, 3)          # (M, 3)
+
+
+def _angle_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.abs((a - b + math.pi) % (2 * math.pi) - math.pi)
+
+
+class ReplayChecker:
+    """Walks a bag's messages and checks each control tick against the runtime."""
+
+    def __init__(self, runtime, tol: Tolerances):
+        self.rt = runtime
+        self.tol = tol
+
+    def run(self, bag: BagReader) -> CheckReport:
+        report = CheckReport(bag=bag.path, dt=float(self.rt.config.dt))
+        for topic in (CMD_TOPIC, CAMERA_TOPIC, INSTRUCTION_TOPIC):
+            if topic not in bag.topics:
+                raise BagError(f"bag {bag.path} has no {topic} (it has: "
+                               f"{', '.join(sorted(bag.topics))}): record the episode topic set "
+                               "with the policy node running")
+        frames, instructions, ticks, clock_at = self._collect(bag)
+        start = time.perf_counter()
+        self._t0 = min([t for t, _ in frames[:1]] + [t for t, _ in instructions[:1]]
+                       + [k.t_ns for k in ticks[:1]], default=0)
+        # Events in the order the node lived them: an instruction at its arrival,
+        # a tick at its start (see _anchor).
+        events = [(t, 0, i, None) for i, (t, _) in enumerate(instructions)]
+        events += [(self._anchor(k, clock_at), 1, i, k) for i, k in enumerate(ticks)]
+        events.sort(key=lambda e: (e[0], e[1], e[2]))
+        frame_times = [t for t, _ in frames]
+        self._used_seq, self._result, self._active = None, None, False
+        for t_ns, kind, i, tick in events:
+            if kind == 0:
+                self._new_episode(instructions[i][1], report)
+                continue
+            seq = bisect.bisect_left(frame_times, t_ns)    # frames strictly before the tick
+            tick.frame_seq, tick.frame = seq, (frames[seq - 1][1] if seq else None)
+            if not self._finish(tick, report):
+                break
+        report.elapsed_s = time.perf_counter() - start
+        if report.ticks == 0:
+            raise BagError(f"bag {bag.path} holds no policy ticks (/cmd_vel messages after an "
+                           "instruction): was the policy node running while recording?")
+        return report
+
+    @staticmethod
+    def _anchor(tick: "_Tick", clock_at: dict[int, int]) -> int:
+        """Bag time at which the node's tick started.
+
+        A use_sim_time node stamps its outputs with the /clock value that fired
+        the tick; the recorder saw that /clock message when the node did, so
+        the frames recorded before it are the frames the node had.  Without a
+        matching /clock (wall-clock node, no /clock recorded) the tick's first
+        output, /cmd_vel, is the anchor.
+        """
+        if tick.stamp_ns is not None and tick.stamp_ns in clock_at:
+            return min(clock_at[tick.stamp_ns], tick.t_ns)
+        return tick.t_ns
+
+    def _collect(self, bag: BagReader):
+        frames: list[tuple[int, object]] = []        # (bag t, BagMessage)
+        instructions: list[tuple[int, str]] = []
+        ticks: list[_Tick] = []
+        clock_at: dict[int, int] = {}                 # /clock value [ns] -> first bag t
+        topics = [CAMERA_TOPIC, INSTRUCTION_TOPIC, CMD_TOPIC, PHASE_TOPIC, ROUTER_TOPIC,
+                  WAYPOINTS_TOPIC, CLOCK_TOPIC]
+        tick: _Tick | None = None
+        for m in bag.messages([t for t in topics if t in bag.topics]):
+            if m.topic == CAMERA_TOPIC:
+                frames.append((m.t_ns, m))
+            elif m.topic == CLOCK_TOPIC:
+                c = m.decode().clock
+                clock_at.setdefault(c.sec * 10**9 + c.nanosec, m.t_ns)
+            elif m.topic == INSTRUCTION_TOPIC:
+                instructions.append((m.t_ns, m.decode().data))
+            elif m.topic == CMD_TOPIC:
+                msg = m.decode()
+                tick = _Tick(m.t_ns, _cmd(msg), 0, None)
+                if hasattr(msg, "header"):
+                    tick.stamp_ns = _stamp_ns(msg.header.stamp)
+                ticks.append(tick)
+            elif tick is not None:
+                msg = m.decode()
+                if m.topic == PHASE_TOPIC and tick.phase is None:
+                    tick.phase = msg.data
+                elif m.topic == ROUTER_TOPIC and tick.weights is None:
+                    d = list(msg.data)
+                    tick.weights = (float(d[0]), float(d[1])) if len(d) >= 2 else None
+                elif m.topic == WAYPOINTS_TOPIC and tick.waypoints is None:
+                    tick.waypoints = _waypoints(msg)
+                    tick.stamp_ns = tick.stamp_ns or _stamp_ns(msg.header.stamp)
+        return frames, instructions, ticks, clock_at
+
+    # --- per message -------------------------------------------------------
+    def _new_episode(self, text: str, report: CheckReport) -> None:
+        if not text.strip():
+            return                    # the node rejects it and keeps its episode
+        self.rt.reset(text.strip())
+        self._active = True
+        self._used_seq, self._result = None, None
+        report.episodes += 1
+
+    def _diverge(self, report, tick, topic, fld, expected, got) -> bool:
+        t_s = (tick.t_ns - (self._t0 or 0)) / 1e9
+        report.divergence = Divergence(t_s, report.ticks, topic, fld, expected, got)
+        return False
+
+    def _finish(self, tick: _Tick, report: CheckReport) -> bool:
+        """Check one tick; False once a divergence is found."""
+        report.ticks += 1
+        tol = self.tol
+        if not self._active or tick.phase == PHASE_IDLE:
+            report.idle_ticks += 1
+            for name, val in zip(("v", "omega"), tick.cmd):
+                if abs(val) > tol.cmd:
+                    return self._diverge(report, tick, CMD_TOPIC, f"{name} (idle tick)", val, 0.0)
+            return True
+        if tick.frame is not None and tick.frame_seq != self._used_seq:
+            self._result = self.rt.step(image_to_rgb(tick.frame.decode()))
+            self._used_seq = tick.frame_seq
+            report.steps += 1
+        r = self._result
+        if r is None:
+            return self._diverge(report, tick, PHASE_TOPIC, "phase", tick.phase,
+                                 "idle (no camera frame recorded before this tick)")
+        for name, exp, got in (("v", tick.cmd[0], r.v), ("omega", tick.cmd[1], r.omega)):
+            err = abs(exp - got)
+            report.max_err["cmd"] = max(report.max_err["cmd"], err)
+            if not err <= tol.cmd:
+                return self._diverge(report, tick, CMD_TOPIC, name, exp, float(got))
+        tie = (r.router_weights is not None
+               and abs(r.router_weights[0] - r.router_weights[1]) <= 2 * tol.weights)
+        if tick.phase is not None and tick.phase != r.phase and not tie:
+            return self._diverge(report, tick, PHASE_TOPIC, "phase", tick.phase, r.phase)
+        if tick.weights is not None or r.router_weights is not None:
+            if tick.weights is None or r.router_weights is None:
+                return self._diverge(report, tick, ROUTER_TOPIC, "[p_seek, p_follow]",
+                                     tick.weights, r.router_weights)
+            for name, exp, got in zip(("p_seek", "p_follow"), tick.weights, r.router_weights):
+                err = abs(exp - got)
+                report.max_err["weights"] = max(report.max_err["weights"], err)
+                if not err <= tol.weights:
+                    return self._diverge(report, tick, ROUTER_TOPIC, name, exp, float(got))
+        if tick.waypoints is not None:
+            got = np.asarray(r.waypoints, dtype=float).reshape(-1, 3)
+            if got.shape != tick.waypoints.shape:
+                return self._diverge(report, tick, WAYPOINTS_TOPIC, "shape",
+                                     tick.waypoints.shape, got.shape)
+            err = np.concatenate([np.abs(got[:, :2] - tick.waypoints[:, :2]).ravel(),
+                                  _angle_diff(got[:, 2], tick.waypoints[:, 2])])
+            worst = int(np.argmax(err))
+            report.max_err["waypoints"] = max(report.max_err["waypoints"], float(err[worst]))
+            if not err[worst] <= tol.waypoints:
+                i, j = (worst // 2, worst % 2) if worst < 2 * len(got) else (worst - 2 * len(got), 2)
+                return self._diverge(report, tick, WAYPOINTS_TOPIC, f"waypoint {i} {'xyt'[j]}",
+                                     float(tick.waypoints[i, j]), float(got[i, j]))
+        return True
+
+
+def check_bag(bag_path, checkpoint=None, tol: Tolerances = Tolerances(), device: str = "cpu"):
+    """Open the bag and the checkpoint, run the check; returns the CheckReport."""
+    from uesf_policy_node.runtime import PolicyRuntime
+    bag = BagReader(bag_path)
+    try:
+        rt = PolicyRuntime.from_checkpoint(checkpoint, device=device)
+        report = ReplayChecker(rt, tol).run(bag)
+        report.checkpoint = str(rt.checkpoint_dir)
+        recorded = bag.custom_data.get("checkpoint_sha256", "")
+        if recorded and rt.checkpoint_dir is not None:
+            now = checkpoint_hash(rt.checkpoint_dir)
+            if now != recorded:
+                report.checkpoint_note = (
+                    f"note: the bag was recorded with checkpoint sha256 {recorded[:12]}, this "
+                    f"check uses {now[:12]} ({rt.checkpoint_dir}): differences are expected "
+                    "after a model change; regenerate the bags (bags/README.md)")
+        return report
+    finally:
+        bag.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="replay_check", description="Check that the policy still "
+                                 "reproduces a recorded episode bag.")
+    ap.add_argument("bag", nargs="+", help="episode bag directory (one or more)")
+    ap.add_argument("--checkpoint", default=None, help="checkpoint directory (default: shipped)")
+    ap.add_argument("--tolerance", type=float, default=DEFAULT_TOL,
+                    help=f"absolute tolerance for commands and router weights (default {DEFAULT_TOL})")
+    ap.add_argument("--waypoint-tolerance", type=float, default=None,
+                    help="absolute tolerance for waypoints [m, rad] (default: --tolerance)")
+    ap.add_argument("--device", default="cpu", help="cpu, cuda or auto")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch CPU threads (1 = reproducible figures on a shared machine)")
+    args = ap.parse_args(argv)
+    try:
+        tol = Tolerances(args.tolerance, args.tolerance,
+                         args.tolerance if args.waypoint_tolerance is None
+                         else args.waypoint_tolerance)
+    except ValueError as exc:
+        print(f"replay_check: error: {exc}", file=sys.stderr)
+        return 2
+    import torch
+    from uesf_policy_node.checkpoint import CheckpointError
+    torch.set_num_threads(max(1, args.threads))
+    worst = 0
+    for bag in args.bag:
+        try:
+            report = check_bag(bag, args.checkpoint, tol, args.device)
+        except (BagError, CheckpointError) as exc:
+            print(f"replay_check: error: {exc}", file=sys.stderr)
+            return 2
+        if report.checkpoint_note:
+            print(report.checkpoint_note)
+        if report.ok:
+            print(f"replay_check: {bag}: OK: {report.summary(tol)}")
+        else:
+            print(f"replay_check: {bag}: MISMATCH: {report.divergence.line()}")
+            print(f"replay_check: {bag}: checked so far: {report.summary(tol)}")
+            worst = 1
+    return worst
+
+
+if __name__ == "__main__":
+    sys.exit(main())

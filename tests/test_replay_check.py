@@ -1,0 +1,192 @@
+"""Replay regression: a camera bag is played over DDS into the real policy node
+while the real recorder records the node's outputs; replay_check then re-runs
+the recorded frames through PolicyRuntime in-process and must reproduce the
+node exactly, and must flag a changed checkpoint with the first divergence.
+The shipped episode bags in bags/ are checked too."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uesf_bringup.bagio import BagReader, BagWriter, QosSpec, checkpoint_hash
+
+REPO = Path(__file__).resolve().parents[1]
+INSTRUCTION = "Find the woman with a green backpack in the kitchen and follow her."
+SIZE = 128                 # the tiny checkpoint's input size
+PERIOD_NS = 100_000_000    # 10 Hz camera = control rate
+# Frames sit half a period off the control-tick grid so that no frame arrives
+# at the same instant as a tick (that would make "which frame did the tick
+# see" a race in any recording, not only here).
+OFFSET_NS = PERIOD_NS // 2
+FRAMES_BEFORE, GAP_FRAMES, FRAMES_AFTER = 25, 9, 15   # 0.9 s dropout > image_timeout_s
+
+
+def _frame(i: int) -> np.ndarray:
+    """A synthetic (SIZE, SIZE, 3) scene: floor, wall and a person-like blob moving."""
+    img = np.zeros((SIZE, SIZE, 3), np.uint8)
+    img[: SIZE // 2] = (180, 170, 150)
+    img[SIZE // 2:] = (90, 70, 50)
+    x = 10 + (3 * i) % (SIZE - 30)
+    img[40:100, x:x + 14] = (200, 30, 40)
+    img[28:40, x + 2:x + 12] = (230, 190, 160)
+    return img
+
+
+def make_camera_bag(path: Path) -> Path:
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import String
+    w = BagWriter(path)
+    w.add_topic("/uesf/instruction", "std_msgs/msg/String", [QosSpec.for_class("latched")])
+    w.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", [QosSpec.for_class("sensor")])
+    w.write("/uesf/instruction", OFFSET_NS, serialize_message(String(data=INSTRUCTION)))
+    k = 0
+    for i in range(FRAMES_BEFORE + GAP_FRAMES + FRAMES_AFTER):
+        if FRAMES_BEFORE <= i < FRAMES_BEFORE + GAP_FRAMES:
+            continue                                  # camera dropout
+        m = Image(height=SIZE, width=SIZE, encoding="rgb8", step=3 * SIZE,
+                  data=_frame(i).tobytes())
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod((i + 1) * PERIOD_NS + OFFSET_NS, 10**9)
+        m.header.frame_id = "camera_optical"
+        w.write("/camera/image_raw", (i + 1) * PERIOD_NS + OFFSET_NS, serialize_message(m))
+        k += 1
+    w.close()
+    return path
+
+
+def _ros2(*args):
+    return [shutil.which("ros2"), *args]
+
+
+def _start(args, log: Path):
+    fh = open(log, "wb")
+    return subprocess.Popen(args, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True), fh
+
+
+def _stop(p, sig=signal.SIGINT, timeout=20):
+    if p.poll() is None:
+        os.killpg(p.pid, sig)
+        try:
+            p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(5)
+    return p.returncode
+
+
+def _wait_log(log: Path, text: str, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if text in log.read_text(errors="replace"):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.fixture(scope="module")
+def node_bag(tmp_path_factory):
+    """Camera bag -> replay (--clock) -> policy node (use_sim_time) -> recorder."""
+    tmp = tmp_path_factory.mktemp("replay_check")
+    cam = make_camera_bag(tmp / "camera")
+    rec_bag = tmp / "recorded"
+    logs = {n: tmp / f"{n}.log" for n in ("policy", "record", "replay")}
+    policy, fp = _start(_ros2("run", "uesf_policy_node", "policy", "--ros-args",
+                              "-p", "use_sim_time:=true"), logs["policy"])
+    record, fr = _start(_ros2("run", "uesf_bringup", "record", "--out", str(rec_bag),
+                              "--meta", f"checkpoint_sha256={checkpoint_hash(_default_ckpt())}"),
+                        logs["record"])
+    try:
+        assert _wait_log(logs["policy"], "uesf_policy ready", 90), logs["policy"].read_text()
+        assert _wait_log(logs["record"], "subscribed /cmd_vel", 30), logs["record"].read_text()
+        replay = subprocess.run(_ros2("run", "uesf_bringup", "replay", str(cam), "--clock",
+                                      "--policy-inputs", "--wait-subscribers", "2",
+                                      "--delay", "0.5"),
+                                capture_output=True, text=True, timeout=120)
+        assert replay.returncode == 0, replay.stderr
+        time.sleep(1.0)
+    finally:
+        _stop(policy)
+        rc = _stop(record)
+        fp.close()
+        fr.close()
+    assert rc == 0, logs["record"].read_text()
+    return rec_bag, logs["policy"]
+
+
+def _default_ckpt() -> Path:
+    import uesf_policy_node
+    return Path(uesf_policy_node.__file__).parent / "default_checkpoint"
+
+
+def _check(*args):
+    return subprocess.run(_ros2("run", "uesf_bringup", "replay_check", *map(str, args)),
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.ros
+def test_replay_check_reproduces_the_node(node_bag):
+    bag, policy_log = node_bag
+    r = BagReader(bag)
+    assert r.counts["/camera/image_raw"] == FRAMES_BEFORE + FRAMES_AFTER
+    phases = [m.decode().data for m in r.messages(["/uesf/phase"])]
+    # The dropout made the real node go idle, and it came back afterwards.
+    active = [i for i, p in enumerate(phases) if p != "idle"]
+    gaps = [b - a for a, b in zip(active, active[1:]) if b - a > 1]
+    assert active and gaps, phases
+    out = _check(bag)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "OK" in out.stdout and "note:" not in out.stdout
+    steps = int(out.stdout.split(" model steps")[0].rsplit("(", 1)[1])
+    # Every recorded frame but the ones the node never got to is one model step.
+    assert FRAMES_BEFORE + FRAMES_AFTER - 3 <= steps <= FRAMES_BEFORE + FRAMES_AFTER, out.stdout
+
+
+@pytest.mark.ros
+def test_replay_check_flags_a_changed_model(node_bag, tmp_path):
+    from safetensors.torch import load_file, save_file
+    bag, _ = node_bag
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(_default_ckpt(), ckpt)
+    weights = load_file(ckpt / "model.safetensors")
+    # Perturb the last layer of every action head: a "model change".
+    for name in weights:
+        if name.endswith("bias") and "head" in name:
+            weights[name] = weights[name] + 0.05
+    save_file(weights, ckpt / "model.safetensors")
+    out = _check(bag, "--checkpoint", ckpt)
+    assert out.returncode == 1, out.stdout + out.stderr
+    assert "first divergence at t=" in out.stdout and "expected" in out.stdout
+    assert "note: the bag was recorded with checkpoint" in out.stdout
+
+
+def test_replay_check_bad_inputs(tmp_path):
+    cam = make_camera_bag(tmp_path / "camera")      # no /cmd_vel: no node ran
+    for args, needle in (((cam,), "has no /cmd_vel"), ((tmp_path / "nope",), "does not exist"),
+                         ((cam, "--tolerance", "-1"), "tolerance"),
+                         ((cam, "--checkpoint", tmp_path), "")):
+        out = _check(*args)
+        assert out.returncode == 2, out.stdout + out.stderr
+        lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
+        assert len(lines) == 1 and needle in lines[0], out.stderr
+
+
+SHIPPED = sorted(p for p in (REPO / "bags").glob("*") if (p / "metadata.yaml").exists())
+
+
+@pytest.mark.parametrize("bag", SHIPPED, ids=[p.name for p in SHIPPED])
+def test_shipped_bags_replay_check(bag):
+    meta = json.loads((bag / "custom_data.json").read_text())
+    if meta.get("checkpoint_sha256") != checkpoint_hash(_default_ckpt()):
+        pytest.fail(f"{bag.name} was recorded with another checkpoint than the shipped default: "
+                    "regenerate bags/ (see bags/README.md)")
+    out = _check(bag)
+    assert out.returncode == 0, out.stdout + out.stderr
