@@ -55,8 +55,10 @@ def save_checkpoint(model: SeekFollowVLA, tokenizer: Tokenizer, directory: str |
     d["weights_dtype"] = str(dtype).replace("torch.", "")
     (directory / CONFIG_FILE).write_text(json.dumps(d, indent=2, sort_keys=True) + "\n")
     state = {k: v.detach().to("cpu", dtype).contiguous() for k, v in model.state_dict().items()}
-    save_file(state, str(directory / WEIGHTS_FILE), metadata={"format": CHECKPOINT_FORMAT,
-                                                              "format_version": str(CHECKPOINT_FORMAT_VERSION)})
+    # One metadata key only: safetensors writes metadata in hash order, and a byte-stable file
+    # lets a test check that the committed default is what the generator writes.
+    save_file(state, str(directory / WEIGHTS_FILE),
+              metadata={"format": f"{CHECKPOINT_FORMAT}/{CHECKPOINT_FORMAT_VERSION}"})
     tokenizer.save(str(directory / TOKENIZER_FILE))
     return directory
 

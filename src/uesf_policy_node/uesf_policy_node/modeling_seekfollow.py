@@ -13,6 +13,7 @@ C vision channels, D backbone width, L instruction tokens.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -36,12 +37,21 @@ def _clean_config_dict(d: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in d.items() if k not in _CONFIG_META_KEYS and not k.startswith("_")}
 
 
+def check_pretrained_dir(path: str) -> None:
+    """FileNotFoundError unless `path` is a local Hugging Face model directory."""
+    if not (Path(path) / "config.json").is_file():
+        raise FileNotFoundError(f"{path} is not a local pretrained model directory (no config.json): download "
+                                f"the weights yourself (e.g. `hf download <repo> --local-dir {path}`) and pass "
+                                "that directory; nothing is fetched at run time")
+
+
 def _build_submodel(model_cls, config_cls, config_dict: dict[str, Any], path: str | None):
     """Build one transformers sub-model: from a LOCAL pretrained dir if `path`, else from the dict.
 
     Returns (model, config dict actually used), so a checkpoint records the real sizes.
     """
     if path:
+        check_pretrained_dir(path)
         # local_files_only: never fetch anything at run time (model.md, Presets).
         model = model_cls.from_pretrained(path, local_files_only=True, attn_implementation=ATTN_IMPLEMENTATION,
                                           torch_dtype=torch.float32)
@@ -166,6 +176,9 @@ class SeekFollowVLA(nn.Module):
 
     def __init__(self, config: SeekFollowConfig):
         super().__init__()
+        for path in (config.dino_path, config.siglip_path, config.qwen3_path):
+            if path:
+                check_pretrained_dir(path)  # fail before building anything large
         self.config = config
         self.vision = VisionTowers(config)
         self.backbone, config.qwen3_config = _build_submodel(Qwen3Model, Qwen3Config, config.qwen3_config,
