@@ -1,0 +1,450 @@
+"""`ros2 run uesf_bringup sim [--episodes ...] [--record DIR] [--checkpoint DIR]`: the simulated loop.
+
+Starts, as separate processes exactly as a user would with `ros2 run`:
+  1. the recorder (with --record; first, so it sees everything),
+  2. the policy node (use_sim_time),
+  3. the bridge (lockstep by default), which runs the episodes and exits,
+each with its parameters from config/*.yaml (--ros-args --params-file) and the
+command-line overrides after it.  It prints each episode's outcome and metrics
+as the bridge's end events arrive on /uesf/episode, then the aggregate, and
+shuts down in order: the bridge exits by itself, the policy node gets SIGINT
+(its last command is zero), the recorder gets SIGINT last (so the zero
+command is in the bag, and the bags are closed).  Every child runs in its own
+process group and is killed with it if it does not exit in STOP_TIMEOUT_S: no
+orphans.
+
+--camera-dropout START:DURATION (sim seconds, repeatable) puts a relay between
+the bridge's camera and the policy that drops the frames in that window (the
+bridge's /clock is relayed too, after each frame, keeping the lockstep order),
+so a bag shows how the node handles a dead camera.
+
+With --record DIR, each episode becomes one bag DIR/<episode_id> (metadata
+custom_data: episode id, checkpoint path and sha256, recorder drops).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+# Wall seconds for the nodes to come up (torch + checkpoint, MuJoCo, DDS discovery).
+STARTUP_TIMEOUT_S = 120.0
+# Wall seconds allowed per control step on a busy 2-core CPU (policy step,
+# render, DDS round trips), with a wide margin; sets the run's time limit.
+STEP_BUDGET_S = 0.5
+# Wall seconds a child gets to exit after SIGINT before its group is killed.
+STOP_TIMEOUT_S = 15.0
+# Wall seconds to drain in-flight end events after the bridge exited.
+DRAIN_S = 2.0
+# Topics the dropout relay moves the bridge's outputs to.
+RELAY_CAMERA_TOPIC = "/uesf/sim/camera_raw"
+RELAY_CLOCK_TOPIC = "/uesf/sim/clock"
+LOG_TAIL_LINES = 12
+
+
+class SimError(RuntimeError):
+    """The run could not complete; the message says why (and quotes the logs)."""
+
+
+@dataclass
+class SimOptions:
+    episodes: list[str] = field(default_factory=list)   # episode ids; empty = generated
+    split: str | None = None
+    setting: str | None = None
+    index: int | None = None
+    num: int | None = None
+    record: Path | None = None
+    checkpoint: str = ""
+    mode: str | None = None
+    seek_budget: int | None = None
+    follow_steps: int | None = None
+    dropouts: list[tuple[float, float]] = field(default_factory=list)   # (start, duration) sim s
+    config_dir: Path | None = None
+    log_dir: Path | None = None
+    timeout_s: float | None = None
+    quiet: bool = False
+
+    def __post_init__(self):
+        if self.mode not in (None, "lockstep", "realtime"):
+            raise ValueError(f"--mode {self.mode}: use lockstep or realtime")
+        for name in ("num", "seek_budget", "follow_steps"):
+            v = getattr(self, name)
+            if v is not None and v < 1:
+                raise ValueError(f"--{name.replace('_', '-')} {v}: give at least 1")
+        for start, dur in self.dropouts:
+            if start < 0 or dur <= 0:
+                raise ValueError(f"--camera-dropout {start}:{dur}: START >= 0 and DURATION > 0 "
+                                 "(sim seconds)")
+        if self.record is not None and Path(self.record).exists() and any(
+                Path(self.record).iterdir()):
+            raise ValueError(f"--record {self.record} exists and is not empty: choose a new folder")
+
+
+def config_dir() -> Path:
+    """The installed share/uesf_bringup/config, else the source tree's config/."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        share = Path(get_package_share_directory("uesf_bringup")) / "config"
+        if (share / "bridge.yaml").exists():
+            return share
+    except Exception:  # not installed (ament index missing): fall back to the source
+        pass
+    return Path(__file__).resolve().parents[1] / "config"
+
+
+def _param(name: str, value) -> list[str]:
+    if isinstance(value, bool):
+        value = "true" if value else "false"
+    elif isinstance(value, (list, tuple)):
+        value = "[" + ",".join(json.dumps(v) for v in value) + "]"
+    return ["-p", f"{name}:={value}"]
+
+
+def _ros_args(params_file: Path, overrides: dict, remaps: dict | None = None) -> list[str]:
+    args = ["--ros-args", "--params-file", str(params_file)]
+    for k, v in overrides.items():
+        args += _param(k, v)
+    for src, dst in (remaps or {}).items():
+        args += ["-r", f"{src}:={dst}"]
+    return args
+
+
+def bridge_command(ros2: str, opts: SimOptions, cfg: Path) -> list[str]:
+    over: dict = {}
+    if opts.episodes:
+        over["episode_ids"] = ",".join(opts.episodes)
+    for key, val in (("split", opts.split), ("setting", opts.setting),
+                     ("episode_index", opts.index), ("num_episodes", opts.num),
+                     ("mode", opts.mode), ("seek_budget", opts.seek_budget),
+                     ("follow_steps", opts.follow_steps)):
+        if val is not None:
+            over[key] = val
+    remaps = ({"/camera/image_raw": RELAY_CAMERA_TOPIC, "/clock": RELAY_CLOCK_TOPIC}
+              if opts.dropouts else None)
+    return [ros2, "run", "uesf_sim_bridge", "bridge",
+            *_ros_args(cfg / "bridge.yaml", over, remaps)]
+
+
+def policy_command(ros2: str, opts: SimOptions, cfg: Path) -> list[str]:
+    over = {"checkpoint": opts.checkpoint} if opts.checkpoint else {}
+    return [ros2, "run", "uesf_policy_node", "policy", *_ros_args(cfg / "policy.yaml", over)]
+
+
+def record_command(ros2: str, opts: SimOptions, cfg: Path, meta: dict) -> list[str]:
+    args = [ros2, "run", "uesf_bringup", "record", "--out", str(opts.record),
+            "--split-on-episode"]
+    for k, v in meta.items():
+        args += ["--meta", f"{k}={v}"]
+    return args + _ros_args(cfg / "record.yaml", {})
+
+
+class Child:
+    """A `ros2 run` child in its own process group, output to a log file."""
+
+    def __init__(self, name: str, args: list[str], log: Path, env: dict):
+        self.name, self.args, self.log = name, args, log
+        self._fh = open(log, "wb")
+        self.popen = subprocess.Popen(args, stdout=self._fh, stderr=subprocess.STDOUT, env=env,
+                                      start_new_session=True)
+
+    def poll(self):
+        return self.popen.poll()
+
+    def text(self) -> str:
+        self._fh.flush()
+        return self.log.read_text(errors="replace")
+
+    def tail(self, n: int = LOG_TAIL_LINES) -> str:
+        return "\n".join("    " + ln for ln in self.text().splitlines()[-n:])
+
+    def stop(self, sig=signal.SIGINT) -> int | None:
+        """Signal the group, wait, kill the group if needed; the exit code."""
+        if self.popen.poll() is None:
+            try:
+                os.killpg(self.popen.pid, sig)
+                self.popen.wait(STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.popen.pid, signal.SIGKILL)
+                self.popen.wait(5)
+            except ProcessLookupError:
+                pass
+        # Children of the child (the ros2 shim execs, but be thorough).
+        try:
+            os.killpg(self.popen.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        self._fh.close()
+        return self.popen.returncode
+
+
+def format_result(event: dict) -> str:
+    m = event.get("metrics", {})
+    keys = ("success", "found", "found_step", "seek_steps", "follow_successes",
+            "follow_steps_planned", "spl", "path_length", "seek_collision_steps",
+            "follow_collision")
+    shown = ", ".join(f"{k}={_fmt(m[k])}" for k in keys if k in m)
+    return (f"episode {event.get('episode_id')} ({event.get('number', 0) + 1}/"
+            f"{event.get('total', '?')}): {event.get('outcome', m.get('outcome'))}: {shown}")
+
+
+def _fmt(v):
+    return f"{v:.3f}" if isinstance(v, float) else str(v)
+
+
+def format_aggregate(results: list[dict]) -> str:
+    from uesf_sim_bridge.metrics import aggregate
+    a = aggregate(results)
+    lo, hi = a["tsr_ci95"]
+    return (f"{a['episodes']} episode(s): TSR {a['tsr']:.2f} (95% CI {lo:.2f}-{hi:.2f}), "
+            f"CR {a['cr']:.2f}, FR {a['fr']:.2f}, SPL {a['spl']:.2f}, seek collisions "
+            f"{a['seek_collisions']:.2f}, outcomes {a['outcomes']}")
+
+
+class _Relay:
+    """Relays the bridge's camera and clock, dropping frames in the dropout windows."""
+
+    def __init__(self, node, dropouts: list[tuple[float, float]]):
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import Image
+        self.windows = [(s, s + d) for s, d in dropouts]
+        self.dropped = 0
+        self._t0 = None
+        clock_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        # Reliable like the bridge's camera (a best-effort subscriber matches it too).
+        cam_qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+        self.cam_pub = node.create_publisher(Image, "/camera/image_raw", cam_qos)
+        self.clock_pub = node.create_publisher(Clock, "/clock", clock_qos)
+        # Created in this order: a frame and the clock after it, when both are
+        # ready in one executor pass, are relayed frame first (as the bridge sent them).
+        node.create_subscription(Image, RELAY_CAMERA_TOPIC, self._on_image, cam_qos)
+        node.create_subscription(Clock, RELAY_CLOCK_TOPIC, self.clock_pub.publish, clock_qos)
+
+    def _on_image(self, msg) -> None:
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if any(a <= t < b for a, b in self.windows):
+            self.dropped += 1
+            return
+        self.cam_pub.publish(msg)
+
+
+def run(opts: SimOptions, out=print) -> list[dict]:
+    """Run the episodes; per-episode end events in order.  SimError on failure."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    ros2 = shutil.which("ros2")
+    if ros2 is None:
+        raise SimError("`ros2` is not on PATH: source ros2_ws/install/setup.bash first")
+    cfg = Path(opts.config_dir) if opts.config_dir else config_dir()
+    for name in ("bridge.yaml", "policy.yaml", "record.yaml"):
+        if not (cfg / name).exists():
+            raise SimError(f"config {cfg / name} is missing: reinstall with scripts/setup.sh "
+                           "or give --config-dir")
+    work = Path(opts.log_dir) if opts.log_dir else Path(
+        os.environ.get("UESF_LOG_DIR", "outputs/sim_logs"))
+    work.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("uesf_sim", context=ctx)
+    events: list[dict] = []
+    starts: list[dict] = []
+
+    def on_event(msg) -> None:
+        try:
+            ev = json.loads(msg.data)
+        except json.JSONDecodeError:
+            return
+        if not isinstance(ev, dict):
+            return
+        if ev.get("event") == "start" and ev not in starts:
+            starts.append(ev)
+            if not opts.quiet:
+                out(f"[sim] episode {ev.get('episode_id')} started: {ev.get('instruction')!r}")
+        elif ev.get("event") == "end" and ev.get("episode_id") not in \
+                [e.get("episode_id") for e in events]:
+            events.append(ev)
+            out(format_result(ev))
+
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    node.create_subscription(String, "/uesf/episode", on_event, qos)
+    relay = _Relay(node, opts.dropouts) if opts.dropouts else None
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    children: dict[str, Child] = {}
+    failure = None
+    try:
+        if opts.record is not None:
+            meta = _record_meta(opts)
+            children["record"] = Child("record", record_command(ros2, opts, cfg, meta),
+                                       work / "record.log", env)
+            _wait_text(children["record"], "recording", 60)
+        children["policy"] = Child("policy", policy_command(ros2, opts, cfg),
+                                   work / "policy.log", env)
+        _wait_text(children["policy"], "uesf_policy ready", STARTUP_TIMEOUT_S)
+        children["bridge"] = Child("bridge", bridge_command(ros2, opts, cfg),
+                                   work / "bridge.log", env)
+        n_expected = len(opts.episodes) or opts.num or None
+        budget = (opts.seek_budget or 500) + (opts.follow_steps or 200)
+        timeout = opts.timeout_s or STARTUP_TIMEOUT_S + (n_expected or 1) * budget * STEP_BUDGET_S
+        deadline = time.monotonic() + timeout
+        while True:
+            executor.spin_once(timeout_sec=0.05)
+            total = n_expected or (starts[0].get("total") if starts else None)
+            if total and len(events) >= total:
+                break
+            for name in ("policy", "record"):
+                if name in children and children[name].poll() is not None:
+                    failure = f"the {name} process exited (code {children[name].poll()})"
+            if failure:
+                break
+            if children["bridge"].poll() is not None:
+                drain = time.monotonic() + DRAIN_S
+                while time.monotonic() < drain and not (total and len(events) >= total):
+                    executor.spin_once(timeout_sec=0.05)
+                total = n_expected or (starts[0].get("total") if starts else None)
+                if not total or len(events) < total:
+                    failure = (f"the bridge exited (code {children['bridge'].poll()}) after "
+                               f"{len(events)} episode(s)")
+                break
+            if time.monotonic() > deadline:
+                failure = f"timed out after {timeout:.0f} s with {len(events)} episode(s) done"
+                break
+    except SimError as exc:
+        failure = str(exc)
+    except KeyboardInterrupt:
+        failure = "interrupted"
+    finally:
+        # Order matters: the bridge (done), the policy (zero command last), the recorder.
+        codes = {name: children[name].stop() for name in ("bridge", "policy", "record")
+                 if name in children}
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    if relay is not None and not opts.quiet:
+        out(f"[sim] camera dropout: {relay.dropped} frames dropped")
+    if opts.record is not None and "record" in children:
+        _name_bags(Path(opts.record), out)
+    if failure:
+        logs = "\n".join(f"  {c.name} ({c.log}):\n{c.tail()}" for c in children.values())
+        raise SimError(f"sim failed: {failure}\n{logs}")
+    if codes.get("record") not in (0, None):
+        raise SimError(f"the recorder exited with code {codes['record']}:\n"
+                       f"{children['record'].tail()}")
+    return events
+
+
+def _wait_text(child: Child, text: str, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if text in child.text():
+            return
+        if child.poll() is not None:
+            break
+        time.sleep(0.1)
+    raise SimError(f"the {child.name} process did not report '{text}' "
+                   f"({'exited ' + str(child.poll()) if child.poll() is not None else 'timeout'})")
+
+
+def _record_meta(opts: SimOptions) -> dict:
+    from uesf_policy_node.checkpoint import DEFAULT_CHECKPOINT_DIR
+    from .bagio import checkpoint_hash
+    ckpt = Path(opts.checkpoint) if opts.checkpoint else Path(DEFAULT_CHECKPOINT_DIR)
+    meta = {"checkpoint": "default" if not opts.checkpoint else str(ckpt),
+            "checkpoint_sha256": checkpoint_hash(ckpt) if ckpt.is_dir() else "",
+            "recorded_by": "ros2 run uesf_bringup sim"}
+    if opts.dropouts:
+        meta["camera_dropout"] = ",".join(f"{s:g}:{d:g}" for s, d in opts.dropouts)
+    return meta
+
+
+def _name_bags(folder: Path, out) -> None:
+    """episode_000 ... -> <episode_id> (the bag's custom_data says which)."""
+    from .bagio import BagError, BagReader
+    if not folder.is_dir():
+        return
+    for bag in sorted(folder.glob("episode_*")):
+        try:
+            with BagReader(bag) as r:
+                eid = r.custom_data.get("episode_id")
+                size = sum(f.stat().st_size for f in bag.iterdir()) / 2**20
+                n = r.message_count
+        except BagError as exc:
+            out(f"[sim] {bag}: {exc}")
+            continue
+        target = folder / eid if eid else bag
+        if eid and not target.exists():
+            bag.rename(target)
+        out(f"[sim] bag {target} ({n} messages, {size:.1f} MB)")
+
+
+def _dropout(text: str) -> tuple[float, float]:
+    start, sep, dur = text.partition(":")
+    try:
+        return float(start), float(dur)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: write START:DURATION in sim seconds, "
+                                         "e.g. 3:1.5") from None
+
+
+def parse_args(argv: list[str] | None) -> SimOptions:
+    ap = argparse.ArgumentParser(prog="sim", description="Run episodes through the real bridge "
+                                 "and policy nodes; print outcomes and metrics.")
+    ap.add_argument("--episodes", nargs="+", default=[],
+                    help="episode ids, e.g. test-single-0000 (comma or space separated)")
+    ap.add_argument("--split", choices=("train", "val", "test"), default=None)
+    ap.add_argument("--setting", choices=("single", "multi"), default=None)
+    ap.add_argument("--index", type=int, default=None, help="first generated episode index")
+    ap.add_argument("--num", type=int, default=None, help="number of generated episodes")
+    ap.add_argument("--record", type=Path, default=None, help="record a bag per episode here")
+    ap.add_argument("--checkpoint", default="", help="policy checkpoint (default: shipped)")
+    ap.add_argument("--mode", choices=("lockstep", "realtime"), default=None)
+    ap.add_argument("--seek-budget", type=int, default=None,
+                    help="seek budget in steps (spec 500; lower for short runs)")
+    ap.add_argument("--follow-steps", type=int, default=None, help="following steps (spec 200)")
+    ap.add_argument("--camera-dropout", type=_dropout, action="append", default=[],
+                    metavar="START:DURATION", help="drop camera frames in this sim-time window")
+    ap.add_argument("--config-dir", type=Path, default=None, help="folder with bridge.yaml, "
+                    "policy.yaml, record.yaml (default: the installed config)")
+    ap.add_argument("--log-dir", type=Path, default=None,
+                    help="node logs (default outputs/sim_logs)")
+    ap.add_argument("--timeout", type=float, default=None, help="wall-clock limit [s]")
+    a = ap.parse_args(argv)
+    episodes = [e for item in a.episodes for e in item.split(",") if e]
+    try:
+        return SimOptions(episodes=episodes, split=a.split, setting=a.setting, index=a.index,
+                          num=a.num, record=a.record, checkpoint=a.checkpoint, mode=a.mode,
+                          seek_budget=a.seek_budget, follow_steps=a.follow_steps,
+                          dropouts=a.camera_dropout, config_dir=a.config_dir,
+                          log_dir=a.log_dir, timeout_s=a.timeout)
+    except ValueError as exc:
+        ap.error(str(exc))
+
+
+def main(argv: list[str] | None = None) -> int:
+    opts = parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        events = run(opts)
+    except SimError as exc:
+        print(f"sim: error: {exc}", file=sys.stderr)
+        return 1
+    print(format_aggregate([e["metrics"] for e in events]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
