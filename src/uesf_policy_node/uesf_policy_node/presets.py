@@ -51,11 +51,11 @@ SIGLIP_SO400M_384: dict[str, Any] = dict(
 TINY_IMAGE_SIZE = 128
 TINY_VOCAB_SIZE = 1024  # the tiny BPE tokenizer's vocabulary (tokenization.py)
 TINY_DINO: dict[str, Any] = dict(
-    hidden_size=128, num_hidden_layers=4, num_attention_heads=4, intermediate_size=256, patch_size=16,
+    hidden_size=160, num_hidden_layers=4, num_attention_heads=4, intermediate_size=320, patch_size=16,
     num_register_tokens=4, image_size=TINY_IMAGE_SIZE,
 )
 TINY_SIGLIP: dict[str, Any] = dict(
-    hidden_size=128, num_hidden_layers=4, num_attention_heads=4, intermediate_size=256, patch_size=14,
+    hidden_size=160, num_hidden_layers=4, num_attention_heads=4, intermediate_size=320, patch_size=14,
     image_size=TINY_IMAGE_SIZE, vision_use_head=False,
 )
 TINY_QWEN3: dict[str, Any] = dict(
