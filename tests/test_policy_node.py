@@ -29,8 +29,8 @@ pytestmark = pytest.mark.ros
 # the control rate like a real camera, a moving pattern so that frames differ.
 CAMERA_HZ = 15.0
 CAMERA_SIZE = (160, 120)                 # (W, H)
-# Limits well inside the spec's, so that the clamp is exercised by a random model.
-MAX_LINEAR, MAX_ANGULAR = 0.25, 0.4
+# Limits far inside the spec's, so that any moving model hits the clamp.
+MAX_LINEAR, MAX_ANGULAR = 0.02, 0.01
 CONTROL_HZ = 10.0
 READY_TIMEOUT_S = 180.0                  # model load on a busy 2-core CPU
 ACTIVE_PHASES = {"seek", "follow", "unknown"}
@@ -297,6 +297,8 @@ def test_instruction_drives_the_model_within_limits(bus, policy, checkpoint_conf
         assert abs(c.angular.z) <= MAX_ANGULAR + EPS
         assert c.linear.y == c.linear.z == c.angular.x == c.angular.y == 0.0
     assert any(not is_zero(c) for c in cmds), "the model never moved the robot"
+    assert any(abs(c.linear.x) == MAX_LINEAR or abs(c.angular.z) == MAX_ANGULAR for c in cmds), \
+        "no command at a limit: the clamp was never exercised"
 
     phases = {p.data for p in bus.since("phase", t0)}
     expected = {"unknown"} if cfg.head == "single" else {"seek", "follow"}
