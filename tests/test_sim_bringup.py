@@ -1,0 +1,114 @@
+"""`ros2 run uesf_bringup sim`: the real bridge, policy node and recorder as
+processes; outcomes and metrics printed, a bag per episode that replay_check
+reproduces, the last command zero, no orphaned process, and a clean stop on
+SIGINT."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+from uesf_bringup.bagio import BagReader
+
+pytestmark = [pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]
+
+# Short episodes: the test checks the plumbing, not the policy.
+SEEK_BUDGET, FOLLOW_STEPS = 25, 10
+
+
+def _world_available():
+    try:
+        import uesf_sim_bridge.world  # noqa: F401
+        import uesf_sim_bridge.episodes  # noqa: F401
+    except ImportError as exc:
+        pytest.skip(f"the MuJoCo world is not importable yet ({exc})")
+
+
+def _processes_with(token: str) -> list[int]:
+    """PIDs whose environment carries our token: children that outlived sim."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            if token.encode() in (d / "environ").read_bytes():
+                pids.append(int(d.name))
+        except (OSError, PermissionError):
+            continue
+    return pids
+
+
+def _sim(ros2_cmd, args, token, timeout=400):
+    env = {**os.environ, "UESF_SIM_TEST_TOKEN": token}
+    return subprocess.Popen([ros2_cmd, "run", "uesf_bringup", "sim", *map(str, args)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                            start_new_session=True)
+
+
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory):
+    _world_available()
+    import shutil
+    ros2 = shutil.which("ros2")
+    tmp = tmp_path_factory.mktemp("sim")
+    token = uuid.uuid4().hex
+    proc = _sim(ros2, ["--episodes", "test-single-0000", "--record", tmp / "bags",
+                       "--seek-budget", SEEK_BUDGET, "--follow-steps", FOLLOW_STEPS,
+                       "--log-dir", tmp / "logs"], token)
+    out, _ = proc.communicate(timeout=400)
+    return proc.returncode, out, tmp, token
+
+
+def test_sim_prints_outcome_and_metrics(sim_run):
+    code, out, tmp, token = sim_run
+    assert code == 0, out
+    assert "episode test-single-0000 (1/1):" in out, out
+    assert "1 episode(s): TSR" in out and "SPL" in out, out
+    assert _processes_with(token) == [], "processes outlived sim"
+
+
+def test_sim_bag_closed_zero_last_and_replay_check(sim_run, ros2_cmd):
+    code, out, tmp, _ = sim_run
+    assert code == 0, out
+    bag = tmp / "bags" / "test-single-0000"
+    r = BagReader(bag)
+    assert r.custom_data["episode_id"] == "test-single-0000"
+    assert r.custom_data["recorder_dropped"] == "0"
+    for topic in ("/camera/image_raw", "/uesf/instruction", "/cmd_vel", "/uesf/phase",
+                  "/uesf/waypoints", "/odom", "/clock", "/uesf/ground_truth/robot",
+                  "/uesf/ground_truth/people", "/uesf/episode"):
+        assert r.counts.get(topic, 0) > 0, (topic, r.counts)
+    cmds = [m.decode() for m in r.messages(["/cmd_vel"])]
+    assert (cmds[-1].linear.x, cmds[-1].angular.z) == (0.0, 0.0)
+    check = subprocess.run([ros2_cmd, "run", "uesf_bringup", "replay_check", str(bag)],
+                           capture_output=True, text=True, timeout=300)
+    assert check.returncode == 0, check.stdout + check.stderr
+
+
+def test_sim_sigint_stops_everything_and_closes_the_bag(tmp_path, ros2_cmd):
+    _world_available()
+    token = uuid.uuid4().hex
+    proc = _sim(ros2_cmd, ["--episodes", "test-single-0001", "--record", tmp_path / "bags",
+                           "--log-dir", tmp_path / "logs"], token)
+    deadline = time.monotonic() + 180
+    policy_log = tmp_path / "logs" / "policy.log"
+    while time.monotonic() < deadline:       # wait until the episode runs
+        if policy_log.exists() and "episode 1:" in policy_log.read_text(errors="replace"):
+            break
+        time.sleep(0.2)
+    time.sleep(2.0)
+    os.killpg(proc.pid, signal.SIGINT)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode != 0 and "interrupted" in out, out
+    assert _processes_with(token) == [], out
+    bags = list((tmp_path / "bags").iterdir())
+    assert len(bags) == 1, bags
+    r = BagReader(bags[0])                   # closed: metadata.yaml written
+    assert r.counts["/camera/image_raw"] > 0
+    cmds = [m.decode() for m in r.messages(["/cmd_vel"])]
+    assert (cmds[-1].linear.x, cmds[-1].angular.z) == (0.0, 0.0)
