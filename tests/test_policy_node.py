@@ -488,6 +488,8 @@ def test_bad_checkpoints_and_parameters_exit_with_one_line(ros2_cmd, tmp_path, c
         "window": dict(window=16),
         "timeout": dict(image_timeout_s=0.01),
         "device": dict(device="tpu"),
+        "int_for_float": dict(control_rate_hz=10),
+        "out_of_range": dict(max_linear=5.0),
     }
     # All at once: each one pays for importing torch, so this is the cheap way.
     procs = {name: Proc(policy_cmd(ros2_cmd, **p), tmp_path / f"{name}.log") for name, p in cases.items()}
@@ -507,6 +509,8 @@ def test_bad_checkpoints_and_parameters_exit_with_one_line(ros2_cmd, tmp_path, c
     assert "window=16" in outputs["window"] and "window:=32" in outputs["window"]
     assert "image_timeout_s" in outputs["timeout"]
     assert "device" in outputs["device"]
+    assert "control_rate_hz" in outputs["int_for_float"] and "10.0" in outputs["int_for_float"]
+    assert "max_linear" in outputs["out_of_range"] and "range" in outputs["out_of_range"]
     print("\n".join(f"{k}: {v.strip()}" for k, v in outputs.items()))
 
 
