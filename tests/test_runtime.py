@@ -118,3 +118,26 @@ def test_instruction_matters(runtime):
     runtime.reset("Search the bathroom for the short man with glasses and keep following him.")
     b = runtime.step(frame).waypoints
     assert not np.allclose(a, b)
+
+
+def test_single_head_checkpoint_reports_unknown_phase(tmp_path):
+    from uesf_policy_node.checkpoint import build_random_model, save_checkpoint
+
+    model, tok = build_random_model("tiny", "single", seed=1)
+    rt = PolicyRuntime.from_checkpoint(save_checkpoint(model, tok, tmp_path / "single"))
+    assert rt.config.head == "single"
+    rt.reset(INSTRUCTION)
+    res = rt.step(_frames(1)[0])
+    assert res.phase == "unknown" and res.router_weights is None and res.finite
+
+
+def test_non_finite_output_gives_zero_command(runtime):
+    import copy
+
+    broken = copy.deepcopy(runtime.model)
+    with torch.no_grad():
+        broken.seek_head.net[5].bias.fill_(float("nan"))
+    rt = PolicyRuntime(broken, runtime.tokenizer, runtime.config)
+    rt.reset(INSTRUCTION)
+    res = rt.step(_frames(1)[0])
+    assert not res.finite and (res.v, res.omega) == (0.0, 0.0) and res.phase == "unknown"
