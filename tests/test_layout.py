@@ -1,0 +1,91 @@
+"""Procedural apartments: room counts, reachability, recognisable furniture, colours, determinism."""
+import numpy as np
+import pytest
+
+from uesf_sim_bridge.layout import (MAX_ROOMS, MIN_ROOMS, REQUIRED_FURNITURE, ROOM_TYPES,
+                                    generate_apartment)
+
+SEEDS = range(0, 40)
+ROBOT_RADIUS = 0.25
+
+
+@pytest.fixture(scope="module")
+def apartments():
+    return [generate_apartment(s) for s in SEEDS]
+
+
+def test_room_counts_and_types(apartments):
+    counts = {len(a.rooms) for a in apartments}
+    assert counts <= set(range(MIN_ROOMS, MAX_ROOMS + 1))
+    assert len(counts) >= 4                        # the seed varies the size
+    kinds = {r.kind for a in apartments for r in a.rooms}
+    assert kinds == set(ROOM_TYPES)
+    for n in (MIN_ROOMS, MAX_ROOMS):
+        assert len(generate_apartment(5, n_rooms=n).rooms) == n
+    with pytest.raises(ValueError):
+        generate_apartment(0, n_rooms=9)
+
+
+def test_every_room_reachable_on_the_inflated_grid(apartments):
+    for a in apartments:
+        g = a.occupancy(0.1, ROBOT_RADIUS)
+        start = g.random_free_point(np.random.default_rng(0), a.rooms[a.hub])
+        field = g.distance_field(start)
+        for room in a.rooms:
+            p = g.random_free_point(np.random.default_rng(1), room)
+            assert np.isfinite(g.geodesic_distance(start, p)), (a.seed, room.kind)
+            assert a.room_at(*p) is room
+        # the walls are closed: nothing outside the apartment is reachable
+        x0, y0, x1, y1 = a.bounds
+        rr, cc = np.nonzero(np.isfinite(field))
+        xs, ys = zip(*(g.cell_to_world(r, c) for r, c in zip(rr[::50], cc[::50])))
+        assert min(xs) > x0 and max(xs) < x1 and min(ys) > y0 and max(ys) < y1
+
+
+def test_recognisable_furniture_present(apartments):
+    for a in apartments:
+        for room in a.rooms:
+            kinds = {f.kind for f in a.furniture_in(room)}
+            assert set(REQUIRED_FURNITURE[room.kind]) <= kinds, (a.seed, room.kind, kinds)
+            for f in a.furniture_in(room):
+                x0, y0, x1, y1 = f.footprint
+                assert a.room_at(0.5 * (x0 + x1), 0.5 * (y0 + y1)) is room
+        # furniture is in the occupancy grid, walls too
+        g = a.occupancy(0.1, 0.0)
+        for f in a.furniture:
+            if f.solid:
+                x0, y0, x1, y1 = f.footprint
+                assert not g.is_free(0.5 * (x0 + x1), 0.5 * (y0 + y1))
+        for w in a.walls:
+            x0, y0, x1, y1 = w.rect
+            assert not g.is_free(0.5 * (x0 + x1), 0.5 * (y0 + y1))
+
+
+def test_doors_are_passable_gaps(apartments):
+    for a in apartments[:10]:
+        g = a.occupancy(0.1, 0.0)
+        assert len(a.doors) >= len(a.rooms) - 1
+        for d in a.doors:
+            assert 0.85 <= d.width <= 1.05
+            assert g.is_free(d.x, d.y)
+
+
+def test_colours_differ_across_scenes_of_the_same_room_type(apartments):
+    floors = {}
+    for a in apartments:
+        for r in a.rooms:
+            floors.setdefault(r.kind, []).append(r.floor.rgb1)
+    for kind, cols in floors.items():
+        assert len(set(cols)) == len(cols) >= 2, kind
+        spread = np.ptp(np.array(cols), axis=0).max()
+        assert spread > 0.3, kind                     # not one colour per room type
+    assert len({a.wall_rgb for a in apartments}) == len(apartments)
+    assert len({r.floor.texture for a in apartments for r in a.rooms}) == 3
+
+
+def test_deterministic():
+    a, b = generate_apartment(11), generate_apartment(11)
+    assert [(r.kind, r.rect, r.floor) for r in a.rooms] == [(r.kind, r.rect, r.floor) for r in b.rooms]
+    assert [f.footprint for f in a.furniture] == [f.footprint for f in b.furniture]
+    c = generate_apartment(12)
+    assert [r.rect for r in a.rooms] != [r.rect for r in c.rooms]
