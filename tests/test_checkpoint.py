@@ -43,6 +43,14 @@ def test_round_trip(saved):
     assert not loaded.training
     ref, got = model.state_dict(), loaded.state_dict()
     assert ref.keys() == got.keys() and all(torch.equal(ref[k], got[k]) for k in ref)
+    # Non-persistent buffers (rotary frequencies, position ids, scales) are rebuilt, not loaded.
+    ref_b, got_b = dict(model.named_buffers()), dict(loaded.named_buffers())
+    assert ref_b.keys() == got_b.keys() and all(torch.equal(ref_b[k], got_b[k]) for k in ref_b)
+    px = torch.randn(1, 32, 3, 128, 128)
+    ids = torch.tensor([[5, 9, 2]])
+    with torch.no_grad():
+        assert torch.equal(model.forward_pixels(px, px, ids)["waypoints"],
+                           loaded.forward_pixels(px, px, ids)["waypoints"])
     meta = json.loads((d / "config.json").read_text())
     for key in ("preset", "head", "image_size", "dino_mean", "siglip_std", "window", "num_waypoints", "dt",
                 "waypoint_scale", "ctrl_lookahead", "max_linear", "min_linear", "max_angular", "trained",

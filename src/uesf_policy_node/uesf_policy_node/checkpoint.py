@@ -108,9 +108,10 @@ def load_checkpoint(directory: str | Path | None = None,
     except (SafetensorError, OSError, ValueError) as e:
         raise CheckpointError(f"{weights} is not a readable safetensors file ({str(e).splitlines()[0][:120]}): "
                               f"{_fix_hint(directory)}") from None
-    # Built on CPU (random init is cheap at tiny size), then every tensor comes from the file;
-    # non-persistent buffers (rotary frequencies, position ids) are recomputed by the constructors.
-    model = SeekFollowVLA(config)
+    # Built on the meta device (no memory, no random init) for the checks, then materialised
+    # on `device` and filled from the file: a 4B checkpoint costs one copy, not an init + a copy.
+    with torch.device("meta"):
+        model = SeekFollowVLA(config)
     expected = model.state_dict()
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
@@ -129,8 +130,9 @@ def load_checkpoint(directory: str | Path | None = None,
     if config.eos_token and tokenizer.token_to_id(config.eos_token) is None:
         raise CheckpointError(f"{tok_path} has no token {config.eos_token!r} (config eos_token): "
                               f"use the tokenizer the checkpoint was trained with")
-    model.load_state_dict({k: v.to(torch.float32) for k, v in state.items()}, strict=True)
-    return model.to(device).eval(), tokenizer, config
+    model.materialize(device)
+    model.load_state_dict(state, strict=True)  # copies into float32 storage (bf16 files upcast)
+    return model.eval(), tokenizer, config
 
 
 # ---------------------------------------------------------------------------

@@ -306,6 +306,31 @@ class SeekFollowVLA(nn.Module):
         loss_dict["loss"] = float(loss.detach())
         return loss, loss_dict
 
+    def materialize(self, device: str | torch.device = "cpu") -> "SeekFollowVLA":
+        """A model built on the meta device -> uninitialised storage on `device` (no random init, no copy).
+
+        Every parameter and persistent buffer must be loaded afterwards (load_state_dict);
+        the non-persistent buffers (rotary frequencies, SigLIP position ids, waypoint scale) are
+        recomputed here from small twins of their modules, built from the same sub-model configs.
+        """
+        self.to_empty(device=device)
+        with torch.device(device):
+            for module in self.modules():
+                names = getattr(module, "_non_persistent_buffers_set", set())
+                if not names:
+                    continue
+                if module is self:
+                    twin = {"waypoint_scale": torch.tensor(self.config.waypoint_scale, dtype=torch.float32)}
+                elif hasattr(module, "config"):
+                    made = type(module)(module.config)  # DINOv3 / Qwen3 rope, SigLIP embeddings
+                    twin = {n: getattr(made, n) for n in names}
+                else:
+                    raise RuntimeError(f"cannot rebuild non-persistent buffers {sorted(names)} of "
+                                       f"{type(module).__name__}: build the model on the device instead")
+                for n in names:
+                    getattr(module, n).copy_(twin[n])
+        return self
+
     def metric_waypoints(self, waypoints: torch.Tensor) -> torch.Tensor:
         """tanh units (B, M, 3) -> metres / radians in the robot frame at t."""
         return waypoints * self.waypoint_scale.to(waypoints.dtype)
