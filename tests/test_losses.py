@@ -110,3 +110,22 @@ def test_loss_without_valid_waypoints_is_ce_only():
     with torch.no_grad():
         loss, logs = td(batch)
     assert logs["l_wp"] == 0.0 and loss.item() == pytest.approx(logs["ce"], rel=1e-6)
+
+
+def test_model_can_fit_a_batch():
+    """Gradients reach router and heads the right way: a few Adam steps on one batch cut the loss."""
+    torch.manual_seed(0)
+    model = SeekFollowVLA(make_config("tiny", "dual-td")).train()
+    batch = _batch(model, seed=1)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    first = None
+    for _ in range(25):
+        loss, _ = model(batch)
+        first = loss.item() if first is None else first
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        final, logs = model.eval()(batch)
+    assert final.item() < 0.3 * first
+    assert logs["ce"] < 0.2  # the router learnt the stage labels of this batch

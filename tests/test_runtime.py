@@ -141,3 +141,17 @@ def test_non_finite_output_gives_zero_command(runtime):
     rt.reset(INSTRUCTION)
     res = rt.step(_frames(1)[0])
     assert not res.finite and (res.v, res.omega) == (0.0, 0.0) and res.phase == "unknown"
+
+
+def test_frame_views_and_sizes(runtime):
+    """Strided views (a BGR->RGB flip), tiny and huge frames all work; same pixels -> same output."""
+    rgb = _frames(1, seed=6, shape=(120, 200, 3))[0]
+    bgr = np.ascontiguousarray(rgb[..., ::-1])
+    outs = []
+    for f in (rgb, bgr[..., ::-1]):
+        runtime.reset(INSTRUCTION)
+        outs.append(runtime.step(f).waypoints)
+    np.testing.assert_array_equal(outs[0], outs[1])
+    runtime.reset(INSTRUCTION)
+    for shape in ((1, 1, 3), (2000, 3000, 3), (128, 128, 3)):
+        assert runtime.step(np.full(shape, 127, np.uint8)).finite

@@ -39,6 +39,7 @@ class FramePreprocessor:
     def resize(self, frame: np.ndarray) -> np.ndarray:
         """H x W x 3 uint8 -> S x S x 3 uint8."""
         check_frame(frame)
+        frame = np.ascontiguousarray(frame)  # views such as frame[..., ::-1] (BGR -> RGB) have negative strides
         h, w = frame.shape[:2]
         if (h, w) == (self.size, self.size):
             return frame
