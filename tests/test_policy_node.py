@@ -558,3 +558,52 @@ def test_nonfinite_output_gives_zero_and_slow_steps_skip_ticks(ros2_cmd, tmp_pat
     finally:
         bus.close()
         close_bus_node(ctx, node)
+
+
+# ======================================================= use_sim_time: one command per clock step
+def test_sim_time_one_command_per_clock_step(ros2_cmd, tmp_path):
+    """With use_sim_time the control timer follows /clock: one step of 1/rate -> one command,
+    stamped with the simulated time (what the bridge's lockstep mode relies on)."""
+    from rosgraph_msgs.msg import Clock
+
+    ctx, node = make_bus_node()
+    bus = Bus(node, stamped=True)
+    clock_pub = node.create_publisher(Clock, "/clock", 10)
+
+    def tick(t: float, k: int) -> None:
+        msg = rgb_msg(k)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int(round((t % 1) * 1e9))
+        bus.image_pub.publish(msg)
+        clock = Clock()
+        clock.clock = msg.header.stamp
+        clock_pub.publish(clock)
+
+    try:
+        bus.instruct(INSTRUCTION)
+        proc = start_policy(ros2_cmd, tmp_path / "policy.log", use_sim_time=True, stamped=True)
+        t, k = 100.0, 0
+        while bus.wait_for("phase", lambda m: m.data in ACTIVE_PHASES, 0.3) is None:  # discovery
+            k += 1
+            t += 1.0 / CONTROL_HZ
+            tick(t, k)
+            assert k < 200, "no active phase under sim time:\n" + proc.output()
+        time.sleep(0.3)
+        counts, stamps = [], []
+        for _ in range(15):
+            k += 1
+            t = round(t + 1.0 / CONTROL_HZ, 6)
+            t0 = time.monotonic()
+            tick(t, k)
+            bus.wait_for("cmd", lambda c: True, 3.0, t0=t0)
+            time.sleep(0.15)                          # a second command would arrive by now
+            cmds = bus.since("cmd", t0)
+            counts.append(len(cmds))
+            stamps += [c.header.stamp.sec + c.header.stamp.nanosec * 1e-9 for c in cmds]
+        assert counts == [1] * len(counts), counts
+        assert all(abs(s - round(s, 1)) < 1e-6 and 100.0 < s <= t + 1e-6 for s in stamps), stamps
+        assert stamps == sorted(stamps)
+        rc, last, out = stop_and_last_cmd(bus, proc, signal.SIGINT)
+        assert rc == 0 and is_zero(last.twist), out
+    finally:
+        bus.close()
+        close_bus_node(ctx, node)

@@ -388,6 +388,8 @@ class PolicyNode(Node):
             self.get_logger().warning(f"no image received yet on {self._image_topic}; holding zero velocity",
                                       throttle_duration_sec=LOG_THROTTLE_S)
             return
+        # A negative age means sim time jumped back (the bridge restarts physics time per
+        # episode, and frame 0 arrives just before its /clock): that frame is fresh.
         age = (t0 - self._frame_time).nanoseconds * 1e-9
         if age > self.settings.image_timeout_s:
             self._go_idle(f"no image for {age:.2f} s on {self._image_topic}")
@@ -435,6 +437,8 @@ class PolicyNode(Node):
         ns = now.nanoseconds
         if self._last_tick_ns is not None:
             elapsed = (ns - self._last_tick_ns) * 1e-9
+            if elapsed < 0:             # sim time jumped back: restart the rate estimate
+                self._tick_times.clear()
             self._skipped_ticks += max(0, round(elapsed / self.settings.period_s) - 1)
         self._last_tick_ns = ns
         self._tick_times.append(ns * 1e-9)
