@@ -7,8 +7,10 @@
 - ``ros2 run uesf_policy_node policy`` with ``use_sim_time`` and the checkpoint,
 
 collects the ``end`` events on /uesf/episode over DDS and returns their
-per-episode metrics, one dict per episode in the given order, in the shape of
-``EpisodeEvaluator.result()`` (what the in-process runner returns too).
+per-episode metrics, one dict per episode in the given order, in the shape the
+in-process runner (bench.run_episode) returns: ``EpisodeEvaluator.result()``
+plus ``instruction`` and ``wall_s`` (wall seconds from the start event to the
+end event).
 
 Lockstep makes the run deterministic: the bridge publishes frame k at sim time
 t_k, then /clock t_k; the policy's control timer (on sim time) fires once per
@@ -196,6 +198,8 @@ def run_episodes_ros(specs: Sequence, cfg: RosRunConfig | None = None,
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node("uesf_ros_runner", context=ctx)
     results: dict[str, dict] = {}
+    started: dict[str, float] = {}
+    by_id = {s.episode_id: s for s in specs}
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -205,9 +209,18 @@ def run_episodes_ros(specs: Sequence, cfg: RosRunConfig | None = None,
             event = parse_episode_event(msg)
         except ValueError:
             return
-        if event.get("event") == "end" and event.get("episode_id") in ids \
-                and event["episode_id"] not in results:
-            results[event["episode_id"]] = event["metrics"]
+        eid = event.get("episode_id")
+        if eid not in by_id or eid in results:
+            return
+        if event.get("event") == "start":
+            started[eid] = time.perf_counter()
+        elif event.get("event") == "end":
+            # The in-process runner's shape: evaluator result + instruction + wall_s.
+            result = dict(event["metrics"])
+            result["instruction"] = by_id[eid].instruction
+            t0 = started.get(eid)
+            result["wall_s"] = round(time.perf_counter() - t0, 3) if t0 is not None else None
+            results[eid] = result
             if progress is not None:
                 progress(event)
 
