@@ -2,6 +2,7 @@
 
     source ros2_ws/install/setup.bash
     python benchmarks/bench_node_rate.py [--seconds 20] [--rate 30] [--size 640x480] [--control-rate 10]
+        [--compressed] [--checkpoint DIR] [--verbose]
 
 Starts ``ros2 run uesf_policy_node policy`` (shipped default checkpoint unless
 --checkpoint) and ``ros2 run uesf_bringup camera_clip`` as processes, listens to
@@ -45,6 +46,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--size", default="640x480", help="camera WIDTHxHEIGHT")
     p.add_argument("--control-rate", type=float, default=10.0, help="the node's control_rate_hz")
     p.add_argument("--checkpoint", default="", help="checkpoint dir (default: shipped)")
+    p.add_argument("--compressed", action="store_true",
+                   help="JPEG CompressedImage camera and compressed:=true on the node (decode cost included)")
     p.add_argument("--verbose", action="store_true", help="echo the children's logs")
     opts = p.parse_args(argv)
 
@@ -53,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
                    "-p", f"control_rate_hz:={float(opts.control_rate)}"]
     if opts.checkpoint:
         policy_args += ["-p", f"checkpoint:={opts.checkpoint}"]
+    if opts.compressed:
+        policy_args += ["-p", "compressed:=true"]
     rclpy.init()
     monitor = Monitor("uesf_bench_node_rate")
     policy = clip = None
@@ -63,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
             print("bench: the policy node did not start")
             return 1
         clip = Child([ros2, "run", "uesf_bringup", "camera_clip", "--seconds", str(opts.seconds),
-                      "--rate", str(opts.rate), "--size", opts.size], "clip", echo=opts.verbose)
+                      "--rate", str(opts.rate), "--size", opts.size] + (["--compressed"] if opts.compressed else []),
+                     "clip", echo=opts.verbose)
         # The stream starts when the clip logs "publishing"; measure from WARMUP_S after that.
         while clip.running() and not any("publishing" in line for line in clip.lines):
             time.sleep(0.02)
@@ -93,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     gaps = [(b - a) * 1e3 for a, b in zip(times, times[1:])]
     rate = (len(times) - 1) / (times[-1] - times[0])
     skipped = int(diag1.get("skipped_ticks", 0)) - int(diag0.get("skipped_ticks", 0))
-    print(f"policy node control rate (target {opts.control_rate:g} Hz), camera {opts.size} rgb8 at "
+    print(f"policy node control rate (target {opts.control_rate:g} Hz), camera {opts.size} "
+          f"{'JPEG' if opts.compressed else 'rgb8'} at "
           f"{opts.rate:g} Hz for {opts.seconds:g} s, measured over {t1 - t0:.1f} s after {WARMUP_S:g} s warm-up")
     print(f"  camera: {clip_line.split(']: ')[-1] if clip_line else '?'}")
     print(f"  /cmd_vel: {len(times)} messages, achieved {rate:.2f} Hz; interval p50 {statistics.median(gaps):.1f} ms, "
