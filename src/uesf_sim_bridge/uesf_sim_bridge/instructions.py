@@ -38,7 +38,7 @@ _SYNONYMS_TRAIN = {
     "follow": ("follow", "keep following", "stay with", "walk behind"),
 }
 _SYNONYMS_TEST = {
-    "find": ("Track down", "Go and find", "Seek out", "Hunt for"),
+    "find": ("Go after", "Go and find", "Try to spot", "Hunt for"),
     "follow": ("tail", "shadow", "keep up with", "trail"),
 }
 
@@ -55,7 +55,7 @@ _TEMPLATES_TRAIN_NOROOM = (
 _TEMPLATES_TEST_ROOM = (
     "{Description} is somewhere in the {room}; {find_lc} {pronoun} and {follow} {pronoun}.",
     "Head over to the {room}. Once you spot {description}, {follow} {pronoun}.",
-    "In the {room} there is {description}. {find} {pronoun} and {follow} {pronoun} around.",
+    "{Description} is in the {room}. {find} {pronoun} and {follow} {pronoun} around.",
 )
 _TEMPLATES_TEST_NOROOM = (
     "Somewhere in the apartment is {description}: {find_lc} {pronoun} and {follow} {pronoun}.",
