@@ -372,7 +372,10 @@ class PolicyNode(Node):
             return
         self._instruction = text
         self._episode += 1
-        self._used_seq = None       # the latest frame (if fresh) starts the new window
+        # Only a frame that arrives after the instruction enters the new window: the frame
+        # held now may still show the previous episode's scene, and the first frame is
+        # also the window's padding.  Until then the node is idle ("no model output yet").
+        self._used_seq = self._frame_seq
         self._last_result = None
         self.get_logger().info(f"episode {self._episode}: new instruction {text!r} (window reset)")
 
@@ -413,7 +416,7 @@ class PolicyNode(Node):
             self._inference_ms.append(float(result.inference_ms))
         result = self._last_result      # no new frame: hold the last step's output
         if result is None:
-            self._go_idle("no model output yet")
+            self._go_idle("no model output yet: waiting for the episode's first frame")
             return
         if not (result.finite and math.isfinite(result.v) and math.isfinite(result.omega)):
             self._nonfinite_steps += 1
