@@ -1,0 +1,396 @@
+"""The UESF world: one MuJoCo model per episode (apartment + robot + people).
+
+Each entity builds its own MjSpec (``build_apartment_spec`` here, ``robot.build_robot``,
+``people.build_avatar``); the scene attaches them with name prefixes
+(``apartment/``, ``robot/``, ``person<i>/``) and compiles once.  Every index is
+looked up by name after compiling.
+
+Geom groups (used by rendering and rays):
+  0 walls, floors, ceiling   1 furniture (visual)   2 people
+  3 furniture collision boxes (hidden)               4 robot (hidden)
+Collision bits: static geoms contype 1, people contype 2, robot conaffinity 3 (so
+the robot touches both; nothing else collides with anything).
+
+``step(v, omega)`` = one 0.1 s control step: people move (mocap bodies, limbs
+swung by re-posing their geoms), then the robot's physics runs for several
+substeps with its velocity servos targeting the unicycle command.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+# Headless rendering: must be chosen before mujoco is first imported.
+os.environ.setdefault("MUJOCO_GL", "egl")
+if os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
+    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+import mujoco  # noqa: E402
+import numpy as np
+
+from . import robot as robot_mod
+from .layout import Apartment, WALL_HEIGHT
+from .people import (PERSON_GEOM_GROUP, SPEED_RANGE, Avatar, PersonAttributes, Walker, build_avatar)
+
+DT = 0.1                    # s, control step (task-and-metrics.md: 10 Hz)
+PHYSICS_TIMESTEP = 0.01     # s; 10 substeps per control step keep contacts stable
+GRID_RESOLUTION = 0.1       # m, occupancy grids of the world
+PEOPLE_CLEARANCE = 0.3      # m, people's routes keep this far from walls and furniture
+DEFAULT_IMAGE_SIZE = (128, 128)   # (H, W), the tiny policy's input
+MAX_RENDER_SIZE = (480, 640)      # (H, W) the offscreen buffer is allocated for
+RAY_GROUPS = np.array([1, 1, 0, 0, 0, 0], dtype=np.uint8)   # walls/floors + furniture visuals
+RENDER_GROUPS = (1, 1, 1, 0, 0, 0)  # what the camera sees
+CEILING_RGB = (0.92, 0.92, 0.9)
+# Sphere/capsule tessellation: software rendering pays per triangle; 12 slices look fine
+# at 128 px (MuJoCo's default is 28 x 16).
+RENDER_SLICES, RENDER_STACKS = 12, 8
+
+
+@dataclass
+class PersonSpec:
+    """One person of an episode: appearance, first route (world x, y waypoints; the
+    person starts at route[0]), walking speed (m/s) and the seed of their pauses."""
+    attributes: PersonAttributes
+    route: list
+    speed: float
+    pause_seed: int
+
+    def __post_init__(self):
+        if not isinstance(self.attributes, PersonAttributes):
+            raise TypeError("PersonSpec.attributes must be a PersonAttributes "
+                            "(use PersonAttributes.from_dict on JSON)")
+        pts = np.asarray(self.route, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 1:
+            raise ValueError(f"PersonSpec.route must be a list of (x, y) points, got shape {pts.shape}")
+        lo, hi = SPEED_RANGE
+        if not lo - 1e-9 <= float(self.speed) <= hi + 1e-9:
+            raise ValueError(f"PersonSpec.speed must be in [{lo}, {hi}] m/s (task-and-metrics.md), got {self.speed}")
+
+
+def _yaw_quat(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def build_apartment_spec(apt: Apartment) -> mujoco.MjSpec:
+    """Static scene as an MjSpec: body 'apartment' (no joints: welded to the world)
+    with floors (textured per room), walls, ceiling, furniture visuals and collision boxes."""
+    spec = mujoco.MjSpec()
+    body = spec.worldbody.add_body(name="apartment")
+    plane, box, cyl, sph = (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_BOX,
+                            mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_SPHERE)
+    builtin = {"checker": mujoco.mjtBuiltin.mjBUILTIN_CHECKER, "gradient": mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+               "flat": mujoco.mjtBuiltin.mjBUILTIN_FLAT}
+    for room in apt.rooms:
+        st = room.floor
+        spec.add_texture(name=f"floor{room.index}", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                         builtin=builtin[st.texture], rgb1=list(st.rgb1), rgb2=list(st.rgb2),
+                         width=64, height=64)
+        mat = spec.add_material(name=f"floor{room.index}", texrepeat=[st.repeat, st.repeat], texuniform=True)
+        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = f"floor{room.index}"
+        x0, y0, x1, y1 = room.rect
+        body.add_geom(name=f"floor{room.index}", type=plane, pos=[(x0 + x1) / 2, (y0 + y1) / 2, 0],
+                      size=[(x1 - x0) / 2, (y1 - y0) / 2, 1.0], material=f"floor{room.index}",
+                      group=0, contype=0, conaffinity=0)
+    bx0, by0, bx1, by1 = apt.bounds
+    body.add_geom(name="ceiling", type=box, pos=[(bx0 + bx1) / 2, (by0 + by1) / 2, WALL_HEIGHT + 0.01],
+                  size=[(bx1 - bx0) / 2, (by1 - by0) / 2, 0.01], rgba=[*CEILING_RGB, 1],
+                  group=0, contype=0, conaffinity=0)
+    for i, w in enumerate(apt.walls):
+        x0, y0, x1, y1 = w.rect
+        body.add_geom(name=f"wall{i}", type=box, pos=[(x0 + x1) / 2, (y0 + y1) / 2, w.height / 2],
+                      size=[(x1 - x0) / 2, (y1 - y0) / 2, w.height / 2], rgba=[*apt.wall_rgb, 1],
+                      group=0, contype=1, conaffinity=0, condim=1)
+    for i, f in enumerate(apt.furniture):
+        for j, p in enumerate(f.parts):
+            gtype = {"box": box, "cylinder": cyl, "sphere": sph}[p.shape]
+            body.add_geom(name=f"f{i}_{f.kind.replace(' ', '_')}_{j}", type=gtype, pos=list(p.pos),
+                          size=list(p.size), quat=_yaw_quat(p.yaw), rgba=list(p.rgba),
+                          group=1, contype=0, conaffinity=0)
+        if f.solid:
+            x0, y0, x1, y1 = f.footprint
+            body.add_geom(name=f"f{i}_collider", type=box, pos=[(x0 + x1) / 2, (y0 + y1) / 2, f.height / 2],
+                          size=[(x1 - x0) / 2, (y1 - y0) / 2, f.height / 2], rgba=[1, 0, 1, 0.3],
+                          group=3, contype=1, conaffinity=0, condim=1)
+    return spec
+
+
+class World:
+    """One episode's simulation.  See the module docstring and docs/world.md."""
+
+    dt = DT
+
+    def __init__(self, apt: Apartment, people: list[PersonSpec], robot_start=(0.0, 0.0, 0.0),
+                 image_size=DEFAULT_IMAGE_SIZE, seed: int = 0):
+        h, w = int(image_size[0]), int(image_size[1])
+        if h <= 0 or w <= 0 or h > MAX_RENDER_SIZE[0] * 2 or w > MAX_RENDER_SIZE[1] * 2:
+            raise ValueError(f"image_size (H, W) must be positive and at most twice {MAX_RENDER_SIZE}, got {image_size}")
+        if len(robot_start) != 3 or not all(math.isfinite(float(v)) for v in robot_start):
+            raise ValueError(f"robot_start must be finite (x, y, yaw), got {robot_start}")
+        for p in people:
+            if not isinstance(p, PersonSpec):
+                raise TypeError(f"people must be PersonSpec instances, got {type(p).__name__}")
+        self.apartment = apt
+        self.people_specs = list(people)
+        self.image_size = (h, w)
+        self.seed = int(seed)
+        self._rng = np.random.default_rng([self.seed, 7])
+        self._grids: dict[float, object] = {}
+
+        spec = mujoco.MjSpec()
+        spec.modelname = f"uesf_apartment_{apt.seed}"
+        spec.option.timestep = PHYSICS_TIMESTEP
+        spec.option.gravity = [0.0, 0.0, 0.0]     # planar robot, kinematic people
+        spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        vis = spec.visual
+        vis.quality.shadowsize = 0                # shadows and multisampling cost ~50x in
+        vis.quality.offsamples = 0                # software rendering
+        vis.quality.numslices = RENDER_SLICES
+        vis.quality.numstacks = RENDER_STACKS
+        vis.quality.numquads = 1
+        vis.global_.offheight = max(MAX_RENDER_SIZE[0], h)
+        vis.global_.offwidth = max(MAX_RENDER_SIZE[1], w)
+        vis.headlight.ambient = [0.45, 0.45, 0.45]
+        vis.headlight.diffuse = [0.35, 0.35, 0.35]
+        vis.headlight.specular = [0.0, 0.0, 0.0]
+        vis.map.znear = 0.02
+        for k, d in enumerate(([0.3, 0.2, -1.0], [-0.4, -0.3, -0.8])):
+            spec.worldbody.add_light(name=f"sun{k}", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                                     dir=d, diffuse=[0.45, 0.45, 0.43], specular=[0.05, 0.05, 0.05],
+                                     castshadow=False, pos=[0, 0, 4])
+
+        spec.worldbody.add_frame().attach_body(build_apartment_spec(apt).body("apartment"), "apartment/", "")
+        spec.worldbody.add_frame().attach_body(robot_mod.build_robot().body("base"), "robot/", "")
+        self._avatars: list[Avatar] = []
+        for i, p in enumerate(self.people_specs):
+            av = build_avatar(p.attributes)
+            self._avatars.append(av)
+            spec.worldbody.add_frame().attach_body(av.spec.body("root"), f"person{i}/", "")
+        self.spec = spec
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+
+        # ---- index lookups by name
+        self._jnt_qpos = np.array([m.joint(f"robot/{j}").qposadr[0] for j in ("x", "y", "yaw")])
+        self._jnt_dof = np.array([m.joint(f"robot/{j}").dofadr[0] for j in ("x", "y", "yaw")])
+        self._act = np.array([m.actuator(f"robot/{a}").id for a in ("vx", "vy", "wz")])
+        self._cam = m.camera("robot/camera").id
+        self._robot_body = m.body("robot/base").id
+        self._robot_geoms = {m.geom("robot/body").id}
+        self._mocap = np.array([m.body_mocapid[m.body(f"person{i}/root").id] for i in range(len(people))], dtype=int)
+        self._geom_person = np.full(m.ngeom, -1, dtype=np.int64)   # geom id -> person index
+        for i in range(len(people)):
+            bid = m.body(f"person{i}/root").id
+            self._geom_person[m.geom_bodyid == bid] = i
+        limb_ids, pivots, offsets, signs, kinds, owner = [], [], [], [], [], []
+        for i, av in enumerate(self._avatars):
+            for limb in av.limbs:
+                limb_ids.append(m.geom(f"person{i}/{limb.geom}").id)
+                pivots.append(limb.pivot)
+                offsets.append(limb.offset)
+                signs.append(limb.sign)
+                kinds.append(limb.kind)
+                owner.append(i)
+        self._limb_ids = np.array(limb_ids, dtype=np.int64)       # (K,)
+        self._limb_pivot = np.array(pivots).reshape(-1, 3)        # (K, 3) root frame
+        self._limb_offset = np.array(offsets).reshape(-1, 3)      # (K, 3)
+        self._limb_sign = np.array(signs)                         # (K,)
+        self._limb_is_leg = np.array([k == "leg" for k in kinds], dtype=bool)
+        self._limb_owner = np.array(owner, dtype=np.int64)
+
+        # ---- walkers
+        self._walkers = [Walker(p.route, p.speed, p.pause_seed, replan=self._replan, height=av.height)
+                         for p, av in zip(self.people_specs, self._avatars)]
+        self._torso_z = np.array([av.torso_height for av in self._avatars])
+
+        # ---- initial state
+        x, y, yaw = (float(v) for v in robot_start)
+        self.data.qpos[self._jnt_qpos] = [x, y, yaw]
+        self._apply_people()
+        mujoco.mj_forward(m, self.data)
+        self.step_count = 0
+        self._contacts: set[int] = set()
+        self._last_cmd = (0.0, 0.0)
+        self.robot_path = [(x, y)]          # robot x, y after every step (index 0 = start)
+        self.path_length = 0.0              # m driven so far
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._vopt = mujoco.MjvOption()
+        for g in range(6):
+            self._vopt.geomgroup[g] = RENDER_GROUPS[g]
+        self._ray_geomid = np.zeros(1, dtype=np.int32)
+
+    # ------------------------------------------------------------------ grids / routes
+    def occupancy(self, inflate: float):
+        """The apartment's occupancy grid at GRID_RESOLUTION inflated by ``inflate`` (cached)."""
+        key = round(float(inflate), 4)
+        if key not in self._grids:
+            self._grids[key] = self.apartment.occupancy(GRID_RESOLUTION, key)
+        return self._grids[key]
+
+    @property
+    def robot_grid(self):
+        """Occupancy inflated by the robot radius (planning, geodesic distances, SPL)."""
+        return self.occupancy(robot_mod.RADIUS)
+
+    def _replan(self, rng: np.random.Generator, xy) -> np.ndarray:
+        """A new route for a walker: shortest path to a random point in another room."""
+        grid = self.occupancy(PEOPLE_CLEARANCE)
+        here = self.apartment.room_at(float(xy[0]), float(xy[1]))
+        rooms = [r for r in self.apartment.rooms if r is not here] or self.apartment.rooms
+        for _ in range(5):
+            room = rooms[int(rng.integers(len(rooms)))]
+            try:
+                goal = grid.random_free_point(rng, room)
+            except ValueError:
+                continue
+            path = grid.shortest_path(xy, goal)
+            if len(path) >= 2:
+                return path
+        return np.array([xy, xy])
+
+    # ------------------------------------------------------------------ stepping
+    @property
+    def time(self) -> float:
+        return self.step_count * DT
+
+    def step(self, v: float, omega: float) -> None:
+        """Advance one control step (0.1 s) with the command clamped to the spec limits
+        (a non-finite command is a stop)."""
+        v, omega = robot_mod.clamp_command(v, omega)
+        self._last_cmd = (v, omega)
+        for w in self._walkers:
+            w.step(DT)
+        self._apply_people()
+        m, d = self.model, self.data
+        contacts: set[int] = set()
+        n_sub = int(round(DT / m.opt.timestep))
+        for _ in range(n_sub):
+            d.ctrl[self._act] = robot_mod.joint_targets(v, omega, d.qpos[self._jnt_qpos[2]])
+            mujoco.mj_step(m, d)
+            if d.ncon:
+                contacts |= self._people_touching()
+        self._contacts = contacts
+        self.step_count += 1
+        x, y = float(d.qpos[self._jnt_qpos[0]]), float(d.qpos[self._jnt_qpos[1]])
+        self.path_length += math.hypot(x - self.robot_path[-1][0], y - self.robot_path[-1][1])
+        self.robot_path.append((x, y))
+
+    def _people_touching(self) -> set[int]:
+        d = self.data
+        pairs = d.contact.geom[: d.ncon]                      # (ncon, 2) geom ids
+        robot_g = self.model.geom_bodyid[pairs] == self._robot_body   # (ncon, 2)
+        pers = self._geom_person[pairs]                       # (ncon, 2)
+        hit = (robot_g[:, 0] & (pers[:, 1] >= 0)) | (robot_g[:, 1] & (pers[:, 0] >= 0))
+        if not hit.any():
+            return set()
+        return {int(i) for i in np.maximum(pers[hit, 0], pers[hit, 1])}
+
+    def _apply_people(self) -> None:
+        if not self._walkers:
+            return
+        d, m = self.data, self.model
+        for i, w in enumerate(self._walkers):
+            d.mocap_pos[self._mocap[i]] = (w.xy[0], w.xy[1], 0.0)
+            d.mocap_quat[self._mocap[i]] = _yaw_quat(w.yaw)
+        if len(self._limb_ids):
+            leg = np.array([w.swing("leg") for w in self._walkers])     # (N,)
+            arm = np.array([w.swing("arm") for w in self._walkers])
+            phi = np.where(self._limb_is_leg, leg[self._limb_owner], arm[self._limb_owner]) * self._limb_sign
+            c, s = np.cos(phi), np.sin(phi)
+            o = self._limb_offset
+            # rotation about the lateral (y) axis: a positive angle swings the limb forward (+x)
+            rx = c * o[:, 0] - s * o[:, 2]
+            rz = s * o[:, 0] + c * o[:, 2]
+            m.geom_pos[self._limb_ids] = self._limb_pivot + np.stack([rx, o[:, 1], rz], axis=1)
+            half = -0.5 * phi
+            m.geom_quat[self._limb_ids] = np.stack([np.cos(half), np.zeros_like(half), np.sin(half),
+                                                    np.zeros_like(half)], axis=1)
+
+    # ------------------------------------------------------------------ state
+    def robot_pose(self) -> tuple[float, float, float]:
+        x, y, yaw = self.data.qpos[self._jnt_qpos]
+        return (float(x), float(y), float((yaw + math.pi) % (2 * math.pi) - math.pi))
+
+    def robot_velocity(self) -> tuple[float, float]:
+        """(forward speed m/s, yaw rate rad/s) measured from the joints."""
+        vx, vy, wz = self.data.qvel[self._jnt_dof]
+        yaw = self.data.qpos[self._jnt_qpos[2]]
+        return (float(vx * math.cos(yaw) + vy * math.sin(yaw)), float(wz))
+
+    @property
+    def last_command(self) -> tuple[float, float]:
+        return self._last_cmd
+
+    def people_poses(self) -> np.ndarray:
+        """(N, 3) x, y, yaw of every person; index 0 is the target."""
+        return np.array([(w.xy[0], w.xy[1], w.yaw) for w in self._walkers]).reshape(-1, 3)
+
+    def torso_points(self) -> np.ndarray:
+        """(N, 3) xyz of every person's torso centre (the point 'facing' looks at)."""
+        p = self.people_poses()
+        return np.column_stack([p[:, 0], p[:, 1], self._torso_z]) if len(p) else np.zeros((0, 3))
+
+    def people_moving(self) -> np.ndarray:
+        """(N,) bool: walked during the last step (False while pausing)."""
+        return np.array([w.moving for w in self._walkers], dtype=bool)
+
+    @property
+    def people_done(self) -> np.ndarray:
+        """(N,) bool: finished the route of its PersonSpec (it then walks new routes)."""
+        return np.array([w.routes_done > 0 for w in self._walkers], dtype=bool)
+
+    def person_contacts(self) -> set[int]:
+        """Indices of people whose geoms touched the robot during the last step."""
+        return set(self._contacts)
+
+    def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position (3,), rotation (3, 3)) of the robot camera in the world; the
+        rotation's columns are the MuJoCo camera axes (x right, y up, looking along -z)."""
+        return (self.data.cam_xpos[self._cam].copy(), self.data.cam_xmat[self._cam].reshape(3, 3).copy())
+
+    def line_of_sight(self, p_xyz, q_xyz) -> bool:
+        """True if the segment p-q is not blocked by walls or furniture (people and the
+        robot are ignored)."""
+        p = np.asarray(p_xyz, dtype=np.float64).reshape(3)
+        vec = np.asarray(q_xyz, dtype=np.float64).reshape(3) - p
+        if not np.any(vec):
+            return True
+        dist = mujoco.mj_ray(self.model, self.data, p, vec, RAY_GROUPS, 1, -1, self._ray_geomid)
+        return not (0.0 <= dist < 1.0)
+
+    # ------------------------------------------------------------------ rendering
+    def _renderer(self, h: int, w: int) -> mujoco.Renderer:
+        r = self._renderers.get((h, w))
+        if r is None:
+            r = mujoco.Renderer(self.model, height=h, width=w)
+            for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                         mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_FOG,
+                         mujoco.mjtRndFlag.mjRND_HAZE):
+                r.scene.flags[flag] = 0
+            self._renderers[(h, w)] = r
+        return r
+
+    def render(self, width: int | None = None, height: int | None = None) -> np.ndarray:
+        """(H, W, 3) uint8 RGB from the robot camera, 90 deg horizontal FOV at any aspect."""
+        h = self.image_size[0] if height is None else int(height)
+        w = self.image_size[1] if width is None else int(width)
+        if h <= 0 or w <= 0 or h > self.model.vis.global_.offheight or w > self.model.vis.global_.offwidth:
+            raise ValueError(f"render size {w}x{h} must be positive and within the offscreen buffer "
+                             f"{self.model.vis.global_.offwidth}x{self.model.vis.global_.offheight}")
+        self.model.cam_fovy[self._cam] = robot_mod.hfov_to_fovy(robot_mod.HFOV_DEG, w, h)
+        r = self._renderer(h, w)
+        r.update_scene(self.data, camera=self._cam, scene_option=self._vopt)
+        return r.render().copy()
+
+    def close(self) -> None:
+        """Free the GL contexts (also done at garbage collection)."""
+        for r in self._renderers.values():
+            try:
+                r.close()
+            except Exception:   # EGL teardown at interpreter exit can fail harmlessly
+                pass
+        self._renderers.clear()
+
+    def __del__(self):
+        self.close()

@@ -1,0 +1,173 @@
+"""The MuJoCo world: driving, walls, people walking and touching, rendering, rays."""
+import math
+
+import numpy as np
+import pytest
+
+from uesf_sim_bridge import robot as robot_mod
+from uesf_sim_bridge.layout import Apartment, FloorStyle, Room, Wall, generate_apartment
+from uesf_sim_bridge.people import COLOR_RGB, PersonAttributes, SPEED_RANGE
+from uesf_sim_bridge.world import DT, PersonSpec, World
+
+pytestmark = pytest.mark.sim
+T = 0.1   # wall thickness
+
+
+def _box_apartment(inner_wall=True) -> Apartment:
+    """One 10 m x 8 m grey room with white walls, and a wall at x = 6 from y = 0 to 5."""
+    floor = FloorStyle("flat", (0.5, 0.5, 0.5), (0.5, 0.5, 0.5), 1.0)
+    walls = [Wall((-T / 2, -T / 2, 10 + T / 2, T / 2)), Wall((-T / 2, 8 - T / 2, 10 + T / 2, 8 + T / 2)),
+             Wall((-T / 2, -T / 2, T / 2, 8 + T / 2)), Wall((10 - T / 2, -T / 2, 10 + T / 2, 8 + T / 2))]
+    if inner_wall:
+        walls.append(Wall((6 - T / 2, 0, 6 + T / 2, 5)))
+    return Apartment(0, [Room("living room", (0, 0, 10, 8), floor, 0)], walls, [], [], (0.9, 0.9, 0.9), hub=0)
+
+
+def _person(top="red", **kw):
+    base = dict(gender="man", body_size="average", skin_tone="medium", hair_color="black",
+                hair_style="short", top_type="hoodie", top_color=top, bottom_type="jeans",
+                bottom_color="blue", hat=None, glasses=False, backpack=False)
+    base.update(kw)
+    return PersonAttributes(**base)
+
+
+def _red_pixels(img):
+    r, g, b = (img[..., k].astype(int) for k in range(3))
+    return int(((r > 80) & (r > 2 * g) & (r > 2 * b)).sum())
+
+
+def test_drives_forward_and_turns():
+    w = World(_box_apartment(), [], robot_start=(1.0, 7.0, 0.0))
+    v = 0.8
+    for _ in range(int(1.0 / DT)):
+        w.step(v, 0.0)
+    x, y, yaw = w.robot_pose()
+    assert x - 1.0 == pytest.approx(v * 1.0, abs=0.08)
+    assert abs(y - 7.0) < 0.01 and abs(yaw) < 0.01
+    assert w.robot_velocity()[0] == pytest.approx(v, abs=0.02)
+    for _ in range(int(1.0 / DT)):
+        w.step(0.0, 1.0)
+    assert w.robot_pose()[2] == pytest.approx(1.0, abs=0.08)
+    assert w.path_length == pytest.approx(x - 1.0, abs=0.05)
+    w.step(5.0, -9.0)
+    assert w.last_command == (robot_mod.V_MAX, -robot_mod.OMEGA_MAX)
+    w.step(float("nan"), 1.0)
+    assert w.last_command == (0.0, 0.0)
+
+
+def test_wall_stops_the_robot():
+    w = World(_box_apartment(), [], robot_start=(8.0, 2.0, 0.0))
+    for _ in range(40):       # 4 s at full speed towards the wall at x = 10
+        w.step(robot_mod.V_MAX, 0.0)
+    x = w.robot_pose()[0]
+    assert x < 10 - T / 2 - robot_mod.RADIUS + 0.03
+    assert x > 9.0            # it did drive up to the wall
+    # and furniture from a generated apartment stops it too (collision boxes)
+    apt = generate_apartment(4)
+    f = next(f for f in apt.furniture if f.solid and f.kind in ("bed", "sofa", "tub", "counter"))
+    x0, y0, x1, y1 = f.footprint
+    cy = 0.5 * (y0 + y1)
+    grid = apt.occupancy(0.1, robot_mod.RADIUS + 0.05)
+    start = next(((x0 - d, cy, 0.0) for d in np.arange(0.4, 2.5, 0.1) if grid.is_free(x0 - d, cy)), None)
+    if start is None:
+        start = next((x1 + d, cy, math.pi) for d in np.arange(0.4, 2.5, 0.1) if grid.is_free(x1 + d, cy))
+    w2 = World(apt, [], robot_start=start)
+    for _ in range(40):
+        w2.step(1.0, 0.0)
+    xr = w2.robot_pose()[0]
+    assert (xr < x0 - robot_mod.RADIUS + 0.03) if start[2] == 0.0 else (xr > x1 + robot_mod.RADIUS - 0.03)
+
+
+def test_person_walks_at_its_speed_and_swings_limbs_and_keeps_walking():
+    speed = 0.9
+    spec = PersonSpec(_person(), [(1.0, 6.5), (5.0, 6.5)], speed, pause_seed=3)
+    w = World(_box_apartment(), [spec], robot_start=(9.0, 1.0, 0.0))
+    prev = w.people_poses()[0, :2].copy()
+    shin = w.model.geom("person0/shin_l").id
+    rel = []
+    speeds = []
+    for _ in range(250):
+        w.step(0.0, 0.0)
+        cur = w.people_poses()[0, :2].copy()
+        if w.people_moving()[0]:
+            speeds.append(np.linalg.norm(cur - prev) / DT)
+        prev = cur
+        rel.append(w.data.geom_xpos[shin, 0] - cur[0])
+    sp = np.array(speeds)
+    straight = sp[sp > 0.5 * speed]              # corners can shorten one step
+    assert len(straight) > 100
+    assert np.median(straight) == pytest.approx(speed, abs=1e-6)
+    assert SPEED_RANGE[0] <= np.median(straight) <= SPEED_RANGE[1]
+    assert np.ptp(rel) > 0.15                    # the shin swings back and forth (m)
+    assert w.people_done[0]                      # finished the 4 m route ...
+    assert len(straight) * DT * speed > 8.0      # ... and kept walking new ones
+    assert abs(w.people_poses()[0, 2]) <= math.pi + 1e-9
+
+
+def test_contact_with_a_person_is_detected():
+    spec = PersonSpec(_person(), [(2.0, 7.0), (4.5, 7.0)], 0.8, pause_seed=1)
+    w = World(_box_apartment(), [spec], robot_start=(4.0, 7.0, 0.0))
+    touched = False
+    for _ in range(40):
+        w.step(0.0, 0.0)
+        touched |= 0 in w.person_contacts()
+    assert touched
+    far = World(_box_apartment(), [PersonSpec(_person(), [(1.0, 1.0), (3.0, 1.0)], 0.8, 1)],
+                robot_start=(8.0, 7.0, 0.0))
+    for _ in range(20):
+        far.step(0.0, 0.0)
+        assert far.person_contacts() == set()
+
+
+def test_render_shape_content_and_a_person_in_view():
+    # the person stands 2 m in front of the camera (a one-point route: standing still)
+    with_p = World(_box_apartment(), [PersonSpec(_person("red"), [(4.0, 7.0)], 0.8, 0)],
+                   robot_start=(2.0, 7.0, 0.0))
+    without = World(_box_apartment(), [PersonSpec(_person("red"), [(1.0, 1.0)], 0.8, 0)],
+                    robot_start=(2.0, 7.0, 0.0))
+    a, b = with_p.render(), without.render()
+    assert a.shape == (128, 128, 3) and a.dtype == np.uint8
+    assert b.std() > 5                           # not blank: walls, floor, ceiling differ
+    assert _red_pixels(a) > 150 and _red_pixels(b) == 0
+    big = with_p.render(640, 480)
+    assert big.shape == (480, 640, 3) and _red_pixels(big) > 150 * 18
+    # a green top shows green, not red
+    green = World(_box_apartment(), [PersonSpec(_person("green"), [(4.0, 7.0)], 0.8, 0)],
+                  robot_start=(2.0, 7.0, 0.0)).render()
+    assert _red_pixels(green) == 0
+    g = green.astype(int)
+    assert ((g[..., 1] > 1.5 * g[..., 0]) & (g[..., 1] > 1.5 * g[..., 2])).sum() > 150
+    assert COLOR_RGB["red"][0] > 0.5
+
+
+def test_line_of_sight_and_camera_pose():
+    w = World(_box_apartment(), [PersonSpec(_person(), [(4.0, 7.0)], 0.8, 0)], robot_start=(2.0, 7.0, 0.0))
+    assert not w.line_of_sight((4.0, 2.0, 1.0), (8.0, 2.0, 1.0))    # the inner wall
+    assert w.line_of_sight((4.0, 6.0, 1.0), (8.0, 6.0, 1.0))        # past its end
+    assert w.line_of_sight((2.5, 7.0, 1.1), (6.0, 7.0, 1.1))        # a person is not an obstacle
+    pos, rot = w.camera_pose()
+    assert pos == pytest.approx([2.0 + robot_mod.CAMERA_FORWARD, 7.0, robot_mod.CAMERA_HEIGHT], abs=1e-6)
+    assert -rot[:, 2] == pytest.approx([1.0, 0.0, 0.0], abs=1e-6)   # looking along +x
+    tp = w.torso_points()
+    assert tp.shape == (1, 3) and 0.9 < tp[0, 2] < 1.4
+
+
+def test_generated_world_is_deterministic():
+    apt = generate_apartment(9)
+    grid = apt.occupancy(0.1, 0.3)
+    rng = np.random.default_rng(2)
+    starts = [grid.random_free_point(rng) for _ in range(3)]
+    goals = [grid.random_free_point(rng) for _ in range(3)]
+    people = [PersonSpec(_person(c), grid.shortest_path(s, g).tolist(), 0.7 + 0.1 * i, i)
+              for i, (c, s, g) in enumerate(zip(("red", "blue", "yellow"), starts, goals))]
+    start = (*grid.random_free_point(rng), 0.3)
+    runs = []
+    for _ in range(2):
+        w = World(apt, people, robot_start=start)
+        for k in range(30):
+            w.step(0.6, 0.4 * math.sin(k / 5))
+        runs.append((w.robot_pose(), w.people_poses(), w.render()))
+    assert runs[0][0] == runs[1][0]
+    assert np.array_equal(runs[0][1], runs[1][1])
+    assert np.array_equal(runs[0][2], runs[1][2])
+    assert runs[0][2].std() > 5
