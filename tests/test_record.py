@@ -141,21 +141,26 @@ def test_sink_splits_on_episode_end_and_counts_drops(tmp_path):
     sink = BagSink(tmp_path / "eps", split_on_episode=True)
     sink.add_topic("/uesf/episode", "std_msgs/msg/String", [QosSpec.for_class("latched")])
     sink.add_topic("/uesf/phase", "std_msgs/msg/String", [QosSpec()])
+    sink.add_topic("/uesf/instruction", "std_msgs/msg/String", [QosSpec.for_class("latched")])
     t = 0
     for ep in ("ep_a", "ep_b"):
-        for ev, n in (({"event": "start", "episode_id": ep}, 3), ({"event": "end"}, 0)):
+        # The bridge's order: instruction, start event, the episode, end event,
+        # and then the policy's tail (its zero command) before the next episode.
+        sink.put("/uesf/instruction", t, serialize_message(_string(f"find {ep}")))
+        for ev, n in (({"event": "start", "episode_id": ep}, 3), ({"event": "end"}, 1)):
             sink.put("/uesf/episode", t, serialize_message(_string(json.dumps(ev))))
             t += 1
             for _ in range(n):
                 assert sink.put("/uesf/phase", t, serialize_message(_string("seek")))
                 t += 1
     stats = sink.close()
-    assert stats.dropped == 0 and stats.written == 10
+    assert stats.dropped == 0 and stats.written == 14
     assert [Path(b).name for b in stats.bags] == ["episode_000", "episode_001"]
     for bag, ep in zip(stats.bags, ("ep_a", "ep_b")):
         r = BagReader(bag)
         assert r.custom_data["episode_id"] == ep
-        assert r.counts == {"/uesf/episode": 2, "/uesf/phase": 3}
+        assert r.counts == {"/uesf/episode": 2, "/uesf/phase": 4, "/uesf/instruction": 1}
+        assert [m.decode().data for m in r.messages(["/uesf/instruction"])] == [f"find {ep}"]
     # A queue smaller than the burst drops (and counts) instead of blocking.
     tiny = BagSink(tmp_path / "tiny", max_queue_bytes=2**20)
     tiny.add_topic("/x", "std_msgs/msg/String", [QosSpec()])

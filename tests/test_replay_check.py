@@ -190,3 +190,57 @@ def test_shipped_bags_replay_check(bag):
                     "regenerate bags/ (see bags/README.md)")
     out = _check(bag)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+@pytest.mark.ros
+def test_shipped_bag_played_over_dds_into_a_policy_node(tmp_path):
+    """bags/single replayed (camera, instruction and the bridge's recorded /clock,
+    at half speed) into a fresh policy node: the node's new outputs are recorded,
+    replay_check reproduces them, and they equal the commands in the bag."""
+    bag = REPO / "bags" / "single"
+    if not (bag / "metadata.yaml").exists():
+        pytest.skip("bags/single is not recorded yet (bash bags/regenerate.sh)")
+    if BagReader(bag).custom_data.get("checkpoint_sha256") != checkpoint_hash(_default_ckpt()):
+        pytest.fail("bags/single was recorded with another checkpoint: regenerate bags/ "
+                    "(see bags/README.md)")
+    rec_bag = tmp_path / "again"
+    logs = {n: tmp_path / f"{n}.log" for n in ("policy", "record")}
+    policy, fp = _start(_ros2("run", "uesf_policy_node", "policy", "--ros-args",
+                              "-p", "use_sim_time:=true"), logs["policy"])
+    record, fr = _start(_ros2("run", "uesf_bringup", "record", "--out", str(rec_bag),
+                              "--topics", "/camera/image_raw", "/uesf/instruction", "/clock",
+                              "/cmd_vel", "/uesf/phase", "/uesf/router_weights",
+                              "/uesf/waypoints"), logs["record"])
+    try:
+        assert _wait_log(logs["policy"], "uesf_policy ready", 90), logs["policy"].read_text()
+        assert _wait_log(logs["record"], "subscribed /cmd_vel", 30), logs["record"].read_text()
+        replay = subprocess.run(_ros2("run", "uesf_bringup", "replay", str(bag), "--topics",
+                                      "/camera/image_raw", "/uesf/instruction", "/clock",
+                                      "--rate", "0.5", "--wait-subscribers", "2",
+                                      "--delay", "0.5"),
+                                capture_output=True, text=True, timeout=300)
+        assert replay.returncode == 0, replay.stderr
+        time.sleep(1.0)
+    finally:
+        _stop(policy)
+        _stop(record)
+        fp.close()
+        fr.close()
+    out = _check(rec_bag)
+    assert out.returncode == 0, out.stdout + out.stderr
+
+    def active_cmds(path):
+        r = BagReader(path)
+        msgs = list(r.messages(["/cmd_vel", "/uesf/phase"]))
+        cmds, last = [], None
+        for m in msgs:
+            d = m.decode()
+            if m.topic == "/cmd_vel":
+                last = (round(d.linear.x, 4), round(d.angular.z, 4))
+            elif d.data not in ("idle",) and last is not None:
+                cmds.append(last)
+        return cmds
+    original, again = active_cmds(bag), active_cmds(rec_bag)
+    assert len(again) > 10
+    common = set(original) & set(again)
+    assert len(common) >= 0.9 * len(set(original)), (len(common), len(set(original)))

@@ -472,13 +472,16 @@ class BagSink:
     ``put`` never blocks the caller (a DDS callback): it appends to a queue
     bounded in bytes and counts a drop when the queue is full.  The writer
     thread drains the queue into a BagWriter.  With split_on_episode, ``out``
-    is a folder of bags episode_000, episode_001, ...: a bag is closed after
-    the /uesf/episode "end" event and the next message opens the next bag;
-    without it, ``out`` is the bag.
+    is a folder of bags episode_000, episode_001, ...: after the /uesf/episode
+    "end" event the bag stays open for the episode's tail (the policy's last,
+    zero command) until the next episode announces itself - its instruction
+    (the bridge publishes it first) or its "start" event - which opens the
+    next bag.  Without it, ``out`` is the bag.
     """
 
     def __init__(self, out: Path | str, *, split_on_episode: bool = False,
                  episode_topic: str = "/uesf/episode",
+                 instruction_topic: str = "/uesf/instruction",
                  custom_data: dict[str, str] | None = None,
                  max_queue_bytes: int = DEFAULT_QUEUE_BYTES,
                  flush_interval_s: float = FLUSH_INTERVAL_S):
@@ -491,6 +494,8 @@ class BagSink:
             raise BagError(f"output {self.out} exists already: choose another --out or remove it")
         self.split = split_on_episode
         self.episode_topic = episode_topic
+        self.instruction_topic = instruction_topic
+        self._ended = False           # the open bag has seen its episode's end event
         self.custom_data = dict(custom_data or {})
         self.max_queue_bytes = max_queue_bytes
         self.flush_interval_s = flush_interval_s
@@ -570,17 +575,20 @@ class BagSink:
                 self._writer.add_topic(topic, msgtype, qos)
             return
         _, topic, t_ns, data = item
+        event = (episode_event(data) or {}) if topic == self.episode_topic else {}
+        if self.split and self._ended and (
+                topic == self.instruction_topic or event.get("event") == "start"):
+            self._close_bag()             # the next episode begins
         if self._writer is None:
             self._writer = self._open()
+            self._ended = False
         self._writer.write(topic, t_ns, data)
         self.stats.written += 1
-        if topic == self.episode_topic:
-            event = episode_event(data) or {}
-            if event.get("event") == "start" and event.get("episode_id"):
-                self._episode_ids.append(str(event["episode_id"]))
-                self._writer.set_custom("episode_id", str(event["episode_id"]))
-            if self.split and event.get("event") == "end":
-                self._close_bag()
+        if event.get("event") == "start" and event.get("episode_id"):
+            self._episode_ids.append(str(event["episode_id"]))
+            self._writer.set_custom("episode_id", str(event["episode_id"]))
+        elif event.get("event") == "end":
+            self._ended = True
 
     def _run(self) -> None:
         try:

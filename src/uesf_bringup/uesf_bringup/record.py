@@ -24,7 +24,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
 from rcl_interfaces.msg import ParameterDescriptor
 
 from .bagio import DEFAULT_QUEUE_BYTES, FLUSH_INTERVAL_S, BagError, BagSink, QosSpec
-from .topics import EPISODE_TOPIC, EPISODE_TOPICS, default_qos_class, message_class
+from .topics import EPISODE_TOPIC, EPISODE_TOPICS, INSTRUCTION_TOPIC, default_qos_class, message_class
 
 # How often the graph is polled for publishers of topics not yet subscribed.
 DISCOVERY_PERIOD_S = 0.1
@@ -46,7 +46,8 @@ class Recorder(Node):
             desc(description="topics to record (default: the episode topic set)")).value)
         self.split = bool(self.declare_parameter(
             "split_on_episode", bool(split_on_episode),
-            desc(description="start a new bag after each /uesf/episode end event")).value)
+            desc(description="a bag per episode: after an /uesf/episode end event, the next "
+                             "instruction or start event opens a new bag")).value)
         queue_mb = self.declare_parameter(
             "queue_mb", DEFAULT_QUEUE_BYTES // 2**20,
             desc(description="memory for messages waiting to be written [MiB]; beyond it "
@@ -62,6 +63,7 @@ class Recorder(Node):
         if queue_mb < 1 or flush_s <= 0:
             raise BagError("queue_mb must be >= 1 and flush_interval_s > 0")
         self.sink = BagSink(self.out, split_on_episode=self.split, episode_topic=EPISODE_TOPIC,
+                            instruction_topic=INSTRUCTION_TOPIC,
                             custom_data=meta or {}, max_queue_bytes=int(queue_mb) * 2**20,
                             flush_interval_s=float(flush_s))
         self._subs: dict[str, object] = {}
@@ -151,7 +153,8 @@ def main(args: list[str] | None = None) -> int:
                     "--split-on-episode)")
     ap.add_argument("--topics", nargs="+", default=None, help="topics (default: episode set)")
     ap.add_argument("--split-on-episode", action="store_true", default=None,
-                    help="a new bag after each /uesf/episode end event")
+                    help="a bag per episode (the next episode's instruction or start event "
+                         "after an end event opens a new bag)")
     ap.add_argument("--meta", action="append", default=[], metavar="KEY=VALUE",
                     help="custom_data entry stored in metadata.yaml (repeatable)")
     opts = ap.parse_args(cli)

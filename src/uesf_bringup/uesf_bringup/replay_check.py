@@ -16,7 +16,7 @@ image_timeout_s, non-finite output) and must command zero.  Any other tick
 stepped the model iff a camera frame newer than the last used one had arrived
 (bag order) before the tick's /cmd_vel - the node appends only the newest frame
 per tick, and holds its last output when no new frame came; a new instruction
-resets the window and lets the latest frame start it.  In lockstep mode the
+resets the window, and only a frame that arrives after it starts the new one.  In lockstep mode the
 bridge publishes frame k+1 only after the command for frame k, so this order is
 exact.
 
@@ -190,7 +190,9 @@ class ReplayChecker:
         self._used_seq, self._result, self._active = None, None, False
         for t_ns, kind, i, tick in events:
             if kind == 0:
-                self._new_episode(instructions[i][1], report)
+                # Only a frame arriving after the instruction starts the new window.
+                self._new_episode(instructions[i][1], report,
+                                  bisect.bisect_left(frame_times, t_ns))
                 continue
             seq = bisect.bisect_left(frame_times, t_ns)    # frames strictly before the tick
             tick.frame_seq, tick.frame = seq, (frames[seq - 1][1] if seq else None)
@@ -251,12 +253,12 @@ class ReplayChecker:
         return frames, instructions, ticks, clock_at
 
     # --- per message -------------------------------------------------------
-    def _new_episode(self, text: str, report: CheckReport) -> None:
+    def _new_episode(self, text: str, report: CheckReport, frames_before: int) -> None:
         if not text.strip():
             return                    # the node rejects it and keeps its episode
         self.rt.reset(text.strip())
         self._active = True
-        self._used_seq, self._result = None, None
+        self._used_seq, self._result = frames_before, None
         report.episodes += 1
 
     def _diverge(self, report, tick, topic, fld, expected, got) -> bool:

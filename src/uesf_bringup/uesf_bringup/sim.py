@@ -34,6 +34,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 # Wall seconds for the nodes to come up (torch + checkpoint, MuJoCo, DDS discovery).
 STARTUP_TIMEOUT_S = 120.0
 # Wall seconds allowed per control step on a busy 2-core CPU (policy step,
@@ -390,6 +392,186 @@ def _name_bags(folder: Path, out) -> None:
         if eid and not target.exists():
             bag.rename(target)
         out(f"[sim] bag {target} ({n} messages, {size:.1f} MB)")
+
+
+# --------------------------------------------------------------------- demo
+# `make demo` = one test episode through bringup, then the bag turned into a
+# video (camera | top-down map) and the router-weight plot (paper Fig. 3).
+DEMO_EPISODE = "test-single-0000"
+DEMO_OUT = Path("outputs") / "demo"
+
+
+@dataclass
+class EpisodeTrace:
+    """One recorded episode, from its bag (plain arrays)."""
+
+    frames: list = field(default_factory=list)          # (H, W, 3) uint8 RGB per camera frame
+    frame_t: list = field(default_factory=list)         # sim time of each frame [s]
+    robot: list = field(default_factory=list)           # (t, x, y, yaw) per step
+    people: list = field(default_factory=list)          # (t, (N, 3) x, y, yaw) per step
+    router: list = field(default_factory=list)          # (t, p_seek, p_follow) per tick
+    phase: list = field(default_factory=list)           # (t, phase) per tick
+    start: dict = field(default_factory=dict)           # /uesf/episode start event
+    end: dict = field(default_factory=dict)             # /uesf/episode end event
+
+
+def trace_from_bag(bag_path) -> EpisodeTrace:
+    import math
+    from .bagio import BagReader
+    from .replay_check import image_to_rgb
+    tr = EpisodeTrace()
+    clock = 0.0
+
+    def stamp(h):
+        return h.stamp.sec + h.stamp.nanosec * 1e-9
+
+    with BagReader(bag_path) as r:
+        for m in r.messages():
+            if m.topic == "/clock":
+                c = m.decode().clock
+                clock = c.sec + c.nanosec * 1e-9
+            elif m.topic == "/camera/image_raw":
+                img = m.decode()
+                tr.frames.append(image_to_rgb(img))
+                tr.frame_t.append(stamp(img.header))
+            elif m.topic == "/uesf/ground_truth/robot":
+                ps = m.decode()
+                q = ps.pose.orientation
+                yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+                tr.robot.append((stamp(ps.header), ps.pose.position.x, ps.pose.position.y, yaw))
+            elif m.topic == "/uesf/ground_truth/people":
+                pa = m.decode()
+                arr = [(p.position.x, p.position.y,
+                        math.atan2(2 * (p.orientation.w * p.orientation.z),
+                                   1 - 2 * p.orientation.z ** 2)) for p in pa.poses]
+                tr.people.append((stamp(pa.header), arr))
+            elif m.topic == "/uesf/router_weights":
+                d = list(m.decode().data)
+                if len(d) >= 2:
+                    tr.router.append((clock, float(d[0]), float(d[1])))
+            elif m.topic == "/uesf/phase":
+                tr.phase.append((clock, m.decode().data))
+            elif m.topic == "/uesf/episode":
+                try:
+                    ev = json.loads(m.decode().data)
+                except json.JSONDecodeError:
+                    continue
+                if isinstance(ev, dict) and ev.get("event") in ("start", "end"):
+                    setattr(tr, ev["event"], ev)
+    return tr
+
+
+def found_time(tr: EpisodeTrace) -> float | None:
+    """Sim time at which the true stage z_t switched to follow (None: never found)."""
+    step = (tr.end.get("metrics") or {}).get("found_step")
+    if step is None or not tr.robot:
+        return None
+    return tr.robot[min(int(step), len(tr.robot) - 1)][0]
+
+
+def plot_router_weights(tr: EpisodeTrace, png: Path) -> Path:
+    """p_seek and p_follow over time with the true stage marked (paper Fig. 3)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(8, 3.2), dpi=120)
+    if tr.router:
+        t = [x[0] for x in tr.router]
+        ax.plot(t, [x[1] for x in tr.router], label="p_seek", color="tab:orange")
+        ax.plot(t, [x[2] for x in tr.router], label="p_follow", color="tab:green")
+    else:
+        ax.text(0.5, 0.5, "no router weights (single-head checkpoint)", ha="center",
+                transform=ax.transAxes)
+    t_end = max([x[0] for x in tr.robot] + [x[0] for x in tr.router] + [0.0])
+    tf = found_time(tr)
+    if tf is not None:
+        ax.axvspan(tf, t_end, color="tab:green", alpha=0.12, label="true stage: follow")
+        ax.axvline(tf, color="k", ls="--", lw=1)
+    ax.axvspan(min([x[0] for x in tr.robot] + [0.0]), tf if tf is not None else t_end,
+               color="tab:orange", alpha=0.08, label="true stage: seek")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("router weight")
+    ax.set_title(f"{tr.start.get('episode_id', '')}: {tr.end.get('outcome', '')}")
+    ax.legend(loc="center right", fontsize=8)
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png)
+    plt.close(fig)
+    return png
+
+
+class _TraceWorld:
+    """What video.EpisodeVideo reads from a world, served from a bag's ground truth."""
+
+    def __init__(self, apartment):
+        self.apartment = apartment
+        self._robot = (0.0, 0.0, 0.0)
+        self._people = np.zeros((0, 3))
+
+    def set(self, robot, people) -> None:
+        self._robot, self._people = robot, np.asarray(people, dtype=float).reshape(-1, 3)
+
+    def robot_pose(self):
+        return self._robot
+
+    def people_poses(self):
+        return self._people
+
+
+def write_video(tr: EpisodeTrace, path: Path) -> Path | None:
+    """Camera beside a top-down map, one video frame per camera frame."""
+    import bisect
+    from uesf_sim_bridge.episodes import generate_episode, parse_episode_id
+    from uesf_sim_bridge.layout import generate_apartment
+    from uesf_sim_bridge.video import EpisodeVideo
+    spec = generate_episode(*parse_episode_id(tr.start["episode_id"]))
+    world = _TraceWorld(generate_apartment(spec.scene_seed))
+    video = EpisodeVideo(path, world)
+    robot_t = [x[0] for x in tr.robot]
+    people_t = [x[0] for x in tr.people]
+    phase_t = [x[0] for x in tr.phase]
+    for frame, t in zip(tr.frames, tr.frame_t):
+        i = max(0, bisect.bisect_right(robot_t, t + 1e-6) - 1)
+        j = max(0, bisect.bisect_right(people_t, t + 1e-6) - 1)
+        k = bisect.bisect_right(phase_t, t + 1e-6)
+        if tr.robot:
+            world.set(tuple(tr.robot[i][1:]), tr.people[j][1] if tr.people else [])
+        video.add(frame, phase=tr.phase[k][1] if k < len(tr.phase) else "")
+    return video.close()
+
+
+def run_demo(argv: list[str] | None = None) -> int:
+    """`make demo`: one test episode through bringup -> bag, video, router plot, metrics."""
+    ap = argparse.ArgumentParser(prog="demo", description=run_demo.__doc__)
+    ap.add_argument("--episode", default=DEMO_EPISODE)
+    ap.add_argument("--out", type=Path, default=DEMO_OUT)
+    ap.add_argument("--checkpoint", default="")
+    ap.add_argument("--seek-budget", type=int, default=None)
+    ap.add_argument("--follow-steps", type=int, default=None)
+    a = ap.parse_args(argv)
+    out_dir = Path(a.out)
+    if out_dir.exists():
+        shutil.rmtree(out_dir)
+    out_dir.mkdir(parents=True)
+    opts = SimOptions(episodes=[a.episode], record=out_dir / "bags", checkpoint=a.checkpoint,
+                      seek_budget=a.seek_budget, follow_steps=a.follow_steps,
+                      log_dir=out_dir / "logs")
+    print(f"[demo] running {a.episode} through bridge + policy node + recorder "
+          f"(logs in {out_dir / 'logs'})", flush=True)
+    try:
+        events = run(opts)
+    except SimError as exc:
+        print(f"demo: error: {exc}", file=sys.stderr)
+        return 1
+    print(format_aggregate([e["metrics"] for e in events]))
+    bag = out_dir / "bags" / a.episode
+    tr = trace_from_bag(bag)
+    video = write_video(tr, out_dir / "episode.mp4")
+    png = plot_router_weights(tr, out_dir / "router_weights.png")
+    print(f"[demo] bag {bag}\n[demo] video {video} ({len(tr.frames)} frames)\n"
+          f"[demo] router weights plot {png}")
+    return 0
 
 
 def _dropout(text: str) -> tuple[float, float]:
