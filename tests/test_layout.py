@@ -89,3 +89,21 @@ def test_deterministic():
     assert [f.footprint for f in a.furniture] == [f.footprint for f in b.furniture]
     c = generate_apartment(12)
     assert [r.rect for r in a.rooms] != [r.rect for r in c.rooms]
+
+
+def test_draw_apartment_png_and_topdown_overlays(tmp_path):
+    from uesf_sim_bridge.draw import TARGET_RGB, draw_topdown, main
+    out = tmp_path / "apt.png"
+    assert main(["--seed", "3", "--out", str(out), "--size", "400"]) == 0
+    import cv2
+    img = cv2.imread(str(out))
+    assert img is not None and max(img.shape[:2]) >= 390
+    apt = generate_apartment(3)
+    plain = draw_topdown(apt, size=300)
+    x, y = apt.rooms[0].center
+    over = draw_topdown(apt, robot_path=[(x - 1, y), (x, y)], people_xy=[(x + 1, y, 0.0)], target_index=0,
+                        phase="seek", size=300)
+    assert plain.shape == over.shape and plain.dtype == np.uint8
+    red = (over[..., 0] == TARGET_RGB[0]) & (over[..., 1] == TARGET_RGB[1]) & (over[..., 2] == TARGET_RGB[2])
+    assert red.sum() > 20 and not ((plain[..., 0] == TARGET_RGB[0]) & (plain[..., 1] == TARGET_RGB[1])
+                                   & (plain[..., 2] == TARGET_RGB[2])).any()

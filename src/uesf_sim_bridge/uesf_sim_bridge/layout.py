@@ -541,7 +541,8 @@ class _Builder:
             (lambda s: _Placer((x0, y1 - s), 3 * math.pi / 2), y1 - y0),  # west wall, faces +x
         ]
 
-    def place_against_wall(self, room: Room, kind: str, tries: int = 30, near=None) -> Furniture | None:
+    def place_against_wall(self, room: Room, kind: str, tries: int = 30, near=None,
+                           on_wall: int | None = None) -> Furniture | None:
         rng = self.rng
         w, d, h = FOOTPRINT[kind]
         if kind == "counter":   # counters run along most of a wall
@@ -552,7 +553,7 @@ class _Builder:
                 wi, s0, half = near
                 s = s0 + float(rng.choice([-1, 1])) * (half + w / 2 + 0.05)
             else:
-                wi = int(rng.integers(4))
+                wi = int(rng.integers(4)) if on_wall is None else on_wall
                 s = float(rng.uniform(w / 2, max(w / 2, walls[wi][1] - w / 2)))
             mk, length = walls[wi]
             if not (w / 2 <= s <= length - w / 2):
@@ -601,6 +602,10 @@ class _Builder:
                     ok = self.place_against_wall(room, kind, near=(bed.wall, bed.along, bed.width / 2)) is not None
                     if not ok:
                         ok = self.place_against_wall(room, kind) is not None
+                elif kind == "tv":     # facing the sofa if the opposite wall has room
+                    sofa = next(f for f in self.furniture if f.room == room.index and f.kind == "sofa")
+                    ok = (self.place_against_wall(room, kind, tries=15, on_wall=(sofa.wall + 2) % 4) is not None
+                          or self.place_against_wall(room, kind) is not None)
                 elif kind == "office chair":
                     desk = next(f for f in self.furniture if f.room == room.index and f.kind == "desk")
                     ok = self._place_desk_chair(room, desk)

@@ -1,0 +1,122 @@
+"""World figures (prints figures; not a test).
+
+    python benchmarks/bench_world.py                  # pinned to CPU core 0
+    python benchmarks/bench_world.py --steps 300 --scenes 5 --people 6
+
+Measures, on one core:
+  * episode build time: generate_apartment + World (MjSpec attach + compile);
+  * control steps per second WITHOUT rendering, WITH rendering at 128x128 (the
+    policy input; goal >= 200/s) and at 640x480;
+  * grid figures the expert pays per step: distance field, shortest path.
+The robot drives a wandering command; people walk their routes.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import sys
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+
+import numpy as np  # noqa: E402
+
+from uesf_sim_bridge.layout import generate_apartment  # noqa: E402
+from uesf_sim_bridge.people import sample_attributes  # noqa: E402
+from uesf_sim_bridge.world import PEOPLE_CLEARANCE, PersonSpec, World  # noqa: E402
+
+SCENE_SEED0 = 1000       # scenes measured: SCENE_SEED0 .. SCENE_SEED0 + scenes - 1
+
+
+def make_world(seed: int, n_people: int, image_size=(128, 128)) -> World:
+    apt = generate_apartment(seed)
+    grid = apt.occupancy(0.1, PEOPLE_CLEARANCE)
+    rng = np.random.default_rng(seed)
+    people = []
+    for i in range(n_people):
+        a, b = grid.random_free_point(rng), grid.random_free_point(rng)
+        route = grid.shortest_path(a, b)
+        if len(route) < 2:
+            route = np.array([a, a])
+        people.append(PersonSpec(sample_attributes(rng), route.tolist(), float(rng.uniform(0.6, 1.1)), i))
+    robot_grid = apt.occupancy(0.1, 0.3)
+    x, y = robot_grid.random_free_point(rng, apt.rooms[apt.hub])
+    return World(apt, people, robot_start=(x, y, float(rng.uniform(-math.pi, math.pi))), image_size=image_size)
+
+
+def rate(world: World, steps: int, size) -> float:
+    """Control steps per second (step + optional render at size (W, H))."""
+    t = time.perf_counter()
+    for k in range(steps):
+        world.step(0.8, 1.2 * math.sin(0.05 * k))
+        if size is not None:
+            world.render(*size)
+    return steps / (time.perf_counter() - t)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", type=int, default=5, help="scenes to average over")
+    ap.add_argument("--steps", type=int, default=500, help="control steps per scene and mode")
+    ap.add_argument("--people", type=int, default=4, help="people per world (target + distractors)")
+    ap.add_argument("--no-pin", action="store_true", help="do not pin the process to CPU core 0")
+    args = ap.parse_args(argv)
+    if not args.no_pin and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {0})
+    print(f"bench_world: {args.scenes} scenes, {args.people} people, {args.steps} steps per mode, "
+          f"cpu affinity {sorted(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else '?'}, "
+          f"MUJOCO_GL={os.environ['MUJOCO_GL']}")
+
+    builds_apt, builds_world, geoms = [], [], []
+    modes = {"no render": None, "render 128x128": (128, 128), "render 640x480": (640, 480)}
+    rates = {m: [] for m in modes}
+    field_ms, path_ms = [], []
+    for s in range(args.scenes):
+        seed = SCENE_SEED0 + s
+        t0 = time.perf_counter()
+        generate_apartment(seed)
+        t1 = time.perf_counter()
+        world = make_world(seed, args.people)
+        t2 = time.perf_counter()
+        builds_apt.append(1000 * (t1 - t0))
+        builds_world.append(1000 * (t2 - t1))
+        geoms.append(world.model.ngeom)
+        world.render()      # GL context creation is a one-off per world, not a step cost
+        world.render(640, 480)
+        for name, size in modes.items():
+            steps = args.steps if size != (640, 480) else max(args.steps // 5, 20)
+            rates[name].append(rate(world, steps, size))
+        grid = world.robot_grid
+        rng = np.random.default_rng(seed)
+        for _ in range(20):
+            a, b = grid.random_free_point(rng), grid.random_free_point(rng)
+            grid._cache.clear()
+            t = time.perf_counter()
+            grid.distance_field(b)
+            field_ms.append(1000 * (time.perf_counter() - t))
+            t = time.perf_counter()
+            grid.shortest_path(a, b)          # field cached: path extraction + smoothing
+            path_ms.append(1000 * (time.perf_counter() - t))
+        world.close()
+
+    med = statistics.median
+    print(f"episode build: apartment {med(builds_apt):.1f} ms, apartment + people + MjSpec compile "
+          f"{med(builds_world):.1f} ms (median; max {max(builds_world):.1f} ms), {med(geoms):.0f} geoms")
+    for name in modes:
+        r = rates[name]
+        print(f"control steps/s, {name:15s}: {med(r):7.1f} (min {min(r):.1f}, max {max(r):.1f})")
+    print(f"grid {grid.shape[1]}x{grid.shape[0]} cells: distance field {med(field_ms):.2f} ms, "
+          f"shortest path on a cached field {med(path_ms):.2f} ms (median)")
+    goal = 200.0
+    ok = med(rates["render 128x128"]) >= goal
+    print(f"goal >= {goal:.0f} steps/s with rendering at 128 px on one core: {'met' if ok else 'NOT met'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
