@@ -97,8 +97,10 @@ def test_sim_sigint_stops_everything_and_closes_the_bag(tmp_path, ros2_cmd):
                            "--log-dir", tmp_path / "logs"], token)
     deadline = time.monotonic() + 180
     policy_log = tmp_path / "logs" / "policy.log"
-    while time.monotonic() < deadline:       # wait until the episode runs
-        if policy_log.exists() and "episode 1:" in policy_log.read_text(errors="replace"):
+    record_log = tmp_path / "logs" / "record.log"
+    while time.monotonic() < deadline:       # wait until the episode runs and is recorded
+        if policy_log.exists() and "episode 1:" in policy_log.read_text(errors="replace") \
+                and "subscribed /camera/image_raw" in record_log.read_text(errors="replace"):
             break
         time.sleep(0.2)
     time.sleep(2.0)

@@ -160,7 +160,8 @@ class Child:
         return self.popen.poll()
 
     def text(self) -> str:
-        self._fh.flush()
+        if not self._fh.closed:
+            self._fh.flush()
         return self.log.read_text(errors="replace")
 
     def tail(self, n: int = LOG_TAIL_LINES) -> str:
