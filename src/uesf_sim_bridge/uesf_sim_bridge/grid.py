@@ -7,13 +7,13 @@ where a disc of the inflation radius fits (see ``Apartment.occupancy``).
 Distances: shortest paths in the 8-connected cell graph (step cost 1 cell
 orthogonally, sqrt(2) diagonally; a diagonal step may not squeeze between two
 blocked orthogonal neighbours).  ``distance_field`` computes the exact graph
-distances to one goal with vectorised *line sweeps*: each pass relaxes every
-straight run of free cells of one of the four line families (rows, columns,
-both diagonals) in both senses at once, using a segmented running minimum, and
-passes repeat until nothing changes.  An optimal path with k straight pieces is
-found after at most k rounds, so an apartment needs only a handful of rounds
-(a few milliseconds) where a Python Dijkstra takes ~100 ms.  ``dijkstra_field``
-is the plain heapq reference that the tests compare against.
+distances to one goal with vectorised *line sweeps* (``_Sweeper``): each pass
+relaxes every straight run of free cells of one of the four line families
+(rows, columns, both diagonals) in both senses at once, using a segmented
+running minimum, and passes repeat until nothing changes.  An optimal path with
+k straight pieces is found after at most k rounds, so an apartment needs 5-8
+rounds (~10-20 ms on a 140 x 100 grid, 2-4x faster than a heapq Dijkstra).
+``dijkstra_field`` is the plain heapq reference that the tests compare against.
 """
 from __future__ import annotations
 
@@ -42,38 +42,91 @@ _NEIGHBOURS = tuple((dr, dc, SQRT2 if dr and dc else 1.0)
                     for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc)
 
 
-class _LineFamily:
-    """One family of parallel lines (e.g. all rows) laid out as a 2-D index array.
+def _edges_into(free: np.ndarray, dr: int, dc: int) -> np.ndarray:
+    """(H, W) bool: the step from (r - dr, c - dc) into (r, c) is allowed (both free; a
+    diagonal step also needs one of the two orthogonal cells it passes free)."""
+    h, w = free.shape
+    pad = np.zeros((h + 2, w + 2), dtype=bool)
+    pad[1:-1, 1:-1] = free
 
-    ``idx[l, k]`` is the flat cell index of the k-th cell on line l (or the
-    sentinel ``n_cells`` for padding); the sweep relaxes along axis 1.
+    def at(oy, ox):   # free[r + oy, c + ox], False outside the grid
+        return pad[1 + oy:1 + oy + h, 1 + ox:1 + ox + w]
+
+    e = free & at(-dr, -dc)
+    if dr and dc:
+        e &= at(0, -dc) | at(-dr, 0)
+    return e
+
+
+class _Sweeper:
+    """Exact 8-connected distance transform by repeated straight-line sweeps.
+
+    The distances live in a padded buffer P of shape (H, W + 2H) with the grid at
+    columns [H, H + W).  Each of the four line families (rows, columns, diagonals,
+    anti-diagonals) is a strided *view* of P whose lines run along axis 1, so a
+    sweep is a handful of whole-array numpy calls (no gather/scatter).  Along a
+    line, ``d[k] = min_{k' <= k, same free run} d[k'] + step * (k - k')`` is a
+    running minimum of ``d - step * k`` with a large offset per run (segment) so
+    that nothing crosses a blocked cell; the same runs backwards.
     """
 
-    def __init__(self, idx: np.ndarray, edge_ok: np.ndarray, step: float):
-        self.idx = idx                      # (L, K) int64 flat indices, sentinel = n_cells
-        self.step = step                    # cost of one step along the line, cells
-        k = np.arange(idx.shape[1], dtype=np.float64)
-        self.ramp = step * k[None, :]       # (1, K)
-        # Segment ids: a new segment starts wherever the edge (k-1 -> k) is not traversable.
-        seg_f = np.cumsum(~edge_ok, axis=1).astype(np.float64)          # forward sense
-        rev_ok = edge_ok[:, ::-1]
-        # Backward sense: edge (k -> k-1) equals forward edge at k; in reversed order the
-        # edge into reversed position r comes from the forward edge at K - r.
-        rev_edge = np.ones_like(rev_ok)
-        rev_edge[:, 1:] = rev_ok[:, :-1]
-        rev_edge[:, 0] = False
-        seg_b = np.cumsum(~rev_edge, axis=1).astype(np.float64)
-        self.off_f = seg_f * _SEGMENT_OFFSET
-        self.off_b = seg_b * _SEGMENT_OFFSET
+    def __init__(self, free: np.ndarray):
+        h, w = free.shape
+        self.h, self.w = h, w
+        self.buf = np.full((h, w + 2 * h), _INF_CELLS)
+        self.grid = self.buf[:, h:h + w]                      # (H, W) view of the grid cells
+        self.families = []
+        for dr, dc, step in ((0, 1, 1.0), (1, 0, 1.0), (1, 1, SQRT2), (1, -1, SQRT2)):
+            ebuf = np.zeros(self.buf.shape, dtype=bool)
+            ebuf[:, h:h + w] = _edges_into(free, dr, dc)
+            # lines run along axis 1 for rows, along axis 0 (rows of the view) otherwise, so
+            # every running minimum walks contiguous memory
+            axis = 1 if dr == 0 else 0
+            edge = self._view(ebuf, dr, dc)                   # edge k-1 -> k along `axis`
+            n = edge.shape[axis]
+            shape = [1, 1]
+            shape[axis] = n
+            k = (np.arange(n, dtype=np.float64) * step).reshape(shape)
+            rev_src = np.flip(edge, axis)
+            rev = np.zeros_like(edge)
+            if axis == 1:
+                rev[:, 1:] = rev_src[:, :-1]
+            else:
+                rev[1:] = rev_src[:-1]
+            a_f = k + np.cumsum(~edge, axis=axis) * _SEGMENT_OFFSET   # ramp + run offset, forward
+            a_b = k + np.cumsum(~rev, axis=axis) * _SEGMENT_OFFSET    # same, reversed order
+            self.families.append((dr, dc, axis, a_f, a_b))
 
-    def relax(self, dflat: np.ndarray) -> None:
-        g = dflat[self.idx]                                          # (L, K)
-        # forward: d[k] = min_{k' <= k, same segment} d[k'] + step * (k - k')
-        f = np.minimum.accumulate(g - self.ramp - self.off_f, axis=1) + self.ramp + self.off_f
-        gb = g[:, ::-1]
-        b = np.minimum.accumulate(gb - self.ramp - self.off_b, axis=1) + self.ramp + self.off_b
-        best = np.minimum(g, np.minimum(f, b[:, ::-1]))
-        dflat[self.idx] = best   # padding cells all map to the sentinel, which stays blocked
+    def _view(self, arr: np.ndarray, dr: int, dc: int) -> np.ndarray:
+        """The family (dr, dc) of ``arr`` (shaped like the buffer); lines run along axis 1
+        for rows and along axis 0 for the others."""
+        h, w = self.h, self.w
+        s0, s1 = arr.strides
+        if dr == 0:
+            return arr[:, h:h + w]
+        if dc == 0:
+            return arr[:, h:h + w]
+        if dc == 1:     # V[i, j] = arr[i, j + i]: column j of V is a diagonal
+            return np.lib.stride_tricks.as_strided(arr, shape=(h, w + h), strides=(s0 + s1, s1))
+        # V[i, j] = arr[i, h + j - i]: column j of V is an anti-diagonal
+        return np.lib.stride_tricks.as_strided(arr[:, h:], shape=(h, w + h), strides=(s0 - s1, s1))
+
+    def field(self, goal: tuple[int, int]) -> np.ndarray:
+        """(H, W) distances in cells to ``goal`` (row, col); >= _INF_CELLS / 2 = unreachable."""
+        self.buf.fill(_INF_CELLS)
+        self.grid[goal] = 0.0
+        views = [(self._view(self.buf, dr, dc), axis, a_f, a_b) for dr, dc, axis, a_f, a_b in self.families]
+        while True:
+            before = self.grid.copy()
+            for g, axis, a_f, a_b in views:
+                f = np.minimum.accumulate(g - a_f, axis=axis)
+                f += a_f
+                b = np.minimum.accumulate(np.flip(g, axis) - a_b, axis=axis)
+                b += a_b
+                np.minimum(f, np.flip(b, axis), out=f)
+                np.minimum(g, f, out=g)
+            if not np.any(before - self.grid > _CONVERGED_CELLS):
+                return self.grid.copy()
 
 
 class OccupancyGrid:
@@ -89,7 +142,7 @@ class OccupancyGrid:
         self.origin = (float(origin[0]), float(origin[1]))
         self.resolution = float(resolution)
         self.shape = free.shape
-        self._families: list[_LineFamily] | None = None
+        self._sweeper: _Sweeper | None = None
         self._cache: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
 
     # ----------------------------------------------------------------- coordinates
@@ -140,41 +193,6 @@ class OccupancyGrid:
         return int(rr[k]), int(cc[k])
 
     # ----------------------------------------------------------------- distances
-    def _build_families(self) -> list[_LineFamily]:
-        h, w = self.shape
-        n = h * w
-        free_pad = np.append(self.free.ravel(), False)      # sentinel n is blocked
-        flat = np.arange(n, dtype=np.int64).reshape(h, w)
-        fams = []
-        # rows (step along +col) and columns (step along +row)
-        for idx in (flat, flat.T):
-            ok = free_pad[idx]
-            edge = np.zeros_like(ok)
-            edge[:, 1:] = ok[:, 1:] & ok[:, :-1]
-            fams.append(_LineFamily(np.ascontiguousarray(idx), edge, 1.0))
-        # diagonals: (r, c) -> (r+1, c+1) lines are constant c - r; anti: (r+1, c-1), c + r
-        rows = np.arange(h)[:, None]
-        cols = np.arange(w)[None, :]
-        for anti in (False, True):
-            key = (cols + rows) if anti else (cols - rows + (h - 1))
-            n_lines = h + w - 1
-            idx = np.full((n_lines, h), n, dtype=np.int64)
-            idx[key, np.broadcast_to(rows, (h, w))] = flat       # position along line = row
-            ok = free_pad[idx]
-            edge = np.zeros_like(ok)
-            edge[:, 1:] = ok[:, 1:] & ok[:, :-1]
-            # no squeezing between two blocked orthogonal neighbours: a step from cell p = (r, c)
-            # to (r+1, c+dc) needs (r+1, c) = p + w or (r, c+dc) = p + dc free (both lie in
-            # the grid whenever both ends do; otherwise the edge is already off)
-            prev, nxt = idx[:, :-1], idx[:, 1:]
-            both = (prev < n) & (nxt < n)
-            dc = -1 if anti else 1
-            side_a = np.where(both, prev + w, n)
-            side_b = np.where(both, prev + dc, n)
-            edge[:, 1:] &= free_pad[side_a] | free_pad[side_b]
-            fams.append(_LineFamily(idx, edge, SQRT2))
-        return fams
-
     def distance_field(self, goal_xy) -> np.ndarray:
         """(H, W) float64 geodesic distance in metres from every cell to the goal's cell.
 
@@ -188,21 +206,11 @@ class OccupancyGrid:
         if hit is not None:
             self._cache.move_to_end(cell)
             return hit
-        if self._families is None:
-            self._families = self._build_families()
-        h, w = self.shape
-        dflat = np.full(h * w + 1, _INF_CELLS)
-        dflat[cell[0] * w + cell[1]] = 0.0
-        blocked = np.append(~self.free.ravel(), True)
-        while True:
-            before = dflat.copy()
-            for fam in self._families:
-                fam.relax(dflat)
-                dflat[blocked] = _INF_CELLS
-            if not np.any(before - dflat > _CONVERGED_CELLS):
-                break
-        field = dflat[:-1].reshape(h, w) * self.resolution
-        field[dflat[:-1].reshape(h, w) >= _INF_CELLS * 0.5] = np.inf
+        if self._sweeper is None:
+            self._sweeper = _Sweeper(self.free)
+        cells = self._sweeper.field(cell)
+        field = cells * self.resolution
+        field[cells >= _INF_CELLS * 0.5] = np.inf
         field.setflags(write=False)
         self._cache[cell] = field
         if len(self._cache) > _FIELD_CACHE_SIZE:
