@@ -22,9 +22,6 @@ SETTINGS = ("single", "multi")
 # no resize is needed; 640x480 is the robot-like size used when asked.
 DEFAULT_IMAGE_WIDTH = 128
 DEFAULT_IMAGE_HEIGHT = 128
-# Largest render accepted: beyond this software rendering is far slower than
-# the control rate and an image message no longer fits DDS defaults sensibly.
-MAX_IMAGE_SIDE = 4096
 # ros-interfaces.md: no command for 0.5 s -> the robot stops.
 DEFAULT_CMD_TIMEOUT_S = 0.5
 # Lockstep: wall seconds without a command for the latest image before the
@@ -99,10 +96,12 @@ class BridgeConfig:
         for name in ("seek_budget", "follow_steps"):
             if int(getattr(self, name)) < 1:
                 raise BridgeConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("image_width", "image_height"):
+        from .world import MAX_RENDER_SIZE      # (H, W); World accepts up to twice it
+        for name, most in (("image_height", 2 * MAX_RENDER_SIZE[0]),
+                           ("image_width", 2 * MAX_RENDER_SIZE[1])):
             value = int(getattr(self, name))
-            if not 1 <= value <= MAX_IMAGE_SIDE:
-                raise BridgeConfigError(f"{name} must be in 1..{MAX_IMAGE_SIDE}, got {value}")
+            if not 1 <= value <= most:
+                raise BridgeConfigError(f"{name} must be in 1..{most} px, got {value}")
         if self.episode_file and self.episode_ids:
             raise BridgeConfigError(
                 "give episodes either by episode_file or by episode_ids, not both")
@@ -319,6 +318,10 @@ class SimEpisode:
     def abort(self) -> None:
         self.evaluator.evaluator.abort()
         self.done = True
+
+    def close(self) -> None:
+        """Free the renderer's GL context now (not at interpreter exit, when EGL is gone)."""
+        self.world.close()
 
     def start_event(self) -> dict:
         spec = self.spec

@@ -26,10 +26,12 @@ from std_msgs.msg import String
 
 from . import conversions as conv
 from .bridge_core import (DEFAULT_CMD_TIMEOUT_S, DEFAULT_IMAGE_HEIGHT, DEFAULT_IMAGE_WIDTH,
-                          DEFAULT_INSTRUCTION_SETTLE_S, DEFAULT_LOCKSTEP_TIMEOUT_S, MAX_IMAGE_SIDE,
+                          DEFAULT_INSTRUCTION_SETTLE_S, DEFAULT_LOCKSTEP_TIMEOUT_S,
                           BridgeConfig, BridgeConfigError, CommandWatchdog, EpisodeSelectionError,
                           LockstepGate, SimEpisode, select_episodes)
 from .metrics import FOLLOW_STEPS, SEEK_BUDGET
+from .robot import HFOV_DEG
+from .world import MAX_RENDER_SIZE
 
 try:  # tf2_msgs is not on PyPI here; on a full ROS 2 install it is.
     from geometry_msgs.msg import TransformStamped
@@ -38,9 +40,6 @@ except ImportError:  # pragma: no cover - depends on the install
     TFMessage = None
 
 NODE_NAME = "uesf_sim_bridge"
-# Simulated camera horizontal field of view [deg] (issue 3: 90 degree HFOV);
-# the world's own value wins where it exposes one.
-CAMERA_HFOV_DEG = 90.0
 # Lockstep: how often the wall-clock guard checks peers / timeouts [s].
 GUARD_PERIOD_S = 0.02
 # Lockstep: wall seconds to wait for a policy (a /cmd_vel publisher and a camera
@@ -227,9 +226,9 @@ class BridgeNode(Node):
                 exit_on_done=d("exit_on_done", True,
                                "exit after the last episode's end event (else idle)"),
                 image_width=d("image_width", DEFAULT_IMAGE_WIDTH, "camera width [px]",
-                              integer_range=_int_range(1, MAX_IMAGE_SIDE)),
+                              integer_range=_int_range(1, 2 * MAX_RENDER_SIZE[1])),
                 image_height=d("image_height", DEFAULT_IMAGE_HEIGHT, "camera height [px]",
-                               integer_range=_int_range(1, MAX_IMAGE_SIDE)),
+                               integer_range=_int_range(1, 2 * MAX_RENDER_SIZE[0])),
             )
         except BridgeConfigError as exc:
             raise StartupError(f"bad parameter: {exc}") from None
@@ -241,12 +240,13 @@ class BridgeNode(Node):
 
     @property
     def hfov_deg(self) -> float:
-        world = self.episode.world if self.episode else None
-        for name in ("hfov_deg", "camera_hfov_deg", "fov_deg"):
-            value = getattr(world, name, None)
-            if isinstance(value, (int, float)) and 0 < value < 180:
-                return float(value)
-        return CAMERA_HFOV_DEG
+        """The simulated camera's horizontal field of view [deg] (the robot's, 90)."""
+        return float(HFOV_DEG)
+
+    def destroy_node(self):
+        if self.episode is not None:
+            self.episode.close()
+        super().destroy_node()
 
     # --- episodes -----------------------------------------------------------
     def _start_next_episode(self) -> bool:
@@ -281,6 +281,7 @@ class BridgeNode(Node):
         self.get_logger().info(
             f"episode {ep.number + 1}/{ep.total} {ep.spec.episode_id} ended: {event['outcome']} "
             f"after {ep.steps} steps")
+        ep.close()
         self.episode = None
         self._frame = None
 
