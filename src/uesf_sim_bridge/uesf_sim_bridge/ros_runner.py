@@ -139,8 +139,10 @@ def bridge_command(ros2: str, episode_file: Path, cfg: RosRunConfig) -> list[str
 
 def policy_command(ros2: str, cfg: RosRunConfig) -> list[str]:
     args = [ros2, "run", "uesf_policy_node", "policy", "--ros-args"]
-    params = {"use_sim_time": True, "checkpoint": cfg.checkpoint or "", "device": cfg.device,
-              "stamped": cfg.stamped, **cfg.extra_policy_params}
+    params = {"use_sim_time": True, "device": cfg.device, "stamped": cfg.stamped}
+    if cfg.checkpoint:          # unset = the node's shipped default ('-p x:=' does not parse)
+        params["checkpoint"] = str(cfg.checkpoint)
+    params.update(cfg.extra_policy_params)
     for k, v in params.items():
         args += _param(k, v)
     return args
