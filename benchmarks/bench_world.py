@@ -33,8 +33,9 @@ from uesf_sim_bridge.world import PEOPLE_CLEARANCE, PersonSpec, World  # noqa: E
 SCENE_SEED0 = 1000       # scenes measured: SCENE_SEED0 .. SCENE_SEED0 + scenes - 1
 
 
-def make_world(seed: int, n_people: int, image_size=(128, 128)) -> World:
+def make_world(seed: int, n_people: int, image_size=(128, 128), timings: dict | None = None) -> World:
     apt = generate_apartment(seed)
+    t0 = time.perf_counter()
     grid = apt.occupancy(0.1, PEOPLE_CLEARANCE)
     rng = np.random.default_rng(seed)
     people = []
@@ -46,7 +47,12 @@ def make_world(seed: int, n_people: int, image_size=(128, 128)) -> World:
         people.append(PersonSpec(sample_attributes(rng), route.tolist(), float(rng.uniform(0.6, 1.1)), i))
     robot_grid = apt.occupancy(0.1, 0.3)
     x, y = robot_grid.random_free_point(rng, apt.rooms[apt.hub])
-    return World(apt, people, robot_start=(x, y, float(rng.uniform(-math.pi, math.pi))), image_size=image_size)
+    t1 = time.perf_counter()
+    world = World(apt, people, robot_start=(x, y, float(rng.uniform(-math.pi, math.pi))), image_size=image_size)
+    if timings is not None:
+        timings.setdefault("routes", []).append(1000 * (t1 - t0))
+        timings.setdefault("world", []).append(1000 * (time.perf_counter() - t1))
+    return world
 
 
 def rate(world: World, steps: int, size) -> float:
@@ -70,9 +76,10 @@ def main(argv=None) -> int:
         os.sched_setaffinity(0, {0})
     print(f"bench_world: {args.scenes} scenes, {args.people} people, {args.steps} steps per mode, "
           f"cpu affinity {sorted(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else '?'}, "
-          f"MUJOCO_GL={os.environ['MUJOCO_GL']}")
+          f"MUJOCO_GL={os.environ['MUJOCO_GL']}, load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cpus "
+          "(figures drop when other processes share the core)")
 
-    builds_apt, builds_world, geoms = [], [], []
+    builds_apt, geoms, timings = [], [], {}
     modes = {"no render": None, "render 128x128": (128, 128), "render 640x480": (640, 480)}
     rates = {m: [] for m in modes}
     field_ms, path_ms = [], []
@@ -81,10 +88,8 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         generate_apartment(seed)
         t1 = time.perf_counter()
-        world = make_world(seed, args.people)
-        t2 = time.perf_counter()
+        world = make_world(seed, args.people, timings=timings)
         builds_apt.append(1000 * (t1 - t0))
-        builds_world.append(1000 * (t2 - t1))
         geoms.append(world.model.ngeom)
         world.render()      # GL context creation is a one-off per world, not a step cost
         world.render(640, 480)
@@ -105,13 +110,16 @@ def main(argv=None) -> int:
         world.close()
 
     med = statistics.median
-    print(f"episode build: apartment {med(builds_apt):.1f} ms, apartment + people + MjSpec compile "
-          f"{med(builds_world):.1f} ms (median; max {max(builds_world):.1f} ms), {med(geoms):.0f} geoms")
+    tw = timings["world"]
+    print(f"episode build (median): generate_apartment {med(builds_apt):.1f} ms; World() = MjSpec "
+          f"attach + compile + {args.people} avatars {med(tw):.1f} ms (max {max(tw):.1f}); "
+          f"{med(geoms):.0f} geoms  [people routes for the bench: {med(timings['routes']):.1f} ms]")
     for name in modes:
         r = rates[name]
         print(f"control steps/s, {name:15s}: {med(r):7.1f} (min {min(r):.1f}, max {max(r):.1f})")
     print(f"grid {grid.shape[1]}x{grid.shape[0]} cells: distance field {med(field_ms):.2f} ms, "
           f"shortest path on a cached field {med(path_ms):.2f} ms (median)")
+    print(f"load average at the end: {os.getloadavg()[0]:.2f}")
     goal = 200.0
     ok = med(rates["render 128x128"]) >= goal
     print(f"goal >= {goal:.0f} steps/s with rendering at 128 px on one core: {'met' if ok else 'NOT met'}")
