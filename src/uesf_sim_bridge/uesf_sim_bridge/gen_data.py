@@ -1,0 +1,258 @@
+"""`ros2 run uesf_sim_bridge gen_data`: expert rollouts -> training samples, one file per episode.
+
+    gen_data --split train --setting single --episodes 60 --out data/train [--workers 2] [--image-size 128]
+
+For each episode (episodes.generate_episode(split, setting, i), deterministic
+from the seeds) the privileged Expert drives the MuJoCo World until the
+EpisodeEvaluator ends the episode, with the same step order as `bench`:
+render frame t, the expert acts (its stage after acting is z_t: found(t) on the
+state the frame shows), world.step, evaluator.update.  Recorded per step: the
+frame at the checkpoint's image size, the pose, the action and z_t; the labels
+are the M = 10 future expert poses in the robot frame at t
+(expert.future_waypoints) with a validity mask, False past the episode's end.
+
+Stored per episode (uesf_policy_node.dataset): episodes/<id>.npz (PNG frames
+concatenated + arrays) and episodes/<id>.json (index entry, written last).
+Episodes already complete are skipped, so a killed run resumes where it
+stopped; the same DIR may hold several splits/settings.  index.json and the
+dataset card dataset.json are rebuilt from the episode files at the end.
+
+Worker processes (multiprocessing, spawn), one MuJoCo renderer each
+(MUJOCO_GL=egl unless set).  Plain Python; no rclpy.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from uesf_policy_node import dataset as ds
+
+from . import episodes as ep
+from .metrics import EpisodeLimits
+
+DEFAULT_IMAGE_SIZE = 128  # px, square: the tiny preset's input size (render at the checkpoint's size)
+CARD_VERSION = 1
+
+
+@dataclass(frozen=True)
+class GenOptions:
+    """What every episode of one gen_data run shares."""
+
+    out: str
+    image_size: int = DEFAULT_IMAGE_SIZE
+    codec: str = ds.DEFAULT_CODEC
+    quality: int = ds.DEFAULT_JPEG_QUALITY
+    seek_budget: int | None = None  # None = the spec's S_max (tests shorten it)
+    follow_steps: int | None = None  # None = the spec's F
+
+    def __post_init__(self):
+        if self.image_size < 16:
+            raise ValueError(f"--image-size {self.image_size} too small: use the checkpoint's size (tiny: 128)")
+        if self.codec not in ds.CODECS:
+            raise ValueError(f"--codec {self.codec!r} unknown: use one of {ds.CODECS}")
+        if not 1 <= self.quality <= 100:
+            raise ValueError(f"--jpeg-quality {self.quality} must be in 1..100")
+
+    def limits(self) -> EpisodeLimits:
+        kw = {k: v for k, v in (("seek_budget", self.seek_budget), ("follow_steps", self.follow_steps))
+              if v is not None}
+        return EpisodeLimits(**kw)
+
+
+# --------------------------------------------------------------------------- one episode
+def rollout(spec, opts: GenOptions) -> ds.EpisodeRecord:
+    """Run the expert on one episode and turn the trajectory into an EpisodeRecord."""
+    from .expert import NUM_WAYPOINTS, Expert, future_waypoints
+    from .metrics import EpisodeEvaluator
+
+    t0 = time.perf_counter()
+    world = ep.build_world(spec, image_size=(opts.image_size, opts.image_size))
+    expert = Expert(world, spec)
+    evaluator = EpisodeEvaluator(spec, world, limits=opts.limits())
+    frames, actions, stages = [], [], []
+    poses = [tuple(float(x) for x in world.robot_pose())]
+    done = False
+    while not done:
+        frames.append(world.render())  # (S, S, 3) uint8 RGB, the state at step t
+        v, omega = expert.act()
+        stages.append(expert.stage)  # z_t: found(t) already held at this state (or earlier)
+        actions.append((v, omega))
+        world.step(v, omega)
+        poses.append(tuple(float(x) for x in world.robot_pose()))
+        done = evaluator.update()
+    poses_arr = np.asarray(poses, dtype=np.float64)  # (T + 1, 3)
+    labels = [future_waypoints(poses_arr, t, NUM_WAYPOINTS) for t in range(len(frames))]
+    result = evaluator.result()
+    meta = {"episode_id": spec.episode_id, "split": spec.split, "setting": spec.setting, "index": spec.index,
+            "instruction": spec.instruction, "scene_seed": spec.scene_seed, "seed": spec.seed,
+            "episode_version": spec.version, "spec_digest": spec.digest(),
+            "n_distractors": spec.n_distractors, "outcome": result["outcome"], "success": result["success"],
+            "found_step": result["found_step"], "dt": float(world.dt), "seconds": 0.0,
+            "spec": spec.to_dict()}
+    record = ds.EpisodeRecord(frames=np.stack(frames), poses=poses_arr,
+                              actions=np.asarray(actions, dtype=np.float32),
+                              stages=np.asarray(stages, dtype=np.uint8),
+                              waypoints=np.stack([w for w, _ in labels]).astype(np.float32),
+                              waypoint_mask=np.stack([m for _, m in labels]), meta=meta)
+    record.meta["seconds"] = round(time.perf_counter() - t0, 3)
+    return record
+
+
+def generate_one(split: str, setting: str, index: int, opts: GenOptions) -> dict:
+    """Generate, roll out and save one episode; returns its index entry."""
+    spec = ep.generate_episode(split, setting, index)
+    record = rollout(spec, opts)
+    return ds.save_episode(opts.out, record, opts.codec, opts.quality)
+
+
+def _worker_init() -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import cv2
+    cv2.setNumThreads(1)  # one core per worker; the pool provides the parallelism
+
+
+def _work(task) -> dict:
+    split, setting, index, opts = task
+    return generate_one(split, setting, index, opts)
+
+
+# --------------------------------------------------------------------------- card
+def _versions() -> dict:
+    import cv2
+    import mujoco
+    return {"dataset_format": ds.DATASET_FORMAT, "dataset_format_version": ds.DATASET_FORMAT_VERSION,
+            "episode_version": ep.EPISODE_VERSION, "card_version": CARD_VERSION, "mujoco": mujoco.__version__,
+            "numpy": np.__version__, "opencv": cv2.__version__, "python": platform.python_version()}
+
+
+def write_index_and_card(out: Path, run: dict | None = None) -> dict:
+    """Rebuild index.json from the episode files and update dataset.json; returns the card."""
+    entries = ds.scan_entries(out)
+    index = [{k: v for k, v in e.items() if k != "spec"} for e in entries]
+    (out / ds.INDEX_FILE).write_text(json.dumps({"format": ds.DATASET_FORMAT,
+                                                 "format_version": ds.DATASET_FORMAT_VERSION,
+                                                 "episodes": index}, indent=1) + "\n")
+    card_path = out / ds.CARD_FILE
+    runs = []
+    if card_path.is_file():
+        try:
+            runs = json.loads(card_path.read_text()).get("runs", [])
+        except json.JSONDecodeError:
+            runs = []
+    if run is not None:
+        runs.append(run)
+    groups: dict[str, dict] = {}
+    for e in entries:
+        g = groups.setdefault(f"{e['split']}/{e['setting']}", {"episodes": 0, "samples": 0, "follow_samples": 0,
+                                                               "outcomes": {}, "episode_ids": []})
+        g["episodes"] += 1
+        g["samples"] += e["samples"]
+        g["follow_samples"] += e["follow_samples"]
+        g["outcomes"][e["outcome"]] = g["outcomes"].get(e["outcome"], 0) + 1
+        g["episode_ids"].append(e["episode_id"])
+    card = {
+        "format": ds.DATASET_FORMAT, "format_version": ds.DATASET_FORMAT_VERSION,
+        "description": "UESF expert rollouts (privileged expert, MuJoCo world); one sample per control step: "
+                       "32-frame window (repeat-first padding), instruction, 10 future expert poses in the "
+                       "robot frame at t with a validity mask, stage z_t",
+        "episodes": len(entries), "samples": sum(e["samples"] for e in entries),
+        "follow_samples": sum(e["follow_samples"] for e in entries),
+        "bytes": sum(e["bytes"] for e in entries),
+        "generation_seconds": round(sum(e["seconds"] for e in entries), 1),
+        "image_size": sorted({tuple(e["image_size"]) for e in entries})[0] if entries else None,
+        "codecs": sorted({e["codec"] for e in entries}),
+        "expert_success_rate": (sum(bool(e["success"]) for e in entries) / len(entries)) if entries else None,
+        "groups": groups,
+        "seeds": "episode i of split/setting = episodes.generate_episode(split, setting, i) (SeedSequence of "
+                 "split, setting, i); per-episode scene_seed, seed and spec_digest in index.json",
+        "versions": _versions(), "runs": runs,
+    }
+    card_path.write_text(json.dumps(card, indent=1) + "\n")
+    return card
+
+
+# --------------------------------------------------------------------------- CLI
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="gen_data", description="Expert rollouts -> UESF training samples.")
+    p.add_argument("--split", choices=("train", "val"), required=True,
+                   help="train or val (test episodes are for bench only)")
+    p.add_argument("--setting", choices=ep.SETTINGS, required=True)
+    p.add_argument("--episodes", type=int, required=True, help="number of episodes")
+    p.add_argument("--start", type=int, default=0, help="first episode index")
+    p.add_argument("--out", required=True, help="dataset directory (created; resumable)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes, one renderer each")
+    p.add_argument("--image-size", type=int, default=DEFAULT_IMAGE_SIZE,
+                   help="render size [px], square: the checkpoint's image_size (tiny: 128)")
+    p.add_argument("--codec", choices=ds.CODECS, default=ds.DEFAULT_CODEC, help="frame compression")
+    p.add_argument("--jpeg-quality", type=int, default=ds.DEFAULT_JPEG_QUALITY)
+    p.add_argument("--seek-budget", type=int, default=None, help=argparse.SUPPRESS)  # short test runs
+    p.add_argument("--follow-steps", type=int, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    if args.episodes < 1 or args.start < 0 or args.workers < 1:
+        p.error("--episodes and --workers must be >= 1 and --start >= 0")
+    return args
+
+
+def main(argv=None) -> int:
+    from tqdm import tqdm
+
+    args = parse_args(argv)
+    try:
+        opts = GenOptions(out=str(Path(args.out)), image_size=args.image_size, codec=args.codec,
+                          quality=args.jpeg_quality, seek_budget=args.seek_budget,
+                          follow_steps=args.follow_steps)
+    except ValueError as e:
+        print(f"gen_data: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    ds.episodes_dir(out).mkdir(parents=True, exist_ok=True)
+    indices = range(args.start, args.start + args.episodes)
+    todo = [i for i in indices
+            if not ds.episode_complete(out, ep.episode_id(args.split, args.setting, i))]
+    skipped = args.episodes - len(todo)
+    tasks = [(args.split, args.setting, i, opts) for i in todo]
+    t0 = time.time()
+    steps = 0
+    bar = tqdm(total=len(tasks), desc=f"gen_data {args.split}/{args.setting}", unit="ep",
+               disable=args.no_progress)
+    if skipped:
+        bar.write(f"gen_data: {skipped} episode(s) already in {out}, skipped")
+
+    def done(entry: dict) -> None:
+        nonlocal steps
+        steps += entry["samples"]
+        bar.update(1)
+        bar.set_postfix(samples=steps, sps=f"{steps / max(time.time() - t0, 1e-6):.0f}/s")
+
+    if args.workers == 1 or len(tasks) <= 1:
+        _worker_init()
+        for task in tasks:
+            done(_work(task))
+    else:
+        ctx = mp.get_context("spawn")  # a fresh process per worker: its own MuJoCo/EGL context
+        with ctx.Pool(min(args.workers, len(tasks)), initializer=_worker_init) as pool:
+            for entry in pool.imap_unordered(_work, tasks):
+                done(entry)
+    bar.close()
+    run = {"split": args.split, "setting": args.setting, "start": args.start, "episodes": args.episodes,
+           "generated": len(tasks), "skipped": skipped, "samples": steps, "workers": args.workers,
+           "wall_seconds": round(time.time() - t0, 1), "image_size": args.image_size, "codec": args.codec,
+           "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    card = write_index_and_card(out, run)
+    print(f"gen_data: {len(tasks)} generated, {skipped} skipped in {run['wall_seconds']} s; {out} now holds "
+          f"{card['episodes']} episodes, {card['samples']} samples, {card['bytes'] / 2**20:.1f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

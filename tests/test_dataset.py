@@ -1,0 +1,124 @@
+"""Expert dataset: frame codec, windows (the runtime's padding), batching that encodes each frame once."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from uesf_policy_node import dataset as ds
+
+
+@pytest.fixture(scope="module")
+def episode_dir(tmp_path_factory):
+    """One short real expert episode (MuJoCo), at most 45 seek + 40 follow steps."""
+    from uesf_sim_bridge.gen_data import main
+    out = tmp_path_factory.mktemp("ds") / "d"
+    assert main(["--split", "val", "--setting", "multi", "--episodes", "1", "--out", str(out), "--no-progress",
+                 "--seek-budget", "45", "--follow-steps", "40"]) == 0
+    return out
+
+
+def test_window_indices_repeat_the_first_frame():
+    assert ds.window_indices(0, 32).tolist() == [0] * 32
+    assert ds.window_indices(5, 32).tolist() == [0] * 27 + [1, 2, 3, 4, 5]
+    assert ds.window_indices(31, 32).tolist() == list(range(32))
+    assert ds.window_indices(40, 32).tolist() == list(range(9, 41))
+    with pytest.raises(ValueError):
+        ds.window_indices(-1)
+
+
+def test_png_round_trip_is_exact_and_jpeg_close():
+    rng = np.random.default_rng(0)
+    frames = np.repeat(rng.integers(0, 255, (3, 16, 16, 3), dtype=np.uint8), 4, axis=1).repeat(4, axis=2)
+    data, offsets = ds.encode_frames(frames, "png")
+    assert offsets[0] == 0 and offsets[-1] == data.size and len(offsets) == 4
+    for i in range(3):
+        np.testing.assert_array_equal(ds.decode_frame(data, offsets, i), frames[i])
+    solid = np.zeros((3, 32, 32, 3), np.uint8)
+    for i in range(3):
+        solid[i, ..., i] = 200  # red, green, blue
+    data, offsets = ds.encode_frames(solid, "jpeg", 95)
+    for i in range(3):
+        err = np.abs(ds.decode_frame(data, offsets, i).astype(int) - solid[i]).max()
+        assert err < 8  # lossy, but the same colour in the same channel order
+    with pytest.raises(ValueError):
+        ds.encode_frames(frames[..., 0])
+
+
+def test_sampler_covers_each_sample_once_per_epoch_and_shards():
+    lengths = [37, 5, 60]
+    s = ds.ChunkBatchSampler(lengths, batch_size=8, chunk_len=4, stride=2, seed=3)
+    epoch0 = s.epoch(0)
+    flat = [x for b in epoch0 for x in b]
+    assert len(flat) == len(set(flat)) == (sum(lengths) // 8) * 8 == len(s) * 8
+    assert all(len(b) == 8 for b in epoch0)
+    assert s.epoch(0) == epoch0 and s.epoch(1) != epoch0  # seeded by (seed, epoch)
+    # Chunks: windows of one episode, `stride` steps apart.
+    first = epoch0[0][:2]
+    if first[0][0] == first[1][0]:
+        assert first[1][1] - first[0][1] == 2
+    ranks = [ds.ChunkBatchSampler(lengths, 8, 4, 2, seed=3, rank=r, world_size=2).epoch(0) for r in (0, 1)]
+    assert len(ranks[0]) == len(ranks[1])
+    a = {x for b in ranks[0] for x in b}
+    b = {x for b in ranks[1] for x in b}
+    assert not a & b
+    with pytest.raises(ValueError, match="cannot fill"):
+        ds.ChunkBatchSampler([3], batch_size=8)
+
+
+def test_batch_frames_encodes_each_frame_once(episode_dir):
+    dset = ds.ExpertDataset([episode_dir])
+    samples = [(0, t) for t in range(10, 21)]  # 11 consecutive windows
+    frames, index = ds.batch_frames(dset, samples)
+    assert index.shape == (11, 32)
+    assert len(frames) == 21  # frames 0..20, each once (windows padded with frame 0)
+    for b, (_, t) in enumerate(samples):
+        window = frames[index[b]]
+        np.testing.assert_array_equal(window, dset.sample(0, t)["frames"])
+    assert ds.encoding_saving(len(frames), 11) > 16
+
+
+def test_training_windows_match_the_runtime(episode_dir):
+    """The trainer's batch path (unique frames encoded once, gathered, padded, masked text) gives the
+    waypoints PolicyRuntime gives when it is fed the same episode frame by frame."""
+    from uesf_policy_node.runtime import PolicyRuntime
+    from uesf_policy_node.train import BatchMaker
+    rt = PolicyRuntime.from_checkpoint(None)
+    dset = ds.ExpertDataset([episode_dir])
+    e = dset.episodes[0]
+    checks = [0, 5, 31, len(e) - 1]
+    assert len(e) > 32, "episode too short for a sliding window"
+    rt.reset(e.instruction)
+    expected = {}
+    for t in range(max(checks) + 1):
+        res = rt.step(e.frame(t))
+        if t in checks:
+            expected[t] = res.waypoints
+    maker = BatchMaker(dset, rt.tokenizer, rt.config, "cpu")
+    batch, n_frames = maker([(0, t) for t in checks])
+    assert n_frames < len(checks) * 32
+    model = rt.model
+    with torch.no_grad():
+        fine, coarse = model.encode_frames(batch["dino"], batch["siglip"])
+        f, c = model.window_tokens(fine, coarse, batch["frame_index"])
+        out = model.forward_tokens(f, c, batch["input_ids"], batch["attention_mask"])
+        got = model.metric_waypoints(out["waypoints"]).numpy()
+    for i, t in enumerate(checks):
+        np.testing.assert_allclose(got[i], expected[t], atol=2e-5, err_msg=f"window at t={t}")
+
+
+def test_missing_or_foreign_data_is_refused(tmp_path, episode_dir):
+    with pytest.raises(ds.DatasetError, match="gen_data"):
+        ds.ExpertDataset([tmp_path / "nope"])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ds.DatasetError, match="no complete episode"):
+        ds.ExpertDataset([tmp_path / "empty"])
+    entry = json.loads(next((episode_dir / "episodes").glob("*.json")).read_text())
+    bad = tmp_path / "old" / "episodes"
+    bad.mkdir(parents=True)
+    (bad / "x.json").write_text(json.dumps({**entry, "format_version": 99}))
+    (bad / "x.npz").write_bytes(b"")
+    with pytest.raises(ds.DatasetError, match="regenerate"):
+        ds.ExpertDataset([tmp_path / "old"])

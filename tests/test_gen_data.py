@@ -1,0 +1,137 @@
+"""gen_data on real MuJoCo expert rollouts: files, card, labels, stages, resume, determinism."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.sim
+
+# Short episodes keep the test fast: the expert still has to find the target
+# (train-single-0000/0001 are found well within this budget with the current world).
+SEEK_BUDGET = 150
+FOLLOW_STEPS = 15
+N_EPISODES = 2
+
+
+def _gen_cmd(out) -> list[str]:
+    return [sys.executable, "-m", "uesf_sim_bridge.gen_data", "--split", "train", "--setting", "single",
+            "--episodes", str(N_EPISODES), "--out", str(out), "--workers", "2", "--no-progress",
+            "--seek-budget", str(SEEK_BUDGET), "--follow-steps", str(FOLLOW_STEPS)]
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("gen") / "train"
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    proc = subprocess.run(_gen_cmd(out), capture_output=True, text=True, timeout=240, env=env)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert f"{N_EPISODES} generated, 0 skipped" in proc.stdout
+    return out
+
+
+def _episodes(data_dir):
+    from uesf_policy_node.dataset import ExpertDataset
+    return ExpertDataset([data_dir])
+
+
+def test_card_and_index_describe_the_files(data_dir):
+    card = json.loads((data_dir / "dataset.json").read_text())
+    index = json.loads((data_dir / "index.json").read_text())["episodes"]
+    files = sorted((data_dir / "episodes").glob("*.npz"))
+    assert card["episodes"] == len(index) == len(files) == N_EPISODES
+    assert card["samples"] == sum(e["steps"] for e in index) > 0
+    assert card["bytes"] == sum(f.stat().st_size for f in files)
+    assert card["generation_seconds"] > 0 and card["runs"][-1]["workers"] == 2
+    assert card["versions"]["episode_version"] >= 1 and card["versions"]["mujoco"]
+    assert [e["episode_id"] for e in index] == ["train-single-0000", "train-single-0001"]
+    # The instruction is the episode's own.
+    from uesf_sim_bridge.episodes import generate_episode
+    assert index[0]["instruction"] == generate_episode("train", "single", 0).instruction
+
+
+def test_sample_shapes_and_mask(data_dir):
+    dset = _episodes(data_dir)
+    e = dset.episodes[0]
+    n = len(e)
+    s = dset.sample(0, n - 3)
+    assert s["frames"].shape == (32, 128, 128, 3) and s["frames"].dtype == np.uint8
+    assert s["waypoints"].shape == (10, 3) and s["waypoint_mask"].shape == (10,)
+    # n frames, n + 1 poses: after step n - 3 three future poses remain (n - 2, n - 1, n).
+    assert s["waypoint_mask"].tolist() == [True] * 3 + [False] * 7
+    assert dset.sample(0, n - 1)["waypoint_mask"].tolist() == [True] + [False] * 9
+    assert dset.sample(0, 0)["waypoint_mask"].all()
+    assert np.all(e.waypoints[~e.waypoint_mask] == 0)
+    assert len(dset) == sum(len(x) for x in dset.episodes)
+
+
+def test_stage_switches_once_at_the_found_step(data_dir):
+    dset = _episodes(data_dir)
+    found = 0
+    for e in dset.episodes:
+        z = e.stages.astype(int)
+        assert set(np.unique(z)) <= {0, 1}
+        assert np.count_nonzero(np.diff(z)) <= 1 and z[0] == 0, "z_t must be 0...0 1...1"
+        if e.entry["found_step"] is not None:
+            found += 1
+            # The evaluator's found step (an update after world.step) is the first state with z = 1.
+            assert int(np.argmax(z)) == e.entry["found_step"]
+        else:
+            assert not z.any()
+    assert found >= 1, "no generated episode reached the following phase: raise SEEK_BUDGET"
+
+
+def test_waypoints_are_future_poses_in_the_robot_frame(data_dir):
+    dset = _episodes(data_dir)
+    e = dset.episodes[1]
+    for t in (0, len(e) // 2, len(e) - 4):
+        x0, y0, th0 = e.poses[t]
+        for i in range(1, 11):
+            if t + i >= len(e.poses):
+                assert not e.waypoint_mask[t, i - 1]
+                continue
+            dx, dy = e.poses[t + i, 0] - x0, e.poses[t + i, 1] - y0
+            fwd = dx * math.cos(th0) + dy * math.sin(th0)  # x forward
+            left = -dx * math.sin(th0) + dy * math.cos(th0)  # y left
+            dth = math.atan2(math.sin(e.poses[t + i, 2] - th0), math.cos(e.poses[t + i, 2] - th0))
+            np.testing.assert_allclose(e.waypoints[t, i - 1], [fwd, left, dth], atol=1e-5)
+    # The robot really moves: the labels are not all zero, and stay inside the tanh range after scaling.
+    assert np.abs(e.waypoints[e.waypoint_mask]).max() > 0.1
+    scale = np.array([1.5, 1.1, 2.5])
+    assert np.abs(e.waypoints[e.waypoint_mask] / scale).max() < 1.0
+
+
+def test_resume_skips_complete_episodes(data_dir):
+    before = {p.name: p.stat().st_mtime_ns for p in (data_dir / "episodes").iterdir()}
+    proc = subprocess.run(_gen_cmd(data_dir), capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert f"0 generated, {N_EPISODES} skipped" in proc.stdout
+    after = {p.name: p.stat().st_mtime_ns for p in (data_dir / "episodes").iterdir()}
+    assert before == after
+    card = json.loads((data_dir / "dataset.json").read_text())
+    assert card["episodes"] == N_EPISODES and len(card["runs"]) == 2
+
+
+def test_rollout_is_deterministic(data_dir):
+    from uesf_sim_bridge.episodes import generate_episode
+    from uesf_sim_bridge.gen_data import GenOptions, rollout
+    rec = rollout(generate_episode("train", "single", 0),
+                  GenOptions(out=str(data_dir), seek_budget=SEEK_BUDGET, follow_steps=FOLLOW_STEPS))
+    stored = _episodes(data_dir).episodes[0]
+    np.testing.assert_array_equal(rec.poses, stored.poses)
+    np.testing.assert_array_equal(rec.stages, stored.stages)
+    # PNG is lossless: the decoded frames are the rendered ones.
+    for t in (0, len(stored) - 1):
+        np.testing.assert_array_equal(rec.frames[t], stored.frame(t))
+
+
+def test_bad_arguments_fail_with_a_message(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "uesf_sim_bridge.gen_data", "--split", "train", "--setting",
+                           "single", "--episodes", "1", "--out", str(tmp_path), "--image-size", "8"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "--image-size" in proc.stderr
