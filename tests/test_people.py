@@ -64,3 +64,24 @@ def test_serialisation_and_validation():
     with pytest.raises(ValueError, match="top_color"):
         _woman(top_color="turquoise")
     assert sample_attributes(rng, gender="man", hat="cap").hat == "cap"
+
+
+def test_every_attribute_value_builds_and_hair_shows_only_when_visible():
+    import mujoco
+
+    from uesf_sim_bridge.people import HAIR_RGB, build_avatar, hair_visible
+    people = []
+    n = max(len(v) for v in ATTRIBUTE_SPACE.values())
+    for k in range(n):     # person k takes the k-th value of every field (wrapping)
+        people.append(PersonAttributes(**{f: vals[k % len(vals)] for f, vals in ATTRIBUTE_SPACE.items()}))
+    people += [_woman(hair_style=s, hat=h) for s in ATTRIBUTE_SPACE["hair_style"] for h in ATTRIBUTE_SPACE["hat"]]
+    for a in people:
+        av = build_avatar(a)
+        m = av.spec.compile()
+        hair = np.array([*HAIR_RGB[a.hair_color], 1.0])
+        hair_geoms = [i for i in range(m.ngeom) if np.allclose(m.geom_rgba[i], hair)]
+        assert bool(hair_geoms) == hair_visible(a), (a.hair_style, a.hat)
+        heights = m.geom_pos[:, 2] + m.geom_rbound
+        assert abs(heights.max() - av.height) < 0.2 * av.height
+        assert {l.kind for l in av.limbs} == {"arm", "leg"}
+        assert m.nmocap == 1 and mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "root") == 1

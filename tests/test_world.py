@@ -171,3 +171,13 @@ def test_generated_world_is_deterministic():
     assert np.array_equal(runs[0][1], runs[1][1])
     assert np.array_equal(runs[0][2], runs[1][2])
     assert runs[0][2].std() > 5
+
+
+def test_a_dropped_world_is_freed_at_once():
+    import weakref
+    w = World(_box_apartment(), [PersonSpec(_person(), [(1.0, 1.0), (3.0, 1.0)], 0.8, 0)],
+              robot_start=(5.0, 5.0, 0.0))
+    w.render()
+    ref = weakref.ref(w)
+    del w                       # no reference cycle: freed (with its GL context) right away
+    assert ref() is None

@@ -17,8 +17,10 @@ substeps with its velocity servos targeting the unicycle command.
 """
 from __future__ import annotations
 
+import atexit
 import math
 import os
+import weakref
 from dataclasses import dataclass, field
 
 # Headless rendering: must be chosen before mujoco is first imported.
@@ -115,6 +117,24 @@ def build_apartment_spec(apt: Apartment) -> mujoco.MjSpec:
     return spec
 
 
+# Worlds holding GL contexts; closed at exit before mujoco's EGL display is terminated
+# (atexit runs handlers last-registered first, and ours is registered after the first
+# context exists), which avoids EGL_NOT_INITIALIZED noise at interpreter shutdown.
+_LIVE_RENDERING_WORLDS: "weakref.WeakSet[World]" = weakref.WeakSet()
+_EXIT_HOOK = []
+
+
+def _close_all_worlds() -> None:
+    for w in list(_LIVE_RENDERING_WORLDS):
+        w.close()
+
+
+def _register_exit_close() -> None:
+    if not _EXIT_HOOK:
+        atexit.register(_close_all_worlds)
+        _EXIT_HOOK.append(True)
+
+
 class World:
     """One episode's simulation.  See the module docstring and docs/world.md."""
 
@@ -199,8 +219,15 @@ class World:
         self._limb_is_leg = np.array([k == "leg" for k in kinds], dtype=bool)
         self._limb_owner = np.array(owner, dtype=np.int64)
 
-        # ---- walkers
-        self._walkers = [Walker(p.route, p.speed, p.pause_seed, replan=self._replan, height=av.height)
+        # ---- walkers (they hold only a weak reference back, so a World is freed, with its
+        # GL contexts, as soon as the last reference to it goes)
+        wself = weakref.ref(self)
+
+        def replan(rng, xy):
+            world = wself()
+            return world._replan(rng, xy) if world is not None else np.array([xy, xy])
+
+        self._walkers = [Walker(p.route, p.speed, p.pause_seed, replan=replan, height=av.height)
                          for p, av in zip(self.people_specs, self._avatars)]
         self._torso_z = np.array([av.torso_height for av in self._avatars])
 
@@ -369,6 +396,8 @@ class World:
                          mujoco.mjtRndFlag.mjRND_HAZE):
                 r.scene.flags[flag] = 0
             self._renderers[(h, w)] = r
+            _LIVE_RENDERING_WORLDS.add(self)
+            _register_exit_close()
         return r
 
     def render(self, width: int | None = None, height: int | None = None) -> np.ndarray:
@@ -385,12 +414,13 @@ class World:
 
     def close(self) -> None:
         """Free the GL contexts (also done at garbage collection)."""
-        for r in self._renderers.values():
+        for r in getattr(self, "_renderers", {}).values():
             try:
                 r.close()
             except Exception:   # EGL teardown at interpreter exit can fail harmlessly
                 pass
-        self._renderers.clear()
+        if getattr(self, "_renderers", None):
+            self._renderers.clear()
 
     def __del__(self):
         self.close()
