@@ -108,7 +108,7 @@ def test_contact_with_a_person_is_detected():
     spec = PersonSpec(_person(), [(2.0, 7.0), (4.5, 7.0)], 0.8, pause_seed=1)
     w = World(_box_apartment(), [spec], robot_start=(4.0, 7.0, 0.0))
     touched = False
-    for _ in range(40):
+    for _ in range(80):       # 2 m to walk at 0.8 m/s, plus any pause
         w.step(0.0, 0.0)
         touched |= 0 in w.person_contacts()
     assert touched

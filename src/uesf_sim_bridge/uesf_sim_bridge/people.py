@@ -449,6 +449,7 @@ class Walker:
             raise ValueError("Walker route has non-finite waypoints")
         if not 0.0 < speed <= 3.0:
             raise ValueError(f"Walker speed must be in (0, 3] m/s, got {speed}")
+        # pauses and later routes are seeded by the person's pause seed alone
         self.rng = np.random.default_rng(int(pause_seed))
         self.speed = float(speed)
         self.replan = replan

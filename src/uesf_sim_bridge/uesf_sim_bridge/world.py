@@ -65,6 +65,8 @@ class PersonSpec:
         pts = np.asarray(self.route, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 1:
             raise ValueError(f"PersonSpec.route must be a list of (x, y) points, got shape {pts.shape}")
+        if int(self.pause_seed) != self.pause_seed or self.pause_seed < 0:
+            raise ValueError(f"PersonSpec.pause_seed must be a non-negative integer, got {self.pause_seed}")
         lo, hi = SPEED_RANGE
         if not lo - 1e-9 <= float(self.speed) <= hi + 1e-9:
             raise ValueError(f"PersonSpec.speed must be in [{lo}, {hi}] m/s (task-and-metrics.md), got {self.speed}")
@@ -153,8 +155,11 @@ class World:
         self.apartment = apt
         self.people_specs = list(people)
         self.image_size = (h, w)
+        # Kept for the contract; pauses and later routes come from each PersonSpec.pause_seed
+        # (mixing this seed in would change every episode's dynamics: see docs/world.md).
         self.seed = int(seed)
-        self._rng = np.random.default_rng([self.seed, 7])
+        if self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed}")
         self._grids: dict[float, object] = {}
 
         spec = mujoco.MjSpec()
