@@ -1,0 +1,702 @@
+"""`ros2 run uesf_policy_node train`: behaviour cloning of SeekFollow-VLA on expert episodes.
+
+    train --preset tiny --head dual-td --data data/train --val data/val --out runs/tiny-dual-td
+    train ... --resume                                  # continue from OUT/last
+    torchrun --nproc_per_node 8 -m uesf_policy_node.train --preset open ... --dino-path ... (GPUs)
+
+Losses are the model's own `forward(batch)` (model.md "Losses"): L_wp masked
+MSE on scaled waypoints; dual-td adds beta_nav * L_wp + CE(router, z).
+
+Batches (CPU-friendly, and the same on GPUs): a batch is a few chunks of
+windows from the same episodes (dataset.ChunkBatchSampler); every frame the
+batch needs is encoded ONCE with model.encode_frames and the windows gather
+their fine / coarse tokens from it (model.window_tokens), instead of encoding
+32 frames per window.  Gradients flow through the towers as usual.
+
+Output directory OUT:
+    OUT/config.json, model.safetensors, tokenizer.json   the BEST checkpoint (lowest validation loss;
+                                                         "trained": true), loadable by PolicyRuntime
+    OUT/training.json     training metadata (command, hyper-parameters, data, steps, best, throughput)
+    OUT/metrics.csv       step, epoch, phase, loss, l_wp, ce, router_acc, lr, val_loss, samples/s, ...
+    OUT/last/             the latest state for --resume: a checkpoint + optimizer.safetensors
+                          (AdamW moments, no pickle) + trainer_state.json
+
+Multi-GPU: launched by torchrun (RANK / WORLD_SIZE / LOCAL_RANK in the
+environment), the same script uses DistributedDataParallel, bf16 autocast,
+batches sharded across ranks, and rank 0 logs and saves.
+
+Plain torch; no rclpy.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import platform
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from . import dataset as ds
+from .checkpoint import CheckpointError, build_random_model, load_checkpoint, save_checkpoint
+from .configuration_seekfollow import HEADS
+from .modeling_seekfollow import SeekFollowVLA
+from .preprocessing import FramePreprocessor
+from .presets import preset_names
+from .tokenization import encode_instruction
+
+LAST_DIR = "last"
+METRICS_FILE = "metrics.csv"
+TRAINING_FILE = "training.json"
+OPTIMIZER_FILE = "optimizer.safetensors"
+STATE_FILE = "trainer_state.json"
+METRIC_FIELDS = ("step", "epoch", "phase", "loss", "l_wp", "ce", "router_acc", "lr", "val_loss",
+                 "samples_per_s", "unique_frames", "wall_s")
+TRAINER_STATE_VERSION = 1
+
+
+# --------------------------------------------------------------------------- hyper-parameters
+@dataclass
+class HParams:
+    """Optimisation hyper-parameters (a preset; every field can be overridden on the command line)."""
+
+    lr: float
+    batch: int = 22  # windows per optimiser step (per rank under DDP)
+    max_epochs: int = 10  # paper: at most 10 epochs
+    val_every: int = 1000  # paper: validation every 1000 steps
+    patience: int = 3  # early stopping: validations without improvement before stopping
+    warmup: int = 100  # linear warm-up steps, then cosine decay to min_lr_ratio * lr
+    min_lr_ratio: float = 0.1
+    weight_decay: float = 0.0
+    grad_clip: float = 1.0  # max global gradient norm (0 = off)
+    chunk_len: int = 11  # windows per chunk of one episode (2 chunks = one batch of 22)
+    stride: int = 2  # steps between windows of a chunk
+
+    def __post_init__(self):
+        if not self.lr > 0:
+            raise ValueError(f"lr={self.lr} must be > 0 (tiny: 5e-4; paper: 2e-5)")
+        if self.batch < 1 or self.max_epochs < 1 or self.val_every < 1 or self.patience < 1:
+            raise ValueError("batch, max_epochs, val_every and patience must be >= 1")
+        if self.warmup < 0 or not 0 <= self.min_lr_ratio <= 1 or self.weight_decay < 0 or self.grad_clip < 0:
+            raise ValueError("need warmup >= 0, 0 <= min_lr_ratio <= 1, weight_decay >= 0, grad_clip >= 0")
+        if self.chunk_len < 1 or self.stride < 1:
+            raise ValueError("chunk_len and stride must be >= 1")
+
+
+# "paper": the paper's values (Sec. 5.1: lr 2e-5, batch 22, validation every 1000
+# steps, <= 10 epochs, early stopping).  The paper fine-tunes pretrained towers and
+# Qwen3; "tiny" trains a 2.6 M model from random initialisation on a CPU, which
+# needs a much higher learning rate and more frequent validation (a few thousand
+# steps in total).  Patience, warm-up, decay, clipping and chunking are our choices.
+HPARAM_PRESETS: dict[str, HParams] = {
+    "paper": HParams(lr=2e-5, batch=22, max_epochs=10, val_every=1000, patience=3, warmup=500,
+                     min_lr_ratio=0.1, weight_decay=0.0, grad_clip=1.0),
+    # tiny: consecutive windows (stride 1) share the most frames: 2 chunks of 11 need ~84 frame
+    # encodings per batch of 22 windows instead of 704 (the CPU's bottleneck).
+    "tiny": HParams(lr=5e-4, batch=22, max_epochs=10, val_every=200, patience=5, warmup=100,
+                    min_lr_ratio=0.1, weight_decay=0.01, grad_clip=1.0, chunk_len=11, stride=1),
+}
+# Model preset -> default hyper-parameter preset.
+DEFAULT_HPARAMS_FOR = {"tiny": "tiny", "open": "paper", "paper": "paper"}
+
+
+def lr_at(step: int, total: int, hp: HParams) -> float:
+    """Linear warm-up to hp.lr, then cosine decay to hp.min_lr_ratio * hp.lr at `total`."""
+    if hp.warmup and step < hp.warmup:
+        return hp.lr * (step + 1) / hp.warmup
+    span = max(total - hp.warmup, 1)
+    frac = min(max(step - hp.warmup, 0) / span, 1.0)
+    return hp.lr * (hp.min_lr_ratio + (1 - hp.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * frac)))
+
+
+# --------------------------------------------------------------------------- distributed
+@dataclass
+class Dist:
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+    enabled: bool = False
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def init_distributed(device: str) -> Dist:
+    """torchrun sets RANK / WORLD_SIZE / LOCAL_RANK; without them this is a single process."""
+    if "RANK" not in os.environ or "WORLD_SIZE" not in os.environ:
+        return Dist()
+    import torch.distributed as dist
+    local_rank = int(os.environ.get("LOCAL_RANK", 0))
+    backend = "nccl" if device.startswith("cuda") else "gloo"
+    if device.startswith("cuda"):
+        torch.cuda.set_device(local_rank)
+    dist.init_process_group(backend=backend)  # env:// rendezvous from torchrun
+    return Dist(rank=dist.get_rank(), world_size=dist.get_world_size(), local_rank=local_rank, enabled=True)
+
+
+# --------------------------------------------------------------------------- batches
+class WindowBatchLoss(nn.Module):
+    """One training forward: encode a batch's unique frames once, gather windows, the model's loss.
+
+    This is the module DistributedDataParallel wraps (everything that uses parameters
+    runs inside its forward).
+    """
+
+    def __init__(self, model: SeekFollowVLA):
+        super().__init__()
+        self.model = model
+        self._logits: torch.Tensor | None = None
+        if model.config.is_dual:
+            model.router.register_forward_hook(self._keep_logits)
+
+    def _keep_logits(self, module, inputs, output) -> None:
+        self._logits = output
+
+    def forward(self, dino: torch.Tensor, siglip: torch.Tensor, frame_index: torch.Tensor,
+                input_ids: torch.Tensor, attention_mask: torch.Tensor, waypoints: torch.Tensor,
+                waypoint_mask: torch.Tensor, stage: torch.Tensor):
+        # dino, siglip (N, 3, S, S): the N unique frames of the batch; frame_index (B, T) into them.
+        fine, coarse = self.model.encode_frames(dino, siglip)  # (N, 64, C), (N, 4, C): each frame once
+        fine_b, coarse_b = self.model.window_tokens(fine, coarse, frame_index)  # (B, 64, C), (B, T-1, 4, C)
+        self._logits = None
+        loss, loss_dict = self.model({"fine": fine_b, "coarse": coarse_b, "input_ids": input_ids,
+                                      "attention_mask": attention_mask, "waypoints": waypoints,
+                                      "waypoint_mask": waypoint_mask, "stage": stage})
+        logits = self._logits if self._logits is not None else torch.zeros(0, device=loss.device)
+        return loss, logits.detach(), loss_dict
+
+
+class BatchMaker:
+    """Samples (episode, step) -> model inputs on the device (pre-processing as PolicyRuntime does)."""
+
+    def __init__(self, dataset: ds.ExpertDataset, tokenizer, config, device: str):
+        self.dataset = dataset
+        self.pre = FramePreprocessor(config, device)
+        self.device = device
+        self.pad_id = int(config.pad_token_id)
+        # One token list per episode: the instruction exactly as PolicyRuntime.reset encodes it.
+        self.ids = [encode_instruction(tokenizer, e.instruction, config.max_instruction_tokens,
+                                       config.eos_token)[0].tolist() for e in dataset.episodes]
+
+    def __call__(self, samples) -> tuple[dict, int]:
+        frames, index = ds.batch_frames(self.dataset, samples)  # (N, S, S, 3) uint8, (B, T)
+        dino, siglip = self.pre(frames)  # (N, 3, S, S) each
+        ids = [self.ids[ep] for ep, _ in samples]
+        width = max(len(x) for x in ids)
+        input_ids = torch.full((len(ids), width), self.pad_id, dtype=torch.long)
+        attn = torch.zeros((len(ids), width), dtype=torch.long)
+        for b, x in enumerate(ids):  # right padding: E_T is read at the last real token (EOS)
+            input_ids[b, :len(x)] = torch.tensor(x)
+            attn[b, :len(x)] = 1
+        eps = self.dataset.episodes
+        wp = np.stack([eps[ep].waypoints[t] for ep, t in samples])  # (B, M, 3) metric
+        mask = np.stack([eps[ep].waypoint_mask[t] for ep, t in samples])  # (B, M)
+        stage = np.asarray([eps[ep].stages[t] for ep, t in samples], dtype=np.int64)  # (B,)
+        dev = self.device
+        batch = {"dino": dino, "siglip": siglip, "frame_index": torch.from_numpy(index).to(dev),
+                 "input_ids": input_ids.to(dev), "attention_mask": attn.to(dev),
+                 "waypoints": torch.from_numpy(wp).to(dev), "waypoint_mask": torch.from_numpy(mask).to(dev),
+                 "stage": torch.from_numpy(stage).to(dev)}
+        return batch, len(frames)
+
+
+def router_accuracy(logits: torch.Tensor, stage: torch.Tensor) -> float:
+    """Share of windows whose larger router weight names the true stage (NaN for a single head)."""
+    if logits.numel() == 0:
+        return float("nan")
+    return float((logits.argmax(dim=-1) == stage).float().mean())
+
+
+# --------------------------------------------------------------------------- optimizer state (no pickle)
+def make_optimizer(model: nn.Module, hp: HParams) -> tuple[torch.optim.Optimizer, list[str]]:
+    """AdamW; weight decay on matrices only.  Returns it and the parameter names in optimizer order."""
+    decay, no_decay = [], []
+    for name, p in model.named_parameters():
+        if p.requires_grad:
+            (decay if p.ndim >= 2 else no_decay).append((name, p))
+    groups = [{"params": [p for _, p in decay], "weight_decay": hp.weight_decay},
+              {"params": [p for _, p in no_decay], "weight_decay": 0.0}]
+    names = [n for n, _ in decay] + [n for n, _ in no_decay]
+    return torch.optim.AdamW(groups, lr=hp.lr, betas=(0.9, 0.999), eps=1e-8), names
+
+
+def save_optimizer(opt: torch.optim.Optimizer, names: list[str], path: Path) -> None:
+    """AdamW state -> safetensors (moments, step counts) + the group settings in its metadata."""
+    from safetensors.torch import save_file
+    sd = opt.state_dict()
+    tensors = {}
+    for i, st in sd["state"].items():
+        for key, value in st.items():
+            t = value if torch.is_tensor(value) else torch.tensor(float(value))
+            tensors[f"{names[i]}::{key}"] = t.detach().to("cpu").contiguous()
+    groups = [{k: v for k, v in g.items() if k != "params"} | {"params": [names[i] for i in g["params"]]}
+              for g in sd["param_groups"]]
+    save_file(tensors, str(path), metadata={"param_groups": json.dumps(groups)})
+
+
+def load_optimizer(opt: torch.optim.Optimizer, names: list[str], path: Path) -> None:
+    from safetensors import safe_open
+    from safetensors.torch import load_file
+    tensors = load_file(str(path))
+    with safe_open(str(path), framework="pt") as fh:
+        groups = json.loads(fh.metadata()["param_groups"])
+    index = {n: i for i, n in enumerate(names)}
+    saved = [n for g in groups for n in g["params"]]
+    if saved != names:
+        raise CheckpointError(f"{path} was written for other parameters ({len(saved)} vs {len(names)}): resume "
+                              "with the same --preset / --head, or start a new --out")
+    state: dict[int, dict] = {}
+    for key, t in tensors.items():
+        name, field_name = key.rsplit("::", 1)
+        state.setdefault(index[name], {})[field_name] = t
+    param_groups = [{**{k: v for k, v in g.items() if k != "params"}, "params": [index[n] for n in g["params"]]}
+                    for g in groups]
+    opt.load_state_dict({"state": state, "param_groups": param_groups})
+
+
+# --------------------------------------------------------------------------- config
+@dataclass
+class TrainConfig:
+    preset: str
+    head: str
+    data: list[str]
+    out: str
+    val: list[str] = field(default_factory=list)
+    hparams: str = "tiny"
+    hp: HParams | None = None
+    steps: int | None = None  # total optimiser steps (default: max_epochs epochs)
+    stop_after: int | None = None  # stop this run after N steps (resume later); for time slicing
+    time_limit: float | None = None  # stop this run after this many seconds (a last state is saved)
+    val_batches: int = 50  # validation batches (per evaluation, over all ranks)
+    log_every: int = 10
+    save_every: int = 200  # steps between saves of OUT/last (also at every validation)
+    seed: int = 0
+    device: str = "cpu"
+    amp: str = "auto"  # auto: bf16 autocast on CUDA, none on CPU
+    threads: int | None = None
+    resume: bool = False
+    init: str | None = None
+    dino_path: str | None = None
+    siglip_path: str | None = None
+    qwen3_path: str | None = None
+    progress: bool = True
+    command: str = ""
+
+    def __post_init__(self):
+        if self.preset not in preset_names():
+            raise ValueError(f"--preset {self.preset!r} unknown: use one of {preset_names()}")
+        if self.head not in HEADS:
+            raise ValueError(f"--head {self.head!r} unknown: use one of {HEADS}")
+        if not self.data:
+            raise ValueError("--data: give at least one dataset directory (made by gen_data)")
+        if self.steps is not None and self.steps < 1:
+            raise ValueError("--steps must be >= 1")
+        if self.stop_after is not None and self.stop_after < 1:
+            raise ValueError("--stop-after must be >= 1")
+        if self.amp not in ("auto", "bf16", "none"):
+            raise ValueError(f"--amp {self.amp!r}: use auto, bf16 or none")
+        if self.val_batches < 1 or self.log_every < 1 or self.save_every < 1:
+            raise ValueError("--val-batches, --log-every and --save-every must be >= 1")
+        if self.resume and self.init:
+            raise ValueError("--resume continues OUT/last; --init starts from another checkpoint: pick one")
+
+
+# --------------------------------------------------------------------------- trainer
+class Trainer:
+    def __init__(self, cfg: TrainConfig):
+        self.cfg = cfg
+        self.hp = cfg.hp or HPARAM_PRESETS[cfg.hparams]
+        device = cfg.device
+        if device.startswith("cuda") and not torch.cuda.is_available():
+            raise ValueError(f"--device {device} but CUDA is not available: use --device cpu")
+        self.dist = init_distributed(device)
+        if device.startswith("cuda"):
+            device = f"cuda:{self.dist.local_rank}" if self.dist.enabled else device
+        self.device = device
+        if device == "cpu":
+            torch.set_num_threads(cfg.threads or max(1, min(4, os.cpu_count() or 1)))
+        self.amp = (cfg.amp == "bf16") or (cfg.amp == "auto" and device.startswith("cuda"))
+        self.out = Path(cfg.out)
+        self.last = self.out / LAST_DIR
+        torch.manual_seed(cfg.seed + self.dist.rank)
+
+        self.state = {"step": 0, "epoch": 0, "batch_in_epoch": 0, "best_val": None, "best_step": None,
+                      "bad_validations": 0, "stopped": None, "train_seconds": 0.0, "samples_seen": 0}
+        self.model, self.tokenizer = self._build_model()
+        self.config = self.model.config
+        self.model.to(self.device).train()
+
+        self.train_set = ds.ExpertDataset(cfg.data, self.config.window, self.config.num_waypoints)
+        self.val_set = ds.ExpertDataset(cfg.val, self.config.window, self.config.num_waypoints) if cfg.val \
+            else None
+        for d in filter(None, (self.train_set, self.val_set)):
+            if tuple(d.image_size) != (self.config.image_size, self.config.image_size):
+                raise ds.DatasetError(f"data in {d.directories[0]} is {d.image_size[0]} px but the model takes "
+                                      f"{self.config.image_size}: regenerate with gen_data --image-size "
+                                      f"{self.config.image_size}")
+        self.sampler = ds.ChunkBatchSampler(self.train_set.lengths, self.hp.batch, self.hp.chunk_len,
+                                            self.hp.stride, cfg.seed, self.dist.rank, self.dist.world_size)
+        self.steps_per_epoch = len(self.sampler)
+        self.total_steps = cfg.steps or self.hp.max_epochs * self.steps_per_epoch
+        self.make_train = BatchMaker(self.train_set, self.tokenizer, self.config, self.device)
+        self.make_val = BatchMaker(self.val_set, self.tokenizer, self.config, self.device) if self.val_set \
+            else None
+
+        self.loss_module = WindowBatchLoss(self.model)
+        self.step_module: nn.Module = self.loss_module
+        if self.dist.enabled:
+            from torch.nn.parallel import DistributedDataParallel as DDP
+            ids = [self.dist.local_rank] if self.device.startswith("cuda") else None
+            # DINOv3's mask_token is unused without masked pre-training: find_unused_parameters.
+            self.step_module = DDP(self.loss_module, device_ids=ids, find_unused_parameters=True)
+        self.optimizer, self.param_names = make_optimizer(self.model, self.hp)
+        if cfg.resume:
+            self._load_last()
+
+    # ---------------------------------------------------------------- model
+    def _build_model(self):
+        cfg = self.cfg
+        if cfg.resume and (self.last / "model.safetensors").is_file():
+            model, tok, config = load_checkpoint(self.last, "cpu")
+            if config.head != cfg.head or config.preset != cfg.preset:
+                raise CheckpointError(f"{self.last} is {config.preset} {config.head}, not {cfg.preset} {cfg.head}: "
+                                      "resume with the same --preset/--head or use a new --out")
+            return model, tok
+        if cfg.resume:
+            raise CheckpointError(f"--resume but {self.last} holds no state: drop --resume to start training")
+        if cfg.init:
+            model, tok, config = load_checkpoint(cfg.init, "cpu")
+            if config.head != cfg.head:
+                raise CheckpointError(f"--init {cfg.init} has head {config.head}, not {cfg.head}")
+            return model, tok
+        paths = {k: v for k, v in (("dino_path", cfg.dino_path), ("siglip_path", cfg.siglip_path),
+                                   ("qwen3_path", cfg.qwen3_path)) if v}
+        return build_random_model(cfg.preset, cfg.head, seed=cfg.seed, **paths)
+
+    def _load_last(self) -> None:
+        path = self.last / STATE_FILE
+        if not path.is_file():
+            raise CheckpointError(f"{path} is missing: the last state is incomplete; start a new --out")
+        saved = json.loads(path.read_text())
+        if saved.get("version") != TRAINER_STATE_VERSION:
+            raise CheckpointError(f"{path} has version {saved.get('version')}, expected {TRAINER_STATE_VERSION}")
+        self.state.update(saved["state"])
+        load_optimizer(self.optimizer, self.param_names, self.last / OPTIMIZER_FILE)
+        rng = self.last / "rng.safetensors"
+        if rng.is_file():
+            from safetensors.torch import load_file
+            torch.set_rng_state(load_file(str(rng))["torch"])
+
+    # ---------------------------------------------------------------- saving
+    def _metadata(self) -> dict:
+        hp = asdict(self.hp)
+        return {"command": self.cfg.command, "preset": self.cfg.preset, "head": self.cfg.head,
+                "hparams_preset": self.cfg.hparams, "hparams": hp, "steps_total": self.total_steps,
+                "steps_per_epoch": self.steps_per_epoch, "world_size": self.dist.world_size,
+                "device": self.device, "amp_bf16": self.amp, "seed": self.cfg.seed,
+                "data": {"train": self.train_set.summary(), "val": self.val_set.summary() if self.val_set else None},
+                "state": dict(self.state),
+                "versions": {"torch": torch.__version__, "python": platform.python_version()},
+                "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+    def _save_model(self, directory: Path) -> None:
+        self.model.config.trained = True
+        save_checkpoint(self.model, self.tokenizer, directory)
+
+    def save_last(self) -> None:
+        if not self.dist.main:
+            return
+        from safetensors.torch import save_file
+        tmp = self.out / (LAST_DIR + ".tmp")
+        tmp.mkdir(parents=True, exist_ok=True)
+        self._save_model(tmp)
+        save_optimizer(self.optimizer, self.param_names, tmp / OPTIMIZER_FILE)
+        save_file({"torch": torch.get_rng_state()}, str(tmp / "rng.safetensors"))
+        (tmp / STATE_FILE).write_text(json.dumps({"version": TRAINER_STATE_VERSION, "state": self.state},
+                                                 indent=1) + "\n")
+        # Swap in the complete new state (a kill mid-save leaves the previous one).
+        old = self.out / (LAST_DIR + ".old")
+        if self.last.exists():
+            if old.exists():
+                _rmtree(old)
+            os.replace(self.last, old)
+        os.replace(tmp, self.last)
+        if old.exists():
+            _rmtree(old)
+
+    def save_best(self) -> None:
+        if self.dist.main:
+            self._save_model(self.out)
+            (self.out / TRAINING_FILE).write_text(json.dumps(self._metadata(), indent=1) + "\n")
+
+    # ---------------------------------------------------------------- logging
+    def _open_log(self):
+        path = self.out / METRICS_FILE
+        rows = []
+        if self.cfg.resume and path.is_file():  # drop rows logged after the state we resume from
+            with open(path, newline="") as fh:
+                rows = [r for r in csv.DictReader(fh) if int(r["step"]) <= self.state["step"]]
+        fh = open(path, "w", newline="")
+        writer = csv.DictWriter(fh, fieldnames=METRIC_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+        fh.flush()
+        return fh, writer
+
+    # ---------------------------------------------------------------- steps
+    def _autocast(self):
+        if self.amp:
+            return torch.autocast(device_type="cuda" if self.device.startswith("cuda") else "cpu",
+                                  dtype=torch.bfloat16)
+        return torch.autocast(device_type="cpu", enabled=False)
+
+    def _forward(self, module, batch):
+        with self._autocast():
+            return module(batch["dino"], batch["siglip"], batch["frame_index"], batch["input_ids"],
+                          batch["attention_mask"], batch["waypoints"], batch["waypoint_mask"], batch["stage"])
+
+    def train_step(self, samples) -> dict:
+        lr = lr_at(self.state["step"], self.total_steps, self.hp)
+        for g in self.optimizer.param_groups:
+            g["lr"] = lr
+        batch, n_frames = self.make_train(samples)
+        loss, logits, loss_dict = self._forward(self.step_module, batch)
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"non-finite loss at step {self.state['step']}: lower --lr (now {lr:g}) or "
+                                     "check the data")
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.hp.grad_clip:
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.hp.grad_clip)
+        self.optimizer.step()
+        return {**loss_dict, "router_acc": router_accuracy(logits, batch["stage"]), "lr": lr,
+                "unique_frames": n_frames}
+
+    @torch.no_grad()
+    def validate(self) -> dict:
+        """Mean loss terms over the first val_batches batches of the val set (sharded over ranks)."""
+        self.model.eval()
+        sampler = ds.ChunkBatchSampler(self.val_set.lengths, self.hp.batch, self.hp.chunk_len, self.hp.stride,
+                                       seed=12345, rank=0, world_size=1)
+        batches = sampler.epoch(0)[:self.cfg.val_batches][self.dist.rank::self.dist.world_size]
+        sums = torch.zeros(5, dtype=torch.float64)  # loss, l_wp, ce, correct router, windows
+        for samples in batches:
+            batch, _ = self.make_val(samples)
+            _, logits, d = self._forward(self.loss_module, batch)
+            n = len(samples)
+            acc = router_accuracy(logits, batch["stage"])
+            sums += torch.tensor([d["loss"] * n, d["l_wp"] * n, d.get("ce", 0.0) * n,
+                                  (acc if acc == acc else 0.0) * n, n], dtype=torch.float64)
+        if self.dist.enabled:
+            import torch.distributed as dist
+            t = sums.to(self.device)
+            dist.all_reduce(t)
+            sums = t.cpu()
+        self.model.train()
+        n = max(float(sums[4]), 1.0)
+        return {"loss": float(sums[0]) / n, "l_wp": float(sums[1]) / n,
+                "ce": float(sums[2]) / n if self.config.head == "dual-td" else float("nan"),
+                "router_acc": float(sums[3]) / n if self.config.is_dual else float("nan"), "windows": int(n)}
+
+    def _validation(self, writer, fh, wall0) -> bool:
+        """Validate, keep the best checkpoint, count patience; True = stop early."""
+        v = self.validate()
+        st = self.state
+        improved = st["best_val"] is None or v["loss"] < st["best_val"]
+        if improved:
+            st["best_val"], st["best_step"], st["bad_validations"] = v["loss"], st["step"], 0
+        else:
+            st["bad_validations"] += 1
+        if self.dist.main:
+            writer.writerow(_row(st["step"], st["epoch"], "val", v, lr=float("nan"), val_loss=v["loss"],
+                                 wall=time.time() - wall0))
+            fh.flush()
+        if improved and st["step"] > 0:
+            self.save_best()
+        return st["bad_validations"] >= self.hp.patience
+
+    def fit(self) -> dict:
+        from tqdm import tqdm
+        cfg, st = self.cfg, self.state
+        if self.dist.main:
+            self.out.mkdir(parents=True, exist_ok=True)
+        fh, writer = self._open_log() if self.dist.main else (None, None)
+        wall0 = time.time() - st["train_seconds"]
+        run_start = time.time()
+        run_steps = 0
+        if self.val_set is not None and st["step"] == 0 and st["best_val"] is None:
+            self._validation(writer, fh, wall0)  # the untrained baseline, row at step 0
+        bar = tqdm(total=self.total_steps, initial=st["step"], desc=f"train {cfg.preset}/{cfg.head}", unit="step",
+                   disable=not (cfg.progress and self.dist.main))
+        acc: dict[str, list] = {}
+        t_log = time.time()
+        n_log = 0
+        stop = None
+        while stop is None:
+            if st["step"] >= self.total_steps:
+                stop = "steps"
+                break
+            if st["epoch"] >= self.hp.max_epochs:
+                stop = "max_epochs"
+                break
+            batches = self.sampler.epoch(st["epoch"])
+            for samples in batches[st["batch_in_epoch"]:]:
+                m = self.train_step(samples)
+                st["step"] += 1
+                st["batch_in_epoch"] += 1
+                st["samples_seen"] += len(samples) * self.dist.world_size
+                run_steps += 1
+                n_log += len(samples)
+                for k, v in m.items():
+                    acc.setdefault(k, []).append(v)
+                bar.update(1)
+                if st["step"] % cfg.log_every == 0 and self.dist.main:
+                    rate = n_log * self.dist.world_size / max(time.time() - t_log, 1e-9)
+                    mean = {k: float(np.nanmean(v)) if not all(x != x for x in v) else float("nan")
+                            for k, v in acc.items()}
+                    writer.writerow(_row(st["step"], st["epoch"], "train", mean, lr=m["lr"], val_loss=None,
+                                         wall=time.time() - wall0, rate=rate, frames=mean["unique_frames"]))
+                    fh.flush()
+                    bar.set_postfix(loss=f"{mean['loss']:.4f}", l_wp=f"{mean['l_wp']:.4f}",
+                                    sps=f"{rate:.1f}", best=st["best_val"])
+                    acc, t_log, n_log = {}, time.time(), 0
+                st["train_seconds"] = time.time() - wall0
+                if self.val_set is not None and st["step"] % self.hp.val_every == 0:
+                    if self._validation(writer, fh, wall0):
+                        stop = "early_stopping"
+                    self.save_last()
+                elif st["step"] % cfg.save_every == 0:
+                    self.save_last()
+                if stop is None and st["step"] >= self.total_steps:
+                    stop = "steps"
+                if stop is None and cfg.stop_after and run_steps >= cfg.stop_after:
+                    stop = "stop_after"
+                if stop is None and cfg.time_limit and time.time() - run_start >= cfg.time_limit:
+                    stop = "time_limit"
+                if stop is not None:
+                    break
+            else:
+                st["epoch"] += 1
+                st["batch_in_epoch"] = 0
+        bar.close()
+        st["train_seconds"] = time.time() - wall0
+        finished = stop in ("steps", "max_epochs", "early_stopping")
+        st["stopped"] = stop
+        if self.val_set is not None and finished and st["step"] % self.hp.val_every:
+            self._validation(writer, fh, wall0)  # a final validation (may become the best)
+        no_best = not (self.out / "config.json").is_file()
+        if self.dist.main and (self.val_set is None or (finished and no_best)):
+            # No validation data (or no validation beat the untrained baseline): the last weights.
+            st["best_step"] = st["step"]
+            self.save_best()
+        self.save_last()
+        if self.dist.main:
+            if (self.out / "config.json").is_file():  # refresh the metadata with the final state
+                meta = self._metadata()
+                (self.out / TRAINING_FILE).write_text(json.dumps(meta, indent=1) + "\n")
+            fh.close()
+        if self.dist.enabled:
+            import torch.distributed as dist
+            dist.barrier()
+            dist.destroy_process_group()
+        return dict(st)
+
+
+def _fmt(x) -> str:
+    if x is None or (isinstance(x, float) and x != x):
+        return ""
+    return f"{x:.6g}" if isinstance(x, float) else str(x)
+
+
+def _row(step, epoch, phase, m: dict, lr, val_loss, wall, rate=None, frames=None) -> dict:
+    return {"step": step, "epoch": epoch, "phase": phase, "loss": _fmt(m.get("loss")), "l_wp": _fmt(m.get("l_wp")),
+            "ce": _fmt(m.get("ce")), "router_acc": _fmt(m.get("router_acc")), "lr": _fmt(lr),
+            "val_loss": _fmt(val_loss), "samples_per_s": _fmt(rate), "unique_frames": _fmt(frames),
+            "wall_s": _fmt(round(wall, 1))}
+
+
+def _rmtree(path: Path) -> None:
+    import shutil
+    shutil.rmtree(path, ignore_errors=True)
+
+
+# --------------------------------------------------------------------------- CLI
+def parse_args(argv=None) -> TrainConfig:
+    p = argparse.ArgumentParser(prog="train", description="Train SeekFollow-VLA on gen_data expert episodes.")
+    p.add_argument("--preset", choices=preset_names(), default="tiny", help="model preset")
+    p.add_argument("--head", choices=HEADS, required=True)
+    p.add_argument("--data", nargs="+", required=True, help="training dataset directories (gen_data --out)")
+    p.add_argument("--val", nargs="+", default=[], help="validation dataset directories")
+    p.add_argument("--out", required=True, help="output checkpoint directory")
+    p.add_argument("--hparams", choices=sorted(HPARAM_PRESETS), default=None,
+                   help="hyper-parameter preset (default: tiny for --preset tiny, paper otherwise)")
+    p.add_argument("--steps", type=int, default=None, help="total optimiser steps (default: max epochs)")
+    p.add_argument("--epochs", type=int, default=None, help="max epochs (preset: 10)")
+    p.add_argument("--batch", type=int, default=None, help="windows per step and rank (preset: 22)")
+    p.add_argument("--lr", type=float, default=None, help="peak learning rate (tiny: 5e-4, paper: 2e-5)")
+    p.add_argument("--warmup", type=int, default=None)
+    p.add_argument("--weight-decay", type=float, default=None)
+    p.add_argument("--val-every", type=int, default=None, help="steps between validations")
+    p.add_argument("--patience", type=int, default=None, help="validations without improvement before stopping")
+    p.add_argument("--chunk-len", type=int, default=None, help="windows per episode chunk")
+    p.add_argument("--stride", type=int, default=None, help="steps between the windows of a chunk")
+    p.add_argument("--val-batches", type=int, default=50)
+    p.add_argument("--log-every", type=int, default=10)
+    p.add_argument("--save-every", type=int, default=200)
+    p.add_argument("--stop-after", type=int, default=None, help="stop this run after N steps (resume later)")
+    p.add_argument("--time-limit", type=float, default=None, help="stop this run after S seconds (resume later)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last")
+    p.add_argument("--init", default=None, help="start from this checkpoint's weights")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu", help="cpu | cuda (one GPU per rank under torchrun)")
+    p.add_argument("--amp", choices=("auto", "bf16", "none"), default="auto")
+    p.add_argument("--threads", type=int, default=None, help="CPU intra-op threads")
+    p.add_argument("--dino-path", default=None, help="open/paper: local DINOv3 directory")
+    p.add_argument("--siglip-path", default=None, help="open/paper: local SigLIP directory")
+    p.add_argument("--qwen3-path", default=None, help="open/paper: local Qwen3 directory")
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args(argv)
+    hp_name = a.hparams or DEFAULT_HPARAMS_FOR.get(a.preset, "paper")
+    over = {k: v for k, v in (("lr", a.lr), ("batch", a.batch), ("max_epochs", a.epochs), ("warmup", a.warmup),
+                              ("weight_decay", a.weight_decay), ("val_every", a.val_every),
+                              ("patience", a.patience), ("chunk_len", a.chunk_len), ("stride", a.stride))
+            if v is not None}
+    try:
+        hp = HParams(**{**asdict(HPARAM_PRESETS[hp_name]), **over})
+        return TrainConfig(preset=a.preset, head=a.head, data=a.data, val=a.val, out=a.out, hparams=hp_name, hp=hp,
+                           steps=a.steps, stop_after=a.stop_after, time_limit=a.time_limit,
+                           val_batches=a.val_batches, log_every=a.log_every, save_every=a.save_every, seed=a.seed,
+                           device=a.device, amp=a.amp, threads=a.threads, resume=a.resume, init=a.init,
+                           dino_path=a.dino_path, siglip_path=a.siglip_path, qwen3_path=a.qwen3_path,
+                           progress=not a.no_progress,
+                           command="train " + " ".join(argv if argv is not None else sys.argv[1:]))
+    except ValueError as e:
+        p.error(str(e))
+
+
+def main(argv=None) -> int:
+    cfg = parse_args(argv)
+    try:
+        trainer = Trainer(cfg)
+        state = trainer.fit()
+    except (ds.DatasetError, CheckpointError, FloatingPointError, ValueError) as e:
+        print(f"train: {e}", file=sys.stderr)
+        return 2
+    if trainer.dist.main:
+        print(f"train: stopped ({state['stopped']}) at step {state['step']} / {trainer.total_steps}, epoch "
+              f"{state['epoch']}, best val {state['best_val']} at step {state['best_step']}, "
+              f"{state['train_seconds']:.0f} s; checkpoint {cfg.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,109 @@
+"""train on a real (tiny) expert dataset: the loss falls, resume continues exactly, the output loads."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from uesf_policy_node import train
+
+# Small, fast runs: 1 CPU thread, batches of 8 windows (2 chunks of 4).
+FAST = ["--threads", "1", "--batch", "8", "--chunk-len", "4", "--no-progress", "--log-every", "2"]
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    """One short real expert episode (MuJoCo)."""
+    from uesf_sim_bridge.gen_data import main
+    out = tmp_path_factory.mktemp("train") / "data"
+    assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--out", str(out),
+                 "--no-progress", "--seek-budget", "70", "--follow-steps", "15"]) == 0
+    return out
+
+
+def _rows(out):
+    with open(out / "metrics.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_training_reduces_the_loss_and_writes_a_trained_checkpoint(data_dir, tmp_path):
+    from uesf_policy_node.runtime import PolicyRuntime
+    out = tmp_path / "ckpt"
+    assert train.main(["--head", "dual-td", "--data", str(data_dir), "--val", str(data_dir), "--out", str(out),
+                       "--steps", "10", "--lr", "1e-3", "--warmup", "0", "--val-every", "10",
+                       "--val-batches", "2", *FAST]) == 0
+    rows = _rows(out)
+    val = [r for r in rows if r["phase"] == "val"]
+    assert [int(r["step"]) for r in val] == [0, 10]  # the untrained baseline, then the end
+    assert float(val[-1]["loss"]) < float(val[0]["loss"]), val
+    tr = [r for r in rows if r["phase"] == "train"]
+    assert tr and all(r["l_wp"] and r["ce"] and r["router_acc"] and r["lr"] for r in tr)
+    assert float(tr[0]["unique_frames"]) < 8 * 32  # frames shared between windows, encoded once
+    meta = json.loads((out / "training.json").read_text())
+    assert meta["state"]["best_step"] == 10 and meta["hparams"]["lr"] == 1e-3 and meta["head"] == "dual-td"
+    rt = PolicyRuntime.from_checkpoint(out)
+    assert rt.config.trained and rt.config.head == "dual-td"
+    from uesf_policy_node.dataset import ExpertDataset
+    e = ExpertDataset([data_dir]).episodes[0]
+    rt.reset(e.instruction)
+    res = rt.step(e.frame(0))
+    assert res.finite and res.phase in ("seek", "follow")
+
+
+def _weights(directory):
+    from safetensors.torch import load_file
+    return load_file(str(directory / "model.safetensors"))
+
+
+def test_resume_continues_exactly_where_it_stopped(data_dir, tmp_path):
+    args = ["--head", "single", "--data", str(data_dir), "--steps", "4", "--lr", "5e-4", "--warmup", "2", *FAST]
+    full, split = tmp_path / "full", tmp_path / "split"
+    assert train.main([*args, "--out", str(full)]) == 0
+    assert train.main([*args, "--out", str(split), "--stop-after", "2"]) == 0
+    state = json.loads((split / "last" / "trainer_state.json").read_text())["state"]
+    assert state["step"] == 2 and state["stopped"] == "stop_after"
+    assert train.main([*args, "--out", str(split), "--resume"]) == 0
+    state = json.loads((split / "last" / "trainer_state.json").read_text())["state"]
+    assert state["step"] == 4 and state["stopped"] == "steps"
+    steps = [int(r["step"]) for r in _rows(split)]
+    assert steps == [2, 4]  # continues the step count, no repeated rows
+    a, b = _weights(full / "last"), _weights(split / "last")
+    for k in a:
+        np.testing.assert_allclose(a[k].numpy(), b[k].numpy(), atol=1e-6, err_msg=k)
+    assert all(r["router_acc"] == "" and r["ce"] == "" for r in _rows(split))  # single head: no router
+
+
+def test_bad_input_is_one_line_error(tmp_path, capsys):
+    assert train.main(["--head", "dual-pa", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "o"),
+                       "--threads", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("train:") and "gen_data" in err and "\n" not in err
+    with pytest.raises(SystemExit):
+        train.main(["--head", "dual-pa", "--data", "x", "--out", "y", "--lr", "0"])
+
+
+def test_hparam_presets():
+    assert train.HPARAM_PRESETS["paper"].lr == 2e-5 and train.HPARAM_PRESETS["paper"].batch == 22
+    assert train.HPARAM_PRESETS["paper"].val_every == 1000 and train.HPARAM_PRESETS["paper"].max_epochs == 10
+    hp = train.HPARAM_PRESETS["tiny"]
+    lrs = [train.lr_at(s, 1000, hp) for s in range(1000)]
+    assert max(lrs) == pytest.approx(hp.lr) and lrs[-1] < 0.2 * hp.lr and lrs[0] < lrs[hp.warmup]
+
+
+def test_torchrun_ddp_two_ranks(data_dir, tmp_path):
+    """The same script under torchrun: 2 CPU ranks (gloo), batches sharded, rank 0 saves."""
+    out = tmp_path / "ddp"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "uesf_policy_node.train", "--head", "dual-pa", "--data", str(data_dir), "--out", str(out),
+           "--steps", "1", *FAST]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    meta = json.loads((out / "training.json").read_text())
+    assert meta["world_size"] == 2 and meta["state"]["step"] == 1
+    assert meta["state"]["samples_seen"] == 2 * 8
