@@ -119,6 +119,19 @@ def test_contact_with_a_person_is_detected():
         assert far.person_contacts() == set()
 
 
+def test_a_person_walking_into_the_robot_is_detected_but_does_not_shove_it():
+    # the robot stands against the east wall; a person walks east straight through it
+    w = World(_box_apartment(), [PersonSpec(_person(), [(8.0, 4.0), (11.0, 4.0)], 1.1, 5)],
+              robot_start=(9.7, 4.0, 0.0))
+    touched = 0
+    for _ in range(40):
+        w.step(0.0, 0.0)
+        touched += 0 in w.person_contacts()
+        x, y, _ = w.robot_pose()
+        assert abs(x - 9.7) < 0.01 and abs(y - 4.0) < 0.01
+    assert touched >= 3
+
+
 def test_render_shape_content_and_a_person_in_view():
     # the person stands 2 m in front of the camera (a one-point route: standing still)
     with_p = World(_box_apartment(), [PersonSpec(_person("red"), [(4.0, 7.0)], 0.8, 0)],

@@ -259,6 +259,10 @@ def all_combinations():
 # (contype 2 meets the robot's conaffinity 3; people never collide with walls or each other).
 PERSON_GEOM_GROUP = 2
 PERSON_CONTYPE = 2
+# Robot-person contacts are detected but never pushed apart: a contact is reported while the
+# geoms overlap (margin 0), and is active only beyond this depth, i.e. never.  A kinematic
+# (mocap) person would otherwise shove the robot sideways, even through a wall.
+PERSON_CONTACT_GAP = 10.0   # m
 # Proportions of a 1.70 m body (m); everything scales with height / 1.70.
 _REF_HEIGHT = 1.70
 HIP_Z, KNEE_Z, ANKLE_Z = 0.88, 0.49, 0.09
@@ -297,7 +301,8 @@ def _capsule_z(body, name, x, y, z0, z1, r, rgb, limbs=None, pivot=None, sign=0.
     zc = 0.5 * (z0 + z1)
     half = max(0.5 * abs(z1 - z0) - r, 0.005)
     body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, half, 0], pos=[x, y, zc],
-                  rgba=[*rgb, 1.0], group=PERSON_GEOM_GROUP, contype=PERSON_CONTYPE, conaffinity=0, condim=1)
+                  rgba=[*rgb, 1.0], group=PERSON_GEOM_GROUP, contype=PERSON_CONTYPE, conaffinity=0, condim=1,
+                  margin=0.0, gap=PERSON_CONTACT_GAP)
     if limbs is not None:
         limbs.append(Limb(name, pivot, (x - pivot[0], y - pivot[1], zc - pivot[2]), sign, kind))
 
@@ -306,7 +311,8 @@ def _geom(body, name, gtype, pos, size, rgb, quat=None, collide=True):
     import mujoco
     g = body.add_geom(name=name, type=gtype, pos=list(pos), size=list(size) + [0] * (3 - len(size)),
                       rgba=[*rgb, 1.0], group=PERSON_GEOM_GROUP,
-                      contype=PERSON_CONTYPE if collide else 0, conaffinity=0, condim=1)
+                      contype=PERSON_CONTYPE if collide else 0, conaffinity=0, condim=1,
+                      margin=0.0, gap=PERSON_CONTACT_GAP)
     if quat is not None:
         g.quat = list(quat)
     return g
