@@ -107,3 +107,12 @@ def test_draw_apartment_png_and_topdown_overlays(tmp_path):
     red = (over[..., 0] == TARGET_RGB[0]) & (over[..., 1] == TARGET_RGB[1]) & (over[..., 2] == TARGET_RGB[2])
     assert red.sum() > 20 and not ((plain[..., 0] == TARGET_RGB[0]) & (plain[..., 1] == TARGET_RGB[1])
                                    & (plain[..., 2] == TARGET_RGB[2])).any()
+
+
+def test_draw_apartment_command_draws_an_episode(tmp_path, capsys):
+    from uesf_sim_bridge.draw import main
+    out = tmp_path / "ep.png"
+    assert main(["--episode", "test/single/0", "--out", str(out), "--size", "300"]) == 0
+    assert out.stat().st_size > 1000
+    assert main(["--episode", "nonsense", "--out", str(tmp_path / "x.png")]) == 2
+    assert "SPLIT/SETTING/INDEX" in capsys.readouterr().err
