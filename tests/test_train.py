@@ -53,6 +53,10 @@ def test_training_reduces_the_loss_and_writes_a_trained_checkpoint(data_dir, tmp
     rt.reset(e.instruction)
     res = rt.step(e.frame(0))
     assert res.finite and res.phase in ("seek", "follow")
+    trace = train.routing_trace(out, data_dir, png=tmp_path / "routing.png")
+    assert len(trace["p_seek"]) == len(trace["stage"]) == len(e)
+    np.testing.assert_allclose(trace["p_seek"] + trace["p_follow"], 1.0, atol=1e-5)
+    assert (tmp_path / "routing.png").stat().st_size > 1000
 
 
 def _weights(directory):

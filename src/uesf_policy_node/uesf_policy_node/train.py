@@ -611,6 +611,50 @@ class Trainer:
         return dict(st)
 
 
+def routing_trace(checkpoint: str | Path, data: str | Path, episode_id: str | None = None,
+                  png: str | Path | None = None) -> dict:
+    """Router weights of a dual-head checkpoint over one recorded expert episode (open loop).
+
+    The episode's frames go through PolicyRuntime step by step (the node's code);
+    returns {"episode_id", "stage" (T,), "p_seek" (T,), "p_follow" (T,)} and, with
+    `png`, plots them over time with the true stage (the paper's Fig. 3 layout).
+    """
+    from .runtime import PolicyRuntime
+    rt = PolicyRuntime.from_checkpoint(checkpoint)
+    if not rt.config.is_dual:
+        raise ValueError(f"{checkpoint} has a single head: routing needs dual-pa or dual-td")
+    dset = ds.ExpertDataset([data], rt.config.window)
+    if episode_id is None:  # the first episode that reaches the following phase
+        ep = next((e for e in dset.episodes if e.stages.any()), dset.episodes[0])
+    else:
+        ep = next((e for e in dset.episodes if e.episode_id == episode_id), None)
+        if ep is None:
+            raise ds.DatasetError(f"episode {episode_id} is not in {data}")
+    rt.reset(ep.instruction)
+    weights = np.array([rt.step(ep.frame(t)).router_weights for t in range(len(ep))])  # (T, 2)
+    out = {"episode_id": ep.episode_id, "stage": ep.stages.astype(int), "p_seek": weights[:, 0],
+           "p_follow": weights[:, 1]}
+    if png is not None:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        t = np.arange(len(ep)) * rt.config.dt
+        fig, ax = plt.subplots(figsize=(7, 2.6))
+        ax.plot(t, out["p_seek"], label="p_seek")
+        ax.plot(t, out["p_follow"], label="p_follow")
+        ax.fill_between(t, 0, out["stage"], step="post", alpha=0.15, color="k", label="true stage z_t = 1")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("router weight")
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_title(f"{Path(checkpoint).name} ({rt.config.head}) on {ep.episode_id}", fontsize=9)
+        ax.legend(loc="center right", fontsize=8)
+        fig.tight_layout()
+        Path(png).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(png, dpi=110)
+        plt.close(fig)
+    return out
+
+
 def _fmt(x) -> str:
     if x is None or (isinstance(x, float) and x != x):
         return ""
