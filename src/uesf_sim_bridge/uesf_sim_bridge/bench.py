@@ -1,0 +1,249 @@
+"""`ros2 run uesf_sim_bridge bench`: UESF benchmark runs, in-process by default.
+
+    bench --split test --setting single --episodes 100 --policy expert --json out.json
+
+Policies: ``expert`` (privileged, no rendering needed), ``random`` (seeded
+uniform (v, omega) within the limits), ``default`` (the shipped checkpoint) or
+a checkpoint directory.  Checkpoint policies run through the very
+``PolicyRuntime`` the ROS node uses: each step feeds ``world.render()`` to
+``rt.step`` and applies its (v, omega).  ``--ros`` runs the same episodes
+through the real bridge and policy nodes (uesf_sim_bridge.ros_runner).
+
+Order of one step (the bridge's too): observe / render frame k, the policy
+answers, ``world.step`` advances 0.1 s, the evaluator scores the new state.
+
+Plain Python; no rclpy (``--ros`` imports the ROS runner lazily).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import episodes as ep
+from .instructions import PhrasingSet, load_phrasings, make_instruction
+from .metrics import EpisodeEvaluator, EpisodeLimits, aggregate, format_row, table_header
+
+V_LIMITS = (-0.3, 1.2)        # m/s, the spec
+OMEGA_LIMIT = 2.0             # rad/s, the spec
+DEFAULT_IMAGE_SIZE = 128      # px, square, when the policy does not fix one
+BENCH_SEED = 0                # base seed of the random policy
+
+
+# --------------------------------------------------------------------------- policies
+class ExpertPolicy:
+    name = "expert"
+    needs_frames = False
+
+    def reset(self, spec, world) -> None:
+        from .expert import Expert
+        self.expert = Expert(world, spec)
+
+    def act(self, world, frame) -> tuple[float, float, str]:
+        v, omega = self.expert.act()
+        return v, omega, "follow" if self.expert.stage else "seek"
+
+
+class RandomPolicy:
+    name = "random"
+    needs_frames = False
+
+    def __init__(self, seed: int = BENCH_SEED):
+        self.seed = seed
+
+    def reset(self, spec, world) -> None:
+        self.rng = np.random.default_rng([self.seed, spec.seed])
+
+    def act(self, world, frame) -> tuple[float, float, str]:
+        return (float(self.rng.uniform(*V_LIMITS)), float(self.rng.uniform(-OMEGA_LIMIT, OMEGA_LIMIT)),
+                "unknown")
+
+
+class RuntimePolicy:
+    """A checkpoint through uesf_policy_node.runtime.PolicyRuntime (the node's code)."""
+
+    needs_frames = True
+
+    def __init__(self, checkpoint: str | None, device: str = "cpu"):
+        from uesf_policy_node.runtime import PolicyRuntime
+        self.rt = PolicyRuntime.from_checkpoint(checkpoint, device=device)
+        self.name = str(self.rt.checkpoint_dir) if self.rt.checkpoint_dir else "default"
+
+    @property
+    def image_size(self) -> int:
+        return int(self.rt.config.image_size)
+
+    def reset(self, spec, world) -> None:
+        self.rt.reset(spec.instruction)
+
+    def act(self, world, frame) -> tuple[float, float, str]:
+        res = self.rt.step(frame)
+        return float(res.v), float(res.omega), res.phase
+
+
+def make_policy(name: str, device: str = "cpu", seed: int = BENCH_SEED):
+    if name == "expert":
+        return ExpertPolicy()
+    if name == "random":
+        return RandomPolicy(seed)
+    if name == "default":
+        return RuntimePolicy(None, device)
+    if not Path(name).is_dir():
+        raise SystemExit(f"bench: --policy {name!r} is not expert, random, default or a checkpoint "
+                         "directory")
+    return RuntimePolicy(name, device)
+
+
+# --------------------------------------------------------------------------- episodes
+@dataclass
+class RunOptions:
+    image_size: tuple[int, int] = (DEFAULT_IMAGE_SIZE, DEFAULT_IMAGE_SIZE)
+    limits: EpisodeLimits = field(default_factory=EpisodeLimits)
+    video_dir: Path | None = None
+
+
+def select_specs(split: str, setting: str, n: int, start: int,
+                 phrasings: PhrasingSet | None) -> list:
+    specs = ep.episode_list(split, setting, n, start=start)
+    if phrasings is not None:
+        specs = [reword(s, phrasings) for s in specs]
+    return specs
+
+
+def reword(spec, phrasings: PhrasingSet):
+    """The episode with its instruction drawn from user phrasings (seeded by the episode)."""
+    gender = spec.people[0].attributes.get("gender")
+    text = make_instruction(random.Random(spec.seed), spec.split, spec.description,
+                            spec.target_room, gender, phrasings=phrasings)
+    return spec.with_instruction(text)
+
+
+def run_episode(spec, policy, opts: RunOptions) -> dict:
+    """One episode in-process; returns the evaluator's per-episode result."""
+    world = ep.build_world(spec, image_size=opts.image_size)
+    evaluator = EpisodeEvaluator(spec, world, limits=opts.limits)
+    policy.reset(spec, world)
+    video = None
+    if opts.video_dir is not None:
+        from .video import EpisodeVideo
+        video = EpisodeVideo(Path(opts.video_dir) / f"{spec.episode_id}.mp4", world)
+    render = policy.needs_frames or video is not None
+    t0 = time.perf_counter()
+    done = False
+    while not done:
+        frame = world.render() if render else None
+        v, omega, phase = policy.act(world, frame)
+        if video is not None:
+            video.add(frame, phase)
+        world.step(v, omega)
+        done = evaluator.update()
+    result = evaluator.result()
+    result["instruction"] = spec.instruction
+    result["wall_s"] = round(time.perf_counter() - t0, 3)
+    if video is not None:
+        result["video"] = str(video.close())
+    return result
+
+
+def run_in_process(specs, policy, opts: RunOptions, progress: bool = True) -> list[dict]:
+    from tqdm import tqdm
+    results = []
+    bar = tqdm(specs, desc=f"bench {policy.name}", unit="ep", disable=not progress)
+    for spec in bar:
+        results.append(run_episode(spec, policy, opts))
+        bar.set_postfix(tsr=f"{np.mean([r['success'] for r in results]):.2f}")
+    return results
+
+
+def run_ros(specs, policy_name: str, opts: RunOptions) -> list[dict]:
+    try:
+        from . import ros_runner
+    except ImportError as exc:
+        raise SystemExit(f"bench --ros is not yet available: {exc}") from None
+    runner = getattr(ros_runner, "run_episodes_ros", None)
+    if runner is None:
+        raise SystemExit("bench --ros is not yet available: ros_runner has no run_episodes_ros")
+    if policy_name in ("expert", "random"):
+        raise SystemExit("bench --ros runs checkpoint policies only (default or a directory)")
+    cfg = ros_runner.RosRunConfig(checkpoint=None if policy_name == "default" else policy_name,
+                                  image_size=tuple(opts.image_size))
+    return list(runner(specs, cfg))
+
+
+# --------------------------------------------------------------------------- report
+def summary(results: list[dict], args, policy_name: str, checkpoint: str | None) -> dict:
+    agg = aggregate(results)
+    return {**agg, "split": args.split, "setting": args.setting, "policy": policy_name,
+            "checkpoint": checkpoint, "episode_version": ep.EPISODE_VERSION,
+            "episode_ids": [r["episode_id"] for r in results],
+            "episode_list_digest": None, "per_episode": results}
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="bench", description="Run the UESF benchmark (in-process by default).")
+    p.add_argument("--split", choices=ep.SPLITS, default="test")
+    p.add_argument("--setting", choices=ep.SETTINGS, default="single")
+    p.add_argument("--episodes", type=int, default=10, help="number of episodes")
+    p.add_argument("--start", type=int, default=0, help="first episode index")
+    p.add_argument("--policy", default="default", help="expert | random | default | CHECKPOINT_DIR")
+    p.add_argument("--instructions", help="file of phrasings (one per line, {description} {room} {pronoun})")
+    p.add_argument("--json", help="write the summary and per-episode results here")
+    p.add_argument("--video", help="directory for one MP4 per episode (camera | top-down map)")
+    p.add_argument("--ros", action="store_true", help="run through the real bridge and policy nodes")
+    p.add_argument("--device", default="cpu", help="torch device for checkpoint policies")
+    p.add_argument("--image-size", type=int, default=None, help="render size [px] (default: the policy's)")
+    p.add_argument("--seed", type=int, default=BENCH_SEED, help="seed of the random policy")
+    p.add_argument("--seek-budget", type=int, default=None, help=argparse.SUPPRESS)   # short test runs
+    p.add_argument("--follow-steps", type=int, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    if args.episodes < 1 or args.start < 0:
+        p.error("--episodes must be >= 1 and --start >= 0")
+    return args
+
+
+def _options(args, policy) -> RunOptions:
+    size = args.image_size or getattr(policy, "image_size", DEFAULT_IMAGE_SIZE)
+    kw = {k: v for k, v in (("seek_budget", args.seek_budget), ("follow_steps", args.follow_steps))
+          if v is not None}
+    return RunOptions(image_size=(size, size), limits=EpisodeLimits(**kw),
+                      video_dir=Path(args.video) if args.video else None)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    phrasings = load_phrasings(args.instructions) if args.instructions else None
+    specs = select_specs(args.split, args.setting, args.episodes, args.start, phrasings)
+    if args.ros:
+        policy_name = args.policy
+        opts = _options(args, None)
+        results = run_ros(specs, policy_name, opts)
+        checkpoint = None if policy_name == "default" else policy_name
+    else:
+        policy = make_policy(args.policy, args.device, args.seed)
+        opts = _options(args, policy)
+        results = run_in_process(specs, policy, opts, progress=not args.no_progress)
+        policy_name = args.policy if args.policy in ("expert", "random", "default") else policy.name
+        checkpoint = str(getattr(getattr(policy, "rt", None), "checkpoint_dir", None) or "") or None
+    out = summary(results, args, policy_name, checkpoint)
+    out["episode_list_digest"] = ep.list_digest(specs)
+    print(table_header())
+    print(format_row(args.setting, Path(policy_name).name or policy_name, out))
+    lo, hi = out["tsr_ci95"]
+    print(f"episodes {out['episodes']}  TSR 95% CI [{lo:.2f}, {hi:.2f}]  "
+          f"seek collisions {out['seek_collisions']:.2f}  found {out['found_rate']:.2f}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(out, indent=2), encoding="utf-8")
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

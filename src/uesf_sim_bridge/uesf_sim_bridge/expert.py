@@ -1,0 +1,364 @@
+"""The privileged expert: it knows the map and every person's pose.
+
+Seek: the shortest path to the target's CURRENT position, replanned every step
+(a geodesic distance field on the robot-inflated occupancy grid, cached per
+goal cell), followed by pure pursuit; it slows down near walls and in turns,
+and turns to face the target once close.  Follow: keep about FOLLOW_DISTANCE_M
+behind the target along the path, facing it.  People (target and distractors)
+are kept out of COLLISION_DISTANCE_M by a speed limit towards anyone in front
+and by backing off when someone comes close.
+
+    ex = Expert(world, spec)
+    v, omega = ex.act()          # before each world.step
+    ex.stage                     # z_t: 0 seek, 1 follow (found held once)
+
+``future_waypoints`` turns a recorded pose trajectory into the M = 10 expert
+waypoints in the robot frame at t (the dataset's labels).
+
+Plain Python + numpy; no rclpy.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .metrics import (COLLISION_DISTANCE_M, GRID_RESOLUTION_M, ROBOT_RADIUS_M, bearing, found,
+                      observe, wrap_angle)
+
+V_MIN, V_MAX = -0.3, 1.2       # m/s, the spec's limits
+OMEGA_MAX = 2.0                # rad/s, the spec's limit
+NUM_WAYPOINTS = 10             # M, the model's horizon
+
+
+@dataclass
+class ExpertConfig:
+    """Controller constants (metres, seconds, radians)."""
+
+    plan_margin: float = 0.12        # extra inflation beyond the robot radius for planning
+    lookahead: float = 0.8           # pure-pursuit lookahead along the path
+    k_omega: float = 3.0             # omega = k_omega * heading error
+    turn_in_place: float = math.radians(70.0)   # heading error above which v = 0
+    wall_slow_clearance: float = 0.45  # below this obstacle clearance (centre) v is scaled down
+    wall_min_scale: float = 0.5      # slowest fraction of V_MAX near walls
+    approach_distance: float = 1.3   # seek: close in to this distance when the target is visible
+    approach_gain: float = 1.2       # seek: v = gain * (d - approach_distance) when close
+    follow_distance: float = 1.7     # follow: keep this far behind (path length)
+    regain_distance: float = 1.6     # follow, target out of view: close in to this path length
+    regain_lookahead: float = 1.2    # follow, target out of view: pursuit lookahead (cuts corners)
+    follow_gain: float = 1.0         # follow: v = target speed + gain * (d - follow_distance)
+    # People: the nominal command is checked by rolling every candidate (v, omega) out
+    # for `horizon` seconds against people predicted at constant velocity; the one with
+    # the least cost (deviation from the nominal + proximity penalties) is applied.
+    horizon: float = 2.5             # s of look-ahead for people
+    person_safe: float = 0.8         # distractors: penalise predicted distances below this
+    target_safe: float = 1.15        # target: below this following steps fail (1.0 m band)
+    person_weight: float = 60.0      # weight of the squared proximity shortfall
+    wall_horizon: float = 0.8        # s over which a candidate must stay in free space
+    wall_weight: float = 5.0         # cost per rollout step inside an obstacle
+    switch_steps: int = 5            # candidate rollouts: first command for 0.5 s, then tracking
+    speed_only_cost: float = 1.0     # a speed-only change is taken when its people cost is below this
+    facing_weight: float = 5.0       # evasive search while following: weight of losing the target
+    dev_weight: float = 1.0          # weight of the deviation from the nominal command
+    n_v: int = 11                    # candidate grid over [V_MIN, V_MAX]
+    n_omega: int = 17                # candidate grid over [-OMEGA_MAX, OMEGA_MAX]
+
+    def __post_init__(self):
+        if min(self.person_safe, self.target_safe) <= COLLISION_DISTANCE_M:
+            raise ValueError(f"person_safe/target_safe ({self.person_safe}, {self.target_safe}) must exceed the collision distance "
+                             f"{COLLISION_DISTANCE_M} m")
+        if not 0 < self.lookahead <= 3.0:
+            raise ValueError(f"lookahead must be in (0, 3] m, got {self.lookahead}")
+        if self.follow_distance < 1.0 or self.follow_distance > 3.0:
+            raise ValueError("follow_distance must lie in the success band [1, 3] m")
+
+
+def _lookahead_point(path: np.ndarray, xy, distance: float) -> np.ndarray:
+    """The point ``distance`` metres along ``path`` (N, 2) from its start (or its end)."""
+    left = distance
+    for a, b in zip(path[:-1], path[1:]):
+        seg = float(np.linalg.norm(b - a))
+        if seg >= left and seg > 0:
+            return a + (b - a) * (left / seg)
+        left -= seg
+    return path[-1]
+
+
+def _advance_along(xy: np.ndarray, route: np.ndarray, step: float, steps: int) -> np.ndarray:
+    """(steps, 2) positions walking ``step`` metres per step from xy through ``route`` (K, 2),
+    standing still at its end."""
+    pts = np.vstack([xy[None], route.reshape(-1, 2)])
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])                    # (K+1,)
+    s = np.minimum(np.arange(1, steps + 1) * step, cum[-1])           # (steps,)
+    if cum[-1] <= 0.0:
+        return np.repeat(xy[None], steps, axis=0)
+    return np.column_stack([np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])])
+
+
+def _path_length(path: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if len(path) > 1 else 0.0
+
+
+class Expert:
+    """Privileged seek-and-follow controller for one episode (see module doc)."""
+
+    def __init__(self, world, spec=None, config: ExpertConfig | None = None):
+        self.world = world
+        self.spec = spec
+        self.cfg = config or ExpertConfig()
+        apt = getattr(world, "apartment", None) or getattr(world, "apt")
+        self.grid = apt.occupancy(resolution=GRID_RESOLUTION_M,
+                                  inflate=ROBOT_RADIUS_M + self.cfg.plan_margin)
+        self.fallback_grid = apt.occupancy(resolution=GRID_RESOLUTION_M, inflate=ROBOT_RADIUS_M)
+        free0 = apt.occupancy(resolution=GRID_RESOLUTION_M, inflate=0.0)
+        # (H, W) metres from each cell centre to the nearest wall/furniture cell.
+        self._clearance = cv2.distanceTransform(free0.free.astype(np.uint8), cv2.DIST_L2, 5) \
+            * free0.resolution
+        self._clear_grid = free0
+        self.stage = 0
+        self._last_target = None
+        self._last_people = None
+
+    # ------------------------------------------------------------------ helpers
+    def _update_stage(self, pose) -> None:
+        if self.stage == 0:
+            obs = observe(self.world)
+            if found(pose, obs.target_torso, obs.line_of_sight):
+                self.stage = 1
+
+    def _path(self, pose, goal) -> np.ndarray:
+        path = self.grid.shortest_path(pose[:2], goal)
+        if len(path) < 2:
+            path = self.fallback_grid.shortest_path(pose[:2], goal)
+        if len(path) < 2:
+            path = np.array([pose[:2], goal], dtype=float)   # straight line as a last resort
+        return path
+
+    def _clearance_at(self, xy) -> float:
+        r, c = self._clear_grid.world_to_cell(float(xy[0]), float(xy[1]))
+        if not self._clear_grid.in_bounds(r, c):
+            return 0.0
+        return float(self._clearance[r, c])
+
+    def _wall_scale(self, xy) -> float:
+        clear = self._clearance_at(xy)
+        frac = (clear - ROBOT_RADIUS_M) / max(self.cfg.wall_slow_clearance - ROBOT_RADIUS_M, 1e-6)
+        return float(np.clip(frac, self.cfg.wall_min_scale, 1.0))
+
+    def _pursuit(self, pose, path: np.ndarray) -> tuple[float, float]:
+        """(v, omega) towards the lookahead point of ``path``."""
+        goal = _lookahead_point(path, pose[:2], self.cfg.lookahead)
+        alpha = bearing(pose, goal)
+        omega = self.cfg.k_omega * alpha
+        turn = max(0.0, 1.0 - abs(alpha) / self.cfg.turn_in_place)
+        v = V_MAX * turn * self._wall_scale(pose[:2])
+        return v, omega
+
+    def _predict_people(self, steps: int) -> np.ndarray:
+        """(T, N, 2) predicted positions of every person at t = 1..T steps.
+
+        Privileged: walkers are advanced along the rest of their current route at
+        their speed (pauses and the next route are unknown: a person is assumed to
+        stand at the end of its route); without walker access, constant velocity.
+        """
+        people = np.asarray(self.world.people_poses(), dtype=float)               # (N, 3)
+        prev = self._last_people if self._last_people is not None \
+            and len(self._last_people) == len(people) else people
+        self._last_people = people.copy()
+        walkers = getattr(self.world, "_walkers", None)
+        dt = self.world.dt
+        out = np.empty((steps, len(people), 2))
+        for i in range(len(people)):
+            w = walkers[i] if walkers is not None and len(walkers) == len(people) else None
+            if w is not None and hasattr(w, "route") and hasattr(w, "next_i"):
+                out[:, i] = _advance_along(np.asarray(w.xy, dtype=float), np.asarray(w.route)[w.next_i:],
+                                           float(w.speed) * dt, steps)
+            else:
+                vel = (people[i, :2] - prev[i, :2])
+                out[:, i] = people[i, :2] + np.arange(1, steps + 1)[:, None] * vel
+        return out
+
+    def _candidates(self, v0: float, omega0: float) -> np.ndarray:
+        """(C, 3): (v, omega) for the first phase, then speed v2 while tracking; nominal first.
+        The omega grid includes omega0, so speed-only changes are candidates too."""
+        vs = np.linspace(V_MIN, V_MAX, self.cfg.n_v)
+        oms = np.append(np.linspace(-OMEGA_MAX, OMEGA_MAX, self.cfg.n_omega), omega0)
+        grid = np.array(np.meshgrid(vs, oms, (0.0, 1.0), indexing="ij")).reshape(3, -1).T
+        grid[:, 2] *= grid[:, 0]                     # v2 in {0, v}
+        return np.vstack([[v0, omega0, v0], grid])
+
+    def _rollout(self, pose, cands: np.ndarray, steps: int, switch: int, track=None):
+        """(C, T, 2) positions and (C, T) headings.
+
+        (v, omega) for ``switch`` steps, then speed v2 while turning towards
+        ``track`` (T, 2) (the predicted target) with the pursuit gain, or straight
+        when ``track`` is None.
+        """
+        dt = self.world.dt
+        x = np.full(len(cands), pose[0])
+        y = np.full(len(cands), pose[1])
+        th = np.full(len(cands), pose[2])
+        xy = np.empty((len(cands), steps, 2))
+        heading = np.empty((len(cands), steps))
+        for t in range(steps):
+            if t < switch:
+                v, om = cands[:, 0], cands[:, 1]
+            else:
+                v = cands[:, 2]
+                if track is None:
+                    om = 0.0
+                else:
+                    err = (np.arctan2(track[t, 1] - y, track[t, 0] - x) - th + np.pi) % (2 * np.pi) - np.pi
+                    om = np.clip(self.cfg.k_omega * err, -OMEGA_MAX, OMEGA_MAX)
+            th = th + om * dt
+            x = x + v * np.cos(th) * dt
+            y = y + v * np.sin(th) * dt
+            xy[:, t, 0], xy[:, t, 1], heading[:, t] = x, y, th
+        return xy, heading
+
+    def _wall_steps(self, traj: np.ndarray) -> np.ndarray:
+        """(C,) rollout steps inside the robot-inflated obstacles."""
+        g = self.fallback_grid
+        rows = np.floor((traj[..., 1] - g.origin[1]) / g.resolution).astype(np.int64)
+        cols = np.floor((traj[..., 0] - g.origin[0]) / g.resolution).astype(np.int64)
+        inside = (rows >= 0) & (cols >= 0) & (rows < g.shape[0]) & (cols < g.shape[1])
+        free = np.zeros(rows.shape, dtype=bool)
+        free[inside] = g.free[rows[inside], cols[inside]]
+        return (~free).sum(axis=1)
+
+    def _person_cost(self, traj: np.ndarray, future: np.ndarray, t: np.ndarray,
+                     tracking: bool) -> np.ndarray:
+        """(C,) penalty for predicted distances below the safe radii (nearer in time = worse).
+        The target gets the wider radius only while it is tracked in view (band edge)."""
+        cfg = self.cfg
+        d = np.linalg.norm(traj[:, :, None, :] - future[None], axis=-1)          # (C, T, N)
+        safe = np.full(future.shape[1], cfg.person_safe)
+        safe[0] = cfg.target_safe if tracking else cfg.person_safe
+        weight = np.exp(-t / cfg.horizon)[None, :, None]                          # (1, T, 1)
+        shortfall = np.clip(safe[None, None, :] - d, 0.0, None)
+        hard = (d < COLLISION_DISTANCE_M + 0.1) * weight                           # (C, T, N)
+        return cfg.person_weight * ((shortfall ** 2) * weight + 10.0 * hard).sum(axis=(1, 2))
+
+    def _facing_cost(self, traj, heading, target, t) -> np.ndarray:
+        """(C,) time-weighted bearing error [rad] beyond the facing cone to the predicted target (T, 2)."""
+        rel = target[None] - traj                                                   # (C, T, 2)
+        err = np.abs((np.arctan2(rel[..., 1], rel[..., 0]) - heading + np.pi) % (2 * np.pi) - np.pi)
+        weight = np.exp(-t / self.cfg.horizon)[None, :]
+        return (np.clip(err - math.radians(25.0), 0.0, None) * weight).sum(axis=1)
+
+    def _safe_command(self, pose, v0: float, omega0: float, visible: bool) -> tuple[float, float]:
+        """The candidate with the least cost: deviation from (v0, omega0), people, walls,
+        and (following a visible target) the facing cone and distance band.  Outside
+        the follow phase the nominal command is kept whenever it is safe."""
+        cfg = self.cfg
+        dt = self.world.dt
+        steps = max(1, int(round(cfg.horizon / dt)))
+        future = self._predict_people(steps)                                       # (T, N, 2)
+        cands = self._candidates(v0, omega0)                                        # (C, 3)
+        tracking = self.stage == 1 and visible
+        traj, heading = self._rollout(pose, cands, steps, switch=cfg.switch_steps,
+                                      track=future[:, 0] if tracking else None)
+        # (tracking rollouts: after the first command the robot keeps facing the target)
+        t = np.arange(1, steps + 1) * dt                                            # (T,)
+        person = self._person_cost(traj, future, t, tracking)
+        if person[0] == 0.0:
+            return float(v0), float(omega0)          # the nominal command is safe: keep it
+        walls = self._wall_steps(traj[:, :max(1, int(round(cfg.wall_horizon / dt)))])
+        dev = ((cands[:, 0] - v0) / (V_MAX - V_MIN)) ** 2 + ((cands[:, 1] - omega0) / (2 * OMEGA_MAX)) ** 2
+        cost = cfg.dev_weight * dev + person + cfg.wall_weight * walls
+        # Prefer changing only the speed (the nominal steering keeps the target in view)
+        # when some speed makes the command safe; otherwise search every command.
+        same_turn = np.isclose(cands[:, 1], omega0)
+        safe_turn = same_turn & (person <= cfg.speed_only_cost)
+        if safe_turn.any():
+            pool = np.flatnonzero(safe_turn)
+        else:
+            pool = np.arange(len(cands))
+            if tracking:   # an evasive turn should still keep the target in the camera cone
+                cost = cost + cfg.facing_weight * self._facing_cost(traj, heading, future[:, 0], t)
+        k = int(pool[np.argmin(cost[pool])])
+        return float(cands[k, 0]), float(cands[k, 1])
+
+    # ------------------------------------------------------------------ phases
+    def _seek(self, pose, target_xy, visible: bool) -> tuple[float, float]:
+        d = math.hypot(target_xy[0] - pose[0], target_xy[1] - pose[1])
+        if visible and d < self.cfg.approach_distance + 1.2:
+            alpha = bearing(pose, target_xy)
+            v = self.cfg.approach_gain * (d - self.cfg.approach_distance)
+            v *= max(0.0, 1.0 - abs(alpha) / self.cfg.turn_in_place)
+            return v, self.cfg.k_omega * alpha
+        return self._pursuit(pose, self._path(pose, target_xy))
+
+    def _target_speed(self, target_pose, pose) -> float:
+        """The target's speed away from the robot [m/s] (negative: coming closer)."""
+        if self._last_target is None:
+            speed = 0.0
+        else:
+            vel = (np.asarray(target_pose[:2]) - np.asarray(self._last_target[:2])) / self.world.dt
+            away = np.asarray(target_pose[:2]) - np.asarray(pose[:2])
+            speed = float(vel @ away / max(np.linalg.norm(away), 1e-6))
+        self._last_target = tuple(target_pose)
+        return speed
+
+    def _follow(self, pose, target_pose, visible: bool, speed: float) -> tuple[float, float]:
+        """In view: face the target and hold follow_distance.  Out of view: close in
+        along the path (to regain the view quickly)."""
+        cfg = self.cfg
+        target_xy = target_pose[:2]
+        if visible:
+            alpha = bearing(pose, target_xy)
+            d = math.dist(pose[:2], target_xy)
+            v = speed + cfg.follow_gain * (d - cfg.follow_distance)
+            v = min(v, V_MAX * max(0.0, 1.0 - abs(alpha) / cfg.turn_in_place))
+            return v, cfg.k_omega * alpha
+        path = self._path(pose, target_xy)
+        d = max(_path_length(path), math.dist(pose[:2], target_xy))
+        alpha = bearing(pose, _lookahead_point(path, pose[:2], cfg.regain_lookahead))
+        v = max(speed, 0.0) + cfg.follow_gain * (d - cfg.regain_distance)
+        v = min(v, V_MAX * max(0.0, 1.0 - abs(alpha) / cfg.turn_in_place), V_MAX * self._wall_scale(pose[:2]))
+        return v, cfg.k_omega * alpha
+
+    # ------------------------------------------------------------------ API
+    def act(self) -> tuple[float, float]:
+        """(v, omega) for the next control step, within the spec's limits."""
+        pose = tuple(float(x) for x in self.world.robot_pose())
+        self._update_stage(pose)
+        target_pose = np.asarray(self.world.people_poses(), dtype=float)[0]
+        speed = self._target_speed(target_pose, pose)
+        obs = observe(self.world)
+        target_xy = (float(obs.target_torso[0]), float(obs.target_torso[1]))
+        if self.stage == 0:
+            v, omega = self._seek(pose, target_xy, obs.line_of_sight)
+        else:
+            v, omega = self._follow(pose, target_pose, obs.line_of_sight, speed)
+        v, omega = float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
+        v, omega = self._safe_command(pose, v, omega, obs.line_of_sight)
+        return float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
+
+
+def future_waypoints(poses: np.ndarray, t: int, m: int = NUM_WAYPOINTS) -> tuple[np.ndarray, np.ndarray]:
+    """Waypoint i = pose at t + i (i = 1..m) in the robot frame at t.
+
+    poses: (T, 3) x, y, yaw of the expert trajectory, one per control step.
+    Returns (m, 3) float x fwd, y left, theta ccw and a (m,) bool validity mask
+    (False past the end of the trajectory; those rows are zero).
+    """
+    poses = np.asarray(poses, dtype=float)
+    if poses.ndim != 2 or poses.shape[1] != 3:
+        raise ValueError(f"poses must be (T, 3), got {poses.shape}")
+    if not 0 <= t < len(poses):
+        raise ValueError(f"t={t} outside the trajectory of {len(poses)} poses")
+    x0, y0, th0 = poses[t]
+    c, s = math.cos(th0), math.sin(th0)
+    out = np.zeros((m, 3))
+    mask = np.zeros(m, dtype=bool)
+    for i in range(1, m + 1):
+        if t + i >= len(poses):
+            break
+        dx, dy = poses[t + i, 0] - x0, poses[t + i, 1] - y0
+        out[i - 1] = (c * dx + s * dy, -s * dx + c * dy, wrap_angle(poses[t + i, 2] - th0))
+        mask[i - 1] = True
+    return out, mask

@@ -1,0 +1,65 @@
+"""bench CLI: expert, random and the shipped checkpoint on short episodes; JSON, video, errors."""
+from __future__ import annotations
+
+import json
+import subprocess
+
+import cv2
+import pytest
+
+from uesf_sim_bridge import bench
+
+KEYS = {"tsr", "cr", "fr", "spl", "episodes", "seek_collisions", "tsr_ci95", "per_episode",
+        "episode_ids", "checkpoint", "policy"}
+SHORT = ["--seek-budget", "40", "--follow-steps", "20", "--no-progress"]
+
+
+def test_bench_expert_json(tmp_path, capsys):
+    out = tmp_path / "expert.json"
+    assert bench.main(["--split", "test", "--setting", "single", "--episodes", "1", "--start", "1",
+                       "--policy", "expert", "--json", str(out), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "| single | expert |" in printed
+    d = json.loads(out.read_text())
+    assert KEYS <= set(d) and d["episodes"] == 1 and d["episode_ids"] == ["test-single-0001"]
+    assert d["policy"] == "expert" and len(d["per_episode"]) == 1
+    assert d["per_episode"][0]["success"] and d["tsr"] == 1.0
+
+
+def test_bench_random_through_ros2_run(tmp_path, ros2_cmd):
+    out = tmp_path / "random.json"
+    proc = subprocess.run([ros2_cmd, "run", "uesf_sim_bridge", "bench", "--setting", "multi",
+                           "--episodes", "2", "--policy", "random", "--json", str(out), *SHORT],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "| multi | random |" in proc.stdout
+    d = json.loads(out.read_text())
+    assert KEYS <= set(d) and d["episodes"] == 2 and d["policy"] == "random"
+    assert d["episode_ids"] == ["test-multi-0000", "test-multi-0001"]
+    # seeded: the same run gives the same trajectories
+    again = tmp_path / "again.json"
+    bench.main(["--setting", "multi", "--episodes", "2", "--policy", "random", "--json", str(again), *SHORT])
+    a = [r["path_length"] for r in d["per_episode"]]
+    b = [r["path_length"] for r in json.loads(again.read_text())["per_episode"]]
+    assert a == b
+
+
+def test_bench_default_checkpoint_with_instructions_and_video(tmp_path):
+    phr = tmp_path / "phr.txt"
+    phr.write_text("Please locate {description} and stay close to {pronoun}.\n")
+    out, vids = tmp_path / "default.json", tmp_path / "vid"
+    assert bench.main(["--episodes", "1", "--policy", "default", "--instructions", str(phr),
+                       "--video", str(vids), "--json", str(out), *SHORT]) == 0
+    d = json.loads(out.read_text())
+    ep0 = d["per_episode"][0]
+    assert ep0["instruction"].startswith("Please locate the ")
+    assert d["checkpoint"] and d["policy"] == "default"
+    cap = cv2.VideoCapture(ep0["video"])
+    assert cap.isOpened() and int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == ep0["steps"]
+
+
+def test_bench_bad_input_errors(tmp_path):
+    with pytest.raises(SystemExit, match="not expert, random, default or a checkpoint"):
+        bench.main(["--episodes", "1", "--policy", str(tmp_path / "nope"), "--no-progress"])
+    with pytest.raises(SystemExit, match="checkpoint policies only"):
+        bench.main(["--episodes", "1", "--policy", "expert", "--ros", "--no-progress"])
