@@ -7,7 +7,8 @@ Measures, on one core:
   * episode build time: generate_apartment + World (MjSpec attach + compile);
   * control steps per second WITHOUT rendering, WITH rendering at 128x128 (the
     policy input; goal >= 200/s) and at 640x480;
-  * grid figures the expert pays per step: distance field, shortest path.
+  * grid figures: a full distance field, and one shortest_path query (what the
+    expert pays per step when it replans).
 The robot drives a wandering command; people walk their routes.
 """
 from __future__ import annotations
@@ -105,7 +106,7 @@ def main(argv=None) -> int:
             grid.distance_field(b)
             field_ms.append(1000 * (time.perf_counter() - t))
             t = time.perf_counter()
-            grid.shortest_path(a, b)          # field cached: path extraction + smoothing
+            grid.shortest_path(a, b, method="astar")    # one query, no field
             path_ms.append(1000 * (time.perf_counter() - t))
         world.close()
 
@@ -118,7 +119,8 @@ def main(argv=None) -> int:
         r = rates[name]
         print(f"control steps/s, {name:15s}: {med(r):7.1f} (min {min(r):.1f}, max {max(r):.1f})")
     print(f"grid {grid.shape[1]}x{grid.shape[0]} cells: distance field {med(field_ms):.2f} ms, "
-          f"shortest path on a cached field {med(path_ms):.2f} ms (median)")
+          f"one shortest_path(method='astar') query {med(path_ms):.2f} ms (median, "
+          f"p90 {np.percentile(path_ms, 90):.2f} ms) between random free points")
     print(f"load average at the end: {os.getloadavg()[0]:.2f}")
     goal = 200.0
     ok = med(rates["render 128x128"]) >= goal

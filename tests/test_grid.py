@@ -81,3 +81,30 @@ def test_world_cell_round_trip():
     g = OccupancyGrid(np.ones((7, 9), bool), (-0.35, 1.2), 0.05)
     for r, c in [(0, 0), (3, 5), (6, 8)]:
         assert g.world_to_cell(*g.cell_to_world(r, c)) == (r, c)
+
+
+def test_astar_paths_are_optimal_and_no_path_depends_on_the_cache():
+    rng = np.random.default_rng(4)
+    free = rng.random((30, 40)) > 0.25
+    g = OccupancyGrid(free, (0.0, 0.0), 0.1)
+    for _ in range(15):
+        a, b = g.random_free_point(rng), g.random_free_point(rng)
+        field = g.dijkstra_field(b)
+        ca = g.nearest_free_cell(*a)
+        path = g.shortest_path(a, b, method="astar")
+        if not np.isfinite(field[ca]):
+            assert path.shape == (0, 2) and g.shortest_path(a, b).shape == (0, 2)
+            continue
+        # the raw A* cell path has the optimal graph length
+        cells = g._astar(ca, g.nearest_free_cell(*b))
+        steps = np.diff(np.array(cells), axis=0)
+        length = np.where(np.abs(steps).sum(axis=1) == 2, math.sqrt(2), 1.0).sum() * g.resolution
+        assert length == pytest.approx(field[ca], abs=1e-9)
+        # smoothing only shortens it, and the answer does not depend on cached fields
+        assert g.geodesic_distance(a, b, method="astar") <= field[ca] + 0.2
+        assert g.geodesic_distance(a, b) <= field[ca] + 0.2
+        fresh = OccupancyGrid(free, (0.0, 0.0), 0.1)
+        assert np.array_equal(fresh.shortest_path(a, b), g.shortest_path(a, b))   # cached field
+        assert np.array_equal(g.shortest_path(a, b, method="astar"), path)
+    with pytest.raises(ValueError, match="method"):
+        g.shortest_path((0.5, 0.5), (1.0, 1.0), method="bfs")

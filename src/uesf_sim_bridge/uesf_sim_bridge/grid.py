@@ -14,6 +14,8 @@ running minimum, and passes repeat until nothing changes.  An optimal path with
 k straight pieces is found after at most k rounds, so an apartment needs 5-8
 rounds (~10-20 ms on a 140 x 100 grid, 2-4x faster than a heapq Dijkstra).
 ``dijkstra_field`` is the plain heapq reference that the tests compare against.
+``shortest_path(..., method='astar')`` answers one query with A* instead (a few
+milliseconds for typical apartment queries) when the goal changes every call.
 """
 from __future__ import annotations
 
@@ -143,6 +145,8 @@ class OccupancyGrid:
         self.resolution = float(resolution)
         self.shape = free.shape
         self._sweeper: _Sweeper | None = None
+        self._labels: np.ndarray | None = None      # (H, W) int32 4-connected free regions
+        self._free_list: list[bool] | None = None   # free.ravel() as a list (fast indexing)
         self._cache: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
 
     # ----------------------------------------------------------------- coordinates
@@ -242,23 +246,68 @@ class OccupancyGrid:
                     heapq.heappush(heap, (nd, (nr, nc)))
         return out
 
-    def shortest_path(self, a_xy, b_xy) -> np.ndarray:
-        """(N, 2) world waypoints from a to b (first = a, last = b), smoothed by
-        line-of-sight shortcuts; empty (0, 2) if either end has no free cell nearby
-        or b is unreachable from a."""
-        a = (float(a_xy[0]), float(a_xy[1]))
-        b = (float(b_xy[0]), float(b_xy[1]))
-        ca = self.nearest_free_cell(*a)
-        cb = self.nearest_free_cell(*b)
-        if ca is None or cb is None:
-            return np.zeros((0, 2))
-        field = self.distance_field(b)
-        if not np.isfinite(field[ca]):
-            return np.zeros((0, 2))
+    def _component(self, cell) -> int:
+        """Label of the free region holding ``cell``.  Reachability under the no-squeeze
+        rule is exactly 4-connectivity (an allowed diagonal step passes a free orthogonal
+        cell), so one cv2 labelling per grid answers "is b reachable from a" at once."""
+        if self._labels is None:
+            import cv2
+            _, self._labels = cv2.connectedComponents(self.free.astype(np.uint8), connectivity=4)
+        return int(self._labels[cell])
+
+    def _astar(self, ca, cb) -> list[tuple[int, int]]:
+        """Cells of one shortest 8-connected path ca -> cb (both free, connected)."""
+        h, w = self.shape
+        if self._free_list is None:
+            self._free_list = self.free.ravel().tolist()
+        free = self._free_list
+        start, goal = ca[0] * w + ca[1], cb[0] * w + cb[1]
+        gr, gc = cb
+        k = SQRT2 - 2.0
+
+        def octile(i):     # consistent heuristic: exact distance on an empty grid
+            r, c = divmod(i, w)
+            dr, dc = abs(r - gr), abs(c - gc)
+            return dr + dc + k * (dr if dr < dc else dc)
+
+        g = {start: 0.0}
+        parent = {start: -1}
+        heap = [(octile(start), 0.0, start)]
+        closed = set()
+        push, pop = heapq.heappush, heapq.heappop
+        while heap:
+            _, gi, i = pop(heap)
+            if i == goal:
+                break
+            if i in closed:
+                continue
+            closed.add(i)
+            r, c = divmod(i, w)
+            for dr, dc, cost in _NEIGHBOURS:
+                nr, nc = r + dr, c + dc
+                if nr < 0 or nc < 0 or nr >= h or nc >= w:
+                    continue
+                j = nr * w + nc
+                if not free[j] or (dr and dc and not (free[nr * w + c] or free[r * w + nc])):
+                    continue
+                ng = gi + cost
+                if ng < g.get(j, math.inf):
+                    g[j] = ng
+                    parent[j] = i
+                    push(heap, (ng + octile(j), ng, j))
+        cells = []
+        i = goal
+        while i != -1:
+            cells.append(divmod(i, w))
+            i = parent[i]
+        return cells[::-1]
+
+    def _descend(self, ca, cb) -> list[tuple[int, int]]:
+        """Cells from ca down the distance field of cb to cb (the default path method)."""
+        field = self.distance_field(self.cell_to_world(*cb))
         cells = [ca]
         r, c = ca
         h, w = self.shape
-        res = self.resolution
         while (r, c) != cb:
             best, best_rc = field[r, c] - 1e-9, None
             for dr, dc, _cost in _NEIGHBOURS:
@@ -274,6 +323,27 @@ class OccupancyGrid:
                 break
             r, c = best_rc
             cells.append((r, c))
+        return cells
+
+    def shortest_path(self, a_xy, b_xy, method: str = "field") -> np.ndarray:
+        """(N, 2) world waypoints from a to b (first = a, last = b), smoothed by
+        line-of-sight shortcuts; empty (0, 2) if either end has no free cell nearby
+        or b is unreachable from a (answered at once from the region labels).
+
+        method='field' (default): descend b's distance field (cached per goal cell; the
+        answer is the same cached or not).  method='astar': A* with the octile
+        heuristic, a few ms per query instead of a 12-25 ms field when the goal moves
+        every call; the same optimal cell-path length, but ties between equally short
+        cell paths may break differently, so the smoothed path can differ slightly."""
+        if method not in ("field", "astar"):
+            raise ValueError(f"shortest_path method must be 'field' or 'astar', got {method!r}")
+        a = (float(a_xy[0]), float(a_xy[1]))
+        b = (float(b_xy[0]), float(b_xy[1]))
+        ca = self.nearest_free_cell(*a)
+        cb = self.nearest_free_cell(*b)
+        if ca is None or cb is None or self._component(ca) != self._component(cb):
+            return np.zeros((0, 2))
+        cells = self._astar(ca, cb) if method == "astar" else self._descend(ca, cb)
         pts = np.array([self.cell_to_world(r, c) for r, c in cells])
         pts[0] = a if self.is_free(*a) else pts[0]
         pts = np.vstack([pts, [b]]) if self.is_free(*b) else pts
@@ -296,11 +366,12 @@ class OccupancyGrid:
         out.append(pts[-1])
         return np.array(out)
 
-    def geodesic_distance(self, a_xy, b_xy) -> float:
+    def geodesic_distance(self, a_xy, b_xy, method: str = "field") -> float:
         """Length (m) of the smoothed shortest free-space path from a to b; inf if unreachable.
 
-        Equals the straight-line distance when a sees b; never shorter than it."""
-        path = self.shortest_path(a_xy, b_xy)
+        Equals the straight-line distance when a sees b; never shorter than it.
+        ``method`` as in ``shortest_path``."""
+        path = self.shortest_path(a_xy, b_xy, method)
         if len(path) == 0:
             return math.inf
         length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
