@@ -100,6 +100,9 @@ def test_person_walks_at_its_speed_and_swings_limbs_and_keeps_walking():
     assert SPEED_RANGE[0] <= np.median(straight) <= SPEED_RANGE[1]
     assert np.ptp(rel) > 0.15                    # the shin swings back and forth (m)
     assert w.people_done[0]                      # finished the 4 m route ...
+    rest = w.remaining_routes()[0]
+    assert np.allclose(rest[0], w.people_poses()[0, :2]) and rest.shape[1] == 2
+    assert w.people_speeds()[0] == speed and w.people_pause_left()[0] >= 0.0
     assert len(straight) * DT * speed > 8.0      # ... and kept walking new ones
     assert abs(w.people_poses()[0, 2]) <= math.pi + 1e-9
 

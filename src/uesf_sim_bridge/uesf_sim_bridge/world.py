@@ -367,6 +367,20 @@ class World:
         """(N,) bool: walked during the last step (False while pausing)."""
         return np.array([w.moving for w in self._walkers], dtype=bool)
 
+    def remaining_routes(self) -> list[np.ndarray]:
+        """Privileged (for the expert): per person, (K, 2) the current position followed by
+        the waypoints still ahead on its current route.  The next route is drawn only when
+        this one ends, so it is not known in advance."""
+        return [np.vstack([w.xy[None, :], w.route[w.next_i:]]) for w in self._walkers]
+
+    def people_speeds(self) -> np.ndarray:
+        """(N,) walking speed of every person, m/s (0 while pausing is not reflected here)."""
+        return np.array([w.speed for w in self._walkers])
+
+    def people_pause_left(self) -> np.ndarray:
+        """Privileged: (N,) seconds each person will still stand still (0 = walking)."""
+        return np.array([w.pause_left for w in self._walkers])
+
     @property
     def people_done(self) -> np.ndarray:
         """(N,) bool: finished the route of its PersonSpec (it then walks new routes)."""
