@@ -488,7 +488,7 @@ def test_bad_checkpoints_and_parameters_exit_with_one_line(ros2_cmd, tmp_path, c
         "window": dict(window=16),
         "timeout": dict(image_timeout_s=0.01),
         "device": dict(device="tpu"),
-        "int_for_float": dict(control_rate_hz=10),
+        "wrong_type": dict(control_rate_hz="fast"),
         "out_of_range": dict(max_linear=5.0),
     }
     # All at once: each one pays for importing torch, so this is the cheap way.
@@ -509,7 +509,7 @@ def test_bad_checkpoints_and_parameters_exit_with_one_line(ros2_cmd, tmp_path, c
     assert "window=16" in outputs["window"] and "window:=32" in outputs["window"]
     assert "image_timeout_s" in outputs["timeout"]
     assert "device" in outputs["device"]
-    assert "control_rate_hz" in outputs["int_for_float"] and "10.0" in outputs["int_for_float"]
+    assert "control_rate_hz" in outputs["wrong_type"] and "10.0" in outputs["wrong_type"]
     assert "max_linear" in outputs["out_of_range"] and "range" in outputs["out_of_range"]
     print("\n".join(f"{k}: {v.strip()}" for k, v in outputs.items()))
 
@@ -535,7 +535,7 @@ def nan_checkpoint(default_dir: Path, dest: Path) -> Path:
 def test_nonfinite_output_gives_zero_and_slow_steps_skip_ticks(ros2_cmd, tmp_path, checkpoint_config):
     _, default_dir = checkpoint_config
     ckpt = nan_checkpoint(Path(default_dir), tmp_path / "nan_ckpt")
-    rate = 1000.0                             # period 1 ms: far shorter than one model step
+    rate = 1000     # period 1 ms: far shorter than one model step; an int (-p x:=1000) is taken as a double
     ctx, node = make_bus_node()
     bus = Bus(node)
     try:

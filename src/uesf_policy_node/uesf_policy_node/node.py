@@ -41,6 +41,7 @@ from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CompressedImage, Image
@@ -213,6 +214,8 @@ class PolicyNode(Node):
                                                             to_value=float(float_range[1]), step=0.0)]
         if int_range is not None:
             desc.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1], step=1)]
+        if isinstance(default, float):
+            self._promote_int_override(name)
         try:
             return self.declare_parameter(name, default, desc).value
         except ParameterException as exc:  # wrong type or out of range
@@ -220,6 +223,17 @@ class PolicyNode(Node):
             raise StartupError(f"parameter {name}: {exc} (expected {kind}"
                                f"{', e.g. ' + repr(float(default)) if kind == 'float' else ''}"
                                f"{'; ' + constraints if constraints else ''})") from None
+
+    def _promote_int_override(self, name: str) -> None:
+        """Let `-p control_rate_hz:=10` mean 10.0 for a float parameter.
+
+        The command line and YAML files type `10` as an integer, and rclpy would
+        refuse it for a double parameter; an integer is exact in a double, so it is
+        promoted before the parameter is declared (range checks still apply).
+        """
+        override = self._parameter_overrides.get(name)
+        if override is not None and override.type_ == Parameter.Type.INTEGER:
+            self._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(override.value))
 
     def _declare_parameters(self) -> NodeSettings:
         d = self._declare
