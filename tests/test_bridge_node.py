@@ -302,3 +302,19 @@ def test_malformed_episode_file_is_one_line(spawn, ros2_cmd, tmp_path):
     missing = _one_line_error(spawn, ros2_cmd, "missing_file",
                               episode_file=str(tmp_path / "nope.jsonl"))
     assert "does not exist" in missing
+
+
+def test_lockstep_640x480_reaches_a_best_effort_subscriber(rclpy_node, spawn, ros2_cmd):
+    """Robot-size frames (900 KiB) over a sensor-data subscription, lockstep, no losses:
+    the bridge's Fast DDS profile keeps them in shared memory (docs/bridge.md)."""
+    steps = 15
+    rec = Recorder(rclpy_node, stamped=False)
+    rec.on_image = lambda m: rec.send(0.2, 0.0)
+    proc = start_bridge(spawn, ros2_cmd, "bridge_vga", mode="lockstep", split=SPLIT,
+                        setting="single", image_width=640, image_height=480,
+                        seek_budget=steps, lockstep_timeout_s=3.0)
+    assert rec.spin_until(lambda: rec.events("end"), START_TIMEOUT_S, proc), proc.output()
+    images = rec.msgs["image"]
+    assert len(images) == steps and {(m.width, m.height) for m in images} == {(640, 480)}
+    assert rec.events("end")[0]["metrics"]["steps"] == steps
+    assert "re-publishing" not in proc.output(), proc.output()

@@ -7,9 +7,13 @@ is plain Python.  See docs/bridge.md for topics, QoS, frames and the modes.
 """
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import rclpy
 from geometry_msgs.msg import PoseArray, PoseStamped, Twist, TwistStamped
@@ -40,6 +44,39 @@ except ImportError:  # pragma: no cover - depends on the install
     TFMessage = None
 
 NODE_NAME = "uesf_sim_bridge"
+# Fast DDS participant profile the bridge loads unless the environment names
+# one.  Why: Fast DDS's default shared-memory segment is 512 KiB, so a 640x480
+# rgb8 frame (900 KiB) leaves shared memory for fragmented UDP, and a
+# best-effort (sensor-data) subscriber such as the policy node then loses most
+# frames; in lockstep that stalls the handshake.  A 16 MiB segment carries
+# frames up to 1280x960 through shared memory; UDPv4 stays on for other hosts.
+# The writer's segment is what counts: subscribers need no profile.
+FASTDDS_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>uesf_bridge_shm</transport_id>
+      <type>SHM</type>
+      <segment_size>16777216</segment_size>
+      <maxMessageSize>8388608</maxMessageSize>
+    </transport_descriptor>
+    <transport_descriptor>
+      <transport_id>uesf_bridge_udp</transport_id>
+      <type>UDPv4</type>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="uesf_bridge" is_default_profile="true">
+    <rtps>
+      <userTransports>
+        <transport_id>uesf_bridge_shm</transport_id>
+        <transport_id>uesf_bridge_udp</transport_id>
+      </userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+    </rtps>
+  </participant>
+</profiles>
+"""
+FASTDDS_PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 # Lockstep: how often the wall-clock guard checks peers / timeouts [s].
 GUARD_PERIOD_S = 0.02
 # Lockstep: wall seconds to wait for a policy (a /cmd_vel publisher and a camera
@@ -424,12 +461,40 @@ class BridgeNode(Node):
             self._publish_camera()
 
 
+def use_bridge_fastdds_profile() -> str | None:
+    """Point Fast DDS at FASTDDS_PROFILE_XML unless a profile or another RMW is configured.
+
+    Must run before rclpy.init (Fast DDS reads the variable when the first
+    participant is created).  The profile is written once per content to the
+    temporary directory.  Returns its path, or None when not used.
+    """
+    if os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
+        return None
+    if any(os.environ.get(v) for v in FASTDDS_PROFILE_VARS):
+        return None
+    digest = hashlib.sha256(FASTDDS_PROFILE_XML.encode()).hexdigest()[:12]
+    path = Path(tempfile.gettempdir()) / f"uesf_bridge_fastdds_{digest}.xml"
+    try:
+        if not path.is_file() or path.read_text() != FASTDDS_PROFILE_XML:
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(FASTDDS_PROFILE_XML)
+            tmp.replace(path)                   # atomic: parallel bridges never read half a file
+    except OSError:
+        return None                             # no writable temp dir: Fast DDS defaults
+    os.environ[FASTDDS_PROFILE_VARS[0]] = str(path)
+    return str(path)
+
+
 def main(args=None) -> int:
+    profile = use_bridge_fastdds_profile()
     rclpy.init(args=args)
     node = None
     code = 0
     try:
         node = BridgeNode()
+        if profile:
+            node.get_logger().info(f"Fast DDS profile {profile} (16 MiB shared-memory segment "
+                                   "for large frames)")
         while rclpy.ok() and not (node.finished and node.cfg.exit_on_done):
             rclpy.spin_once(node, timeout_sec=0.1)
         if node.finished:
