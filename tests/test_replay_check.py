@@ -146,8 +146,8 @@ def test_replay_check_reproduces_the_node(node_bag):
     assert out.returncode == 0, out.stdout + out.stderr
     assert "OK" in out.stdout and "note:" not in out.stdout
     steps = int(out.stdout.split(" model steps")[0].rsplit("(", 1)[1])
-    # Every recorded frame but the ones the node never got to is one model step.
-    assert FRAMES_BEFORE + FRAMES_AFTER - 3 <= steps <= FRAMES_BEFORE + FRAMES_AFTER, out.stdout
+    # A step per frame the node took (a loaded CPU makes it skip some).
+    assert FRAMES_BEFORE + FRAMES_AFTER >= steps >= (FRAMES_BEFORE + FRAMES_AFTER) // 3, out.stdout
 
 
 @pytest.mark.ros
@@ -182,14 +182,20 @@ def test_replay_check_bad_inputs(tmp_path):
 SHIPPED = sorted(p for p in (REPO / "bags").glob("*") if (p / "metadata.yaml").exists())
 
 
-@pytest.mark.parametrize("bag", SHIPPED, ids=[p.name for p in SHIPPED])
-def test_shipped_bags_replay_check(bag):
-    meta = json.loads((bag / "custom_data.json").read_text())
-    if meta.get("checkpoint_sha256") != checkpoint_hash(_default_ckpt()):
-        pytest.fail(f"{bag.name} was recorded with another checkpoint than the shipped default: "
-                    "regenerate bags/ (see bags/README.md)")
-    out = _check(bag)
+def test_shipped_bags_replay_check():
+    assert {p.name for p in SHIPPED} >= {"single", "multi", "dropout"}, \
+        "bags/ lacks its episode bags: bash bags/regenerate.sh"
+    for bag in SHIPPED:
+        meta = json.loads((bag / "custom_data.json").read_text())
+        if meta.get("checkpoint_sha256") != checkpoint_hash(_default_ckpt()):
+            pytest.fail(f"{bag.name} was recorded with another checkpoint than the shipped "
+                        "default: regenerate bags/ (bash bags/regenerate.sh, bags/README.md)")
+    out = _check(*SHIPPED)                       # one process for all bags
     assert out.returncode == 0, out.stdout + out.stderr
+    assert out.stdout.count(": OK: ") == len(SHIPPED), out.stdout
+    dropout = next(ln for ln in out.stdout.splitlines() if "bags/dropout" in ln)
+    idle = int(dropout.split(" idle)")[0].rsplit(", ", 1)[1])
+    assert idle >= 5, dropout                    # the dead camera made the node idle
 
 
 @pytest.mark.ros

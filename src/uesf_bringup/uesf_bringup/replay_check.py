@@ -270,6 +270,11 @@ class ReplayChecker:
         """Check one tick; False once a divergence is found."""
         report.ticks += 1
         tol = self.tol
+        if not self._active and tick.phase not in (PHASE_IDLE, None):
+            raise BagError(
+                f"bag {report.bag} starts mid-episode: the policy published phase "
+                f"{tick.phase!r} before any instruction in the bag (the recorder subscribed "
+                "late); record from before the episode starts (sim --record does)")
         if not self._active or tick.phase == PHASE_IDLE:
             report.idle_ticks += 1
             for name, val in zip(("v", "omega"), tick.cmd):
@@ -359,6 +364,12 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"replay_check: error: {exc}", file=sys.stderr)
         return 2
+    for bag in args.bag:           # bad paths fail fast, before torch is imported
+        try:
+            BagReader(bag).close()
+        except BagError as exc:
+            print(f"replay_check: error: {exc}", file=sys.stderr)
+            return 2
     import torch
     from uesf_policy_node.checkpoint import CheckpointError
     torch.set_num_threads(max(1, args.threads))

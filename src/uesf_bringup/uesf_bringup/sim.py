@@ -49,6 +49,10 @@ DRAIN_S = 2.0
 RELAY_CAMERA_TOPIC = "/uesf/sim/camera_raw"
 RELAY_CLOCK_TOPIC = "/uesf/sim/clock"
 LOG_TAIL_LINES = 12
+# What the bridge publishes that a bag must hold from the episode's first
+# message on (the recorder subscribes to each once its publisher appears).
+BRIDGE_TOPICS = ("/camera/image_raw", "/clock", "/uesf/instruction", "/uesf/episode",
+                 "/odom", "/uesf/ground_truth/robot", "/uesf/ground_truth/people")
 
 
 class SimError(RuntimeError):
@@ -292,15 +296,25 @@ def run(opts: SimOptions, out=print) -> list[dict]:
     failure = None
     try:
         if opts.record is not None:
+            # Recorder, then bridge; the policy only once the recorder subscribed to
+            # the bridge's topics: a lockstep bridge starts the episode (instruction,
+            # first frame) as soon as a policy is up, and a bag that misses the
+            # episode's first frames cannot be replay-checked.
             meta = _record_meta(opts)
             children["record"] = Child("record", record_command(ros2, opts, cfg, meta),
                                        work / "record.log", env)
             _wait_text(children["record"], "recording", 60)
+            children["bridge"] = Child("bridge", bridge_command(ros2, opts, cfg),
+                                       work / "bridge.log", env)
+            for topic in BRIDGE_TOPICS:
+                _wait_text(children["record"], f"subscribed {topic} ", STARTUP_TIMEOUT_S,
+                           also=children["bridge"])
         children["policy"] = Child("policy", policy_command(ros2, opts, cfg),
                                    work / "policy.log", env)
+        if "bridge" not in children:
+            children["bridge"] = Child("bridge", bridge_command(ros2, opts, cfg),
+                                       work / "bridge.log", env)
         _wait_text(children["policy"], "uesf_policy ready", STARTUP_TIMEOUT_S)
-        children["bridge"] = Child("bridge", bridge_command(ros2, opts, cfg),
-                                   work / "bridge.log", env)
         n_expected = len(opts.episodes) or opts.num or None
         budget = (opts.seek_budget or 500) + (opts.follow_steps or 200)
         timeout = opts.timeout_s or STARTUP_TIMEOUT_S + (n_expected or 1) * budget * STEP_BUDGET_S
@@ -351,13 +365,16 @@ def run(opts: SimOptions, out=print) -> list[dict]:
     return events
 
 
-def _wait_text(child: Child, text: str, timeout: float) -> None:
+def _wait_text(child: Child, text: str, timeout: float, also: Child | None = None) -> None:
+    """Wait for a line in child's log; SimError if it (or `also`) exits or time runs out."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if text in child.text():
             return
         if child.poll() is not None:
             break
+        if also is not None and also.poll() is not None:
+            raise SimError(f"the {also.name} process exited (code {also.poll()}) during start-up")
         time.sleep(0.1)
     raise SimError(f"the {child.name} process did not report '{text}' "
                    f"({'exited ' + str(child.poll()) if child.poll() is not None else 'timeout'})")
