@@ -276,7 +276,7 @@ class World:
                 goal = grid.random_free_point(rng, room)
             except ValueError:
                 continue
-            path = grid.shortest_path(xy, goal)
+            path = grid.shortest_path(xy, goal, method="astar")   # one query: no full field
             if len(path) >= 2:
                 return path
         return np.array([xy, xy])
