@@ -56,14 +56,16 @@ def make_world(seed: int, n_people: int, image_size=(128, 128), timings: dict | 
     return world
 
 
-def rate(world: World, steps: int, size) -> float:
-    """Control steps per second (step + optional render at size (W, H))."""
-    t = time.perf_counter()
+def rate(world: World, steps: int, size) -> tuple[float, float]:
+    """(steps per wall-clock second, steps per CPU second of this process) for step +
+    optional render at size (W, H).  The CPU figure is what a dedicated core gives; the
+    wall figure drops when other processes share the core."""
+    t, c = time.perf_counter(), time.process_time()
     for k in range(steps):
         world.step(0.8, 1.2 * math.sin(0.05 * k))
         if size is not None:
             world.render(*size)
-    return steps / (time.perf_counter() - t)
+    return steps / (time.perf_counter() - t), steps / max(time.process_time() - c, 1e-9)
 
 
 def main(argv=None) -> int:
@@ -83,6 +85,7 @@ def main(argv=None) -> int:
     builds_apt, geoms, timings = [], [], {}
     modes = {"no render": None, "render 128x128": (128, 128), "render 640x480": (640, 480)}
     rates = {m: [] for m in modes}
+    cpu_rates = {m: [] for m in modes}
     field_ms, path_ms = [], []
     for s in range(args.scenes):
         seed = SCENE_SEED0 + s
@@ -96,7 +99,9 @@ def main(argv=None) -> int:
         world.render(640, 480)
         for name, size in modes.items():
             steps = args.steps if size != (640, 480) else max(args.steps // 5, 20)
-            rates[name].append(rate(world, steps, size))
+            wall, cpu = rate(world, steps, size)
+            rates[name].append(wall)
+            cpu_rates[name].append(cpu)
         grid = world.robot_grid
         rng = np.random.default_rng(seed)
         for _ in range(20):
@@ -116,15 +121,18 @@ def main(argv=None) -> int:
           f"attach + compile + {args.people} avatars {med(tw):.1f} ms (max {max(tw):.1f}); "
           f"{med(geoms):.0f} geoms  [people routes for the bench: {med(timings['routes']):.1f} ms]")
     for name in modes:
-        r = rates[name]
-        print(f"control steps/s, {name:15s}: {med(r):7.1f} (min {min(r):.1f}, max {max(r):.1f})")
+        r, rc = rates[name], cpu_rates[name]
+        print(f"control steps/s, {name:15s}: {med(r):7.1f} wall (min {min(r):.1f}, max {max(r):.1f}); "
+              f"{med(rc):7.1f} per CPU-second (min {min(rc):.1f})")
     print(f"grid {grid.shape[1]}x{grid.shape[0]} cells: distance field {med(field_ms):.2f} ms, "
           f"one shortest_path(method='astar') query {med(path_ms):.2f} ms (median, "
           f"p90 {np.percentile(path_ms, 90):.2f} ms) between random free points")
     print(f"load average at the end: {os.getloadavg()[0]:.2f}")
     goal = 200.0
-    ok = med(rates["render 128x128"]) >= goal
-    print(f"goal >= {goal:.0f} steps/s with rendering at 128 px on one core: {'met' if ok else 'NOT met'}")
+    ok_wall = med(rates["render 128x128"]) >= goal
+    ok_cpu = med(cpu_rates["render 128x128"]) >= goal
+    print(f"goal >= {goal:.0f} steps/s with rendering at 128 px on one core: "
+          f"{'met' if ok_cpu else 'NOT met'} per CPU-second, {'met' if ok_wall else 'NOT met'} in wall-clock time")
     return 0
 
 
