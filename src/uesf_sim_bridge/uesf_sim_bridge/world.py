@@ -21,7 +21,7 @@ import atexit
 import math
 import os
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 # Headless rendering: must be chosen before mujoco is first imported.
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -33,7 +33,7 @@ import numpy as np
 
 from . import robot as robot_mod
 from .layout import Apartment, WALL_HEIGHT
-from .people import (PERSON_GEOM_GROUP, SPEED_RANGE, Avatar, PersonAttributes, Walker, build_avatar)
+from .people import SPEED_RANGE, Avatar, PersonAttributes, Walker, build_avatar
 
 DT = 0.1                    # s, control step (task-and-metrics.md: 10 Hz)
 PHYSICS_TIMESTEP = 0.01     # s; 10 substeps per control step keep contacts stable
