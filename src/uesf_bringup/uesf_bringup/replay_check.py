@@ -163,6 +163,15 @@ def _angle_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.abs((a - b + math.pi) % (2 * math.pi) - math.pi)
 
 
+def require_topics(bag: BagReader) -> None:
+    """BagError unless the bag holds what a replay check needs."""
+    for topic in (CMD_TOPIC, CAMERA_TOPIC, INSTRUCTION_TOPIC):
+        if topic not in bag.topics:
+            raise BagError(f"bag {bag.path} has no {topic} (it has: "
+                           f"{', '.join(sorted(bag.topics))}): record the episode topic set "
+                           "with the policy node running")
+
+
 class ReplayChecker:
     """Walks a bag's messages and checks each control tick against the runtime."""
 
@@ -172,11 +181,7 @@ class ReplayChecker:
 
     def run(self, bag: BagReader) -> CheckReport:
         report = CheckReport(bag=bag.path, dt=float(self.rt.config.dt))
-        for topic in (CMD_TOPIC, CAMERA_TOPIC, INSTRUCTION_TOPIC):
-            if topic not in bag.topics:
-                raise BagError(f"bag {bag.path} has no {topic} (it has: "
-                               f"{', '.join(sorted(bag.topics))}): record the episode topic set "
-                               "with the policy node running")
+        require_topics(bag)
         frames, instructions, ticks, clock_at = self._collect(bag)
         start = time.perf_counter()
         self._t0 = min([t for t, _ in frames[:1]] + [t for t, _ in instructions[:1]]
@@ -366,7 +371,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     for bag in args.bag:           # bad paths fail fast, before torch is imported
         try:
-            BagReader(bag).close()
+            with BagReader(bag) as r:
+                require_topics(r)
         except BagError as exc:
             print(f"replay_check: error: {exc}", file=sys.stderr)
             return 2
