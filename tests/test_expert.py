@@ -49,7 +49,7 @@ def _run(spec):
     return ev.result(), stages
 
 
-@pytest.mark.parametrize("setting,index", [("single", 1), ("multi", 2)])
+@pytest.mark.parametrize("setting,index", [("single", 1), ("multi", 5)])
 def test_expert_solves_a_test_episode(setting, index):
     spec = ep.generate_episode("test", setting, index)
     result, stages = _run(spec)

@@ -160,25 +160,29 @@ class Expert:
     def _predict_people(self, steps: int) -> np.ndarray:
         """(T, N, 2) predicted positions of every person at t = 1..T steps.
 
-        Privileged: walkers are advanced along the rest of their current route at
-        their speed (pauses and the next route are unknown: a person is assumed to
-        stand at the end of its route); without walker access, constant velocity.
+        Privileged (World.remaining_routes / people_speeds / people_pause_left): each
+        person walks the rest of its current route at its speed after the pause it is
+        in (future pauses and the next route are unknown: it is assumed to stand at
+        the end of its route).  A world without those accessors: constant velocity.
         """
         people = np.asarray(self.world.people_poses(), dtype=float)               # (N, 3)
         prev = self._last_people if self._last_people is not None \
             and len(self._last_people) == len(people) else people
         self._last_people = people.copy()
-        walkers = getattr(self.world, "_walkers", None)
+        routes = self.world.remaining_routes() if hasattr(self.world, "remaining_routes") else None
         dt = self.world.dt
         out = np.empty((steps, len(people), 2))
-        for i in range(len(people)):
-            w = walkers[i] if walkers is not None and len(walkers) == len(people) else None
-            if w is not None and hasattr(w, "route") and hasattr(w, "next_i"):
-                out[:, i] = _advance_along(np.asarray(w.xy, dtype=float), np.asarray(w.route)[w.next_i:],
-                                           float(w.speed) * dt, steps)
-            else:
-                vel = (people[i, :2] - prev[i, :2])
-                out[:, i] = people[i, :2] + np.arange(1, steps + 1)[:, None] * vel
+        if routes is not None and len(routes) == len(people):
+            speeds = np.asarray(self.world.people_speeds(), dtype=float)          # (N,)
+            pauses = np.asarray(self.world.people_pause_left(), dtype=float)      # (N,) s
+            for i, route in enumerate(routes):
+                route = np.asarray(route, dtype=float).reshape(-1, 2)
+                wait = min(int(math.ceil(pauses[i] / dt)), steps)                  # steps still paused
+                walk = _advance_along(route[0], route[1:], speeds[i] * dt, steps - wait)
+                out[:, i] = np.vstack([np.repeat(route[:1], wait, axis=0), walk]) if wait else walk
+        else:
+            vel = people[:, :2] - prev[:, :2]                                      # per step
+            out[:] = people[None, :, :2] + np.arange(1, steps + 1)[:, None, None] * vel[None]
         return out
 
     def _candidates(self, v0: float, omega0: float) -> np.ndarray:
@@ -193,9 +197,9 @@ class Expert:
     def _rollout(self, pose, cands: np.ndarray, steps: int, switch: int, track=None):
         """(C, T, 2) positions and (C, T) headings.
 
-        (v, omega) for ``switch`` steps, then speed v2 while turning towards
-        ``track`` (T, 2) (the predicted target) with the pursuit gain, or straight
-        when ``track`` is None.
+        (v, omega) for ``switch`` steps, then the follow law towards ``track``
+        (T, 2) (the predicted target), or straight on at speed v2 when ``track``
+        is None.
         """
         dt = self.world.dt
         x = np.full(len(cands), pose[0])
@@ -206,13 +210,14 @@ class Expert:
         for t in range(steps):
             if t < switch:
                 v, om = cands[:, 0], cands[:, 1]
-            else:
-                v = cands[:, 2]
-                if track is None:
-                    om = 0.0
-                else:
-                    err = (np.arctan2(track[t, 1] - y, track[t, 0] - x) - th + np.pi) % (2 * np.pi) - np.pi
-                    om = np.clip(self.cfg.k_omega * err, -OMEGA_MAX, OMEGA_MAX)
+            elif track is None:
+                v, om = cands[:, 2], 0.0
+            else:   # the follow law itself: face the target, hold follow_distance
+                rel_x, rel_y = track[t, 0] - x, track[t, 1] - y
+                err = (np.arctan2(rel_y, rel_x) - th + np.pi) % (2 * np.pi) - np.pi
+                om = np.clip(self.cfg.k_omega * err, -OMEGA_MAX, OMEGA_MAX)
+                v = self.cfg.follow_gain * (np.hypot(rel_x, rel_y) - self.cfg.follow_distance)
+                v = np.clip(v, V_MIN, V_MAX) * np.clip(1.0 - np.abs(err) / self.cfg.turn_in_place, 0.0, 1.0)
             th = th + om * dt
             x = x + v * np.cos(th) * dt
             y = y + v * np.sin(th) * dt
@@ -259,9 +264,14 @@ class Expert:
         future = self._predict_people(steps)                                       # (T, N, 2)
         cands = self._candidates(v0, omega0)                                        # (C, 3)
         tracking = self.stage == 1 and visible
-        traj, heading = self._rollout(pose, cands, steps, switch=cfg.switch_steps,
-                                      track=future[:, 0] if tracking else None)
-        # (tracking rollouts: after the first command the robot keeps facing the target)
+        traj, heading = self._rollout(pose, cands, steps, switch=cfg.switch_steps)
+        if tracking:
+            # Also every first command followed by the follow law (facing the target):
+            # the nominal first, so person[0] is the nominal follow behaviour.
+            t_traj, t_head = self._rollout(pose, cands, steps, switch=cfg.switch_steps,
+                                           track=future[:, 0])
+            cands = np.vstack([cands, cands])
+            traj, heading = np.concatenate([t_traj, traj]), np.concatenate([t_head, heading])
         t = np.arange(1, steps + 1) * dt                                            # (T,)
         person = self._person_cost(traj, future, t, tracking)
         if person[0] == 0.0:
