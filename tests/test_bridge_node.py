@@ -318,3 +318,47 @@ def test_lockstep_640x480_reaches_a_best_effort_subscriber(rclpy_node, spawn, ro
     assert len(images) == steps and {(m.width, m.height) for m in images} == {(640, 480)}
     assert rec.events("end")[0]["metrics"]["steps"] == steps
     assert "re-publishing" not in proc.output(), proc.output()
+
+
+def test_lockstep_expert_over_dds_reaches_follow_and_matches_in_process(rclpy_node, spawn,
+                                                                          ros2_cmd):
+    """The privileged expert drives the bridge over DDS: the test keeps its own copy of
+    the world in step (lockstep is deterministic), asks the expert on the copy and
+    sends its command.  The episode is found and followed, and the end event's
+    metrics equal those of an evaluator on the copy."""
+    from uesf_sim_bridge.episodes import build_world, generate_episode
+    from uesf_sim_bridge.expert import Expert
+    from uesf_sim_bridge.metrics import EpisodeEvaluator, EpisodeLimits
+
+    index, follow_steps = 2, 10
+    spec = generate_episode(SPLIT, "single", index)
+    copy = build_world(spec, image_size=(SMALL[1], SMALL[0]))
+    expert = Expert(copy, spec)
+    evaluator = EpisodeEvaluator(spec, copy, limits=EpisodeLimits(follow_steps=follow_steps))
+    rec = Recorder(rclpy_node, stamped=False)
+
+    shown = []                                  # copy's pose at each frame the bridge showed
+
+    def answer(_img):
+        if evaluator.done:
+            return
+        shown.append(copy.robot_pose())
+        v, omega = expert.act()
+        rec.send(v, omega)
+        copy.step(v, omega)
+        evaluator.update()
+
+    rec.on_image = answer
+    proc = start_bridge(spawn, ros2_cmd, "bridge_expert", mode="lockstep", split=SPLIT,
+                        setting="single", episode_index=index, follow_steps=follow_steps,
+                        image_width=SMALL[0], image_height=SMALL[1])
+    assert rec.spin_until(lambda: rec.events("end"), START_TIMEOUT_S, proc), proc.output()
+    end = rec.events("end")[0]
+    expect = evaluator.result()
+    assert end["outcome"] == "success" and expect["outcome"] == "success"
+    assert end["metrics"] == expect
+    assert end["metrics"]["found_step"] is not None and end["metrics"]["follow_successes"] > 0
+    # Ground truth followed the same trajectory, frame by frame.
+    gt = np.array([[m.pose.position.x, m.pose.position.y] for m in rec.msgs["robot"]])
+    assert len(gt) == len(shown) == end["metrics"]["steps"]
+    np.testing.assert_allclose(gt, np.asarray(shown)[:, :2], atol=1e-6)
