@@ -26,22 +26,12 @@ CAMERA_HZ = 30.0
 WIDTH, HEIGHT = 640, 480
 
 
-def bench_recorder(seconds: float, reliable: bool) -> None:
+def _publish_camera(seconds: float, reliable: bool) -> tuple[int, float, int]:
+    """Publish the 30 Hz camera for `seconds`; (frames, elapsed s, late frames)."""
     import numpy as np
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Image
-
-    from uesf_bringup.bagio import BagReader
-
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
-    tmp = Path(tempfile.mkdtemp(prefix="bench_bags_"))
-    bag = tmp / "camera"
-    log = open(tmp / "record.log", "wb")
-    rec = subprocess.Popen([shutil.which("ros2"), "run", "uesf_bringup", "record", "--out",
-                            str(bag), "--topics", "/camera/image_raw"],
-                           stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     rclpy.init()
     node = rclpy.create_node("bench_bags_camera")
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -72,18 +62,43 @@ def bench_recorder(seconds: float, reliable: bool) -> None:
         pub.publish(msg)
     elapsed = time.monotonic() - t0
     time.sleep(1.0)
-    os.killpg(rec.pid, signal.SIGINT)
-    rec.wait(60)
-    log.close()
     node.destroy_node()
     rclpy.try_shutdown()
+    return n, elapsed, late
+
+
+def bench_recorder(seconds: float, reliable: bool, shm: bool = False) -> None:
+    from uesf_bringup.bagio import BagReader
+
+    if shm:
+        # The bridge's Fast DDS profile (16 MiB shared-memory segment): 640x480
+        # frames then travel through shared memory instead of UDP fragments.
+        from uesf_sim_bridge.bridge_node import use_bridge_fastdds_profile
+        use_bridge_fastdds_profile()
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
+    tmp = Path(tempfile.mkdtemp(prefix="bench_bags_"))
+    bag = tmp / "camera"
+    log = open(tmp / "record.log", "wb")
+    rec = subprocess.Popen([shutil.which("ros2"), "run", "uesf_bringup", "record", "--out",
+                            str(bag), "--topics", "/camera/image_raw"],
+                           stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        n, elapsed, late = _publish_camera(seconds, reliable)
+    finally:
+        if rec.poll() is None:
+            os.killpg(rec.pid, signal.SIGINT)
+            rec.wait(60)
+        log.close()
     text = (tmp / "record.log").read_text()
     m = re.search(r"(\d+) messages written, (\d+) dropped", text)
     written, dropped = (int(m.group(1)), int(m.group(2))) if m else (-1, -1)
     with BagReader(bag) as r:
         recorded = r.counts.get("/camera/image_raw", 0)
     size_mb = sum(f.stat().st_size for f in bag.iterdir()) / 2**20
-    print(f"recorder ({'reliable' if reliable else 'best-effort'} camera): {n} frames {WIDTH}x{HEIGHT} rgb8 published at {n / elapsed:.1f} Hz over "
+    print(f"recorder ({'reliable' if reliable else 'best-effort'} camera"
+          f"{', 16 MiB SHM profile' if shm else ''}): {n} frames {WIDTH}x{HEIGHT} rgb8 "
+          f"published at {n / elapsed:.1f} Hz over "
           f"{elapsed:.1f} s ({late} published late); recorded {recorded}, dropped by the "
           f"recorder queue {dropped}, lost before the recorder (in DDS) "
           f"{n - recorded - max(dropped, 0)}; bag {size_mb:.0f} MB = "
@@ -100,7 +115,9 @@ def bench_episode_bags(bags: list[Path]) -> None:
         with BagReader(bag) as r:
             minutes = r.duration_ns / 1e9 / 60
             frames = r.counts.get("/camera/image_raw", 0)
-            sim_minutes = frames * 0.1 / 60
+            # One ground-truth pose per control step (dt = 0.1 s), camera or not.
+            steps = r.counts.get("/uesf/ground_truth/robot", frames)
+            sim_minutes = steps * 0.1 / 60
         size_mb = sum(f.stat().st_size for f in bag.iterdir()) / 2**20
         print(f"episode bag {bag.name}: {size_mb:.1f} MB, {frames} frames = "
               f"{sim_minutes * 60:.1f} s of episode -> {size_mb / sim_minutes:.1f} MB per minute "
@@ -118,11 +135,17 @@ def main() -> int:
     ap.add_argument("--skip-recorder", action="store_true")
     ap.add_argument("--qos", choices=("reliable", "best_effort", "both"), default="both",
                     help="the benchmark camera's QoS (a sensor driver is best effort)")
+    ap.add_argument("--shm", action="store_true",
+                    help="run only: best effort with the bridge's 16 MiB shared-memory profile")
     ap.add_argument("--bags", nargs="*", type=Path, default=None)
     a = ap.parse_args()
     if not a.skip_recorder:
-        for q in (("reliable", "best_effort") if a.qos == "both" else (a.qos,)):
-            bench_recorder(a.seconds, q == "reliable")
+        # Fast DDS reads its profile once per process: --shm runs only that case.
+        runs = ([("best_effort", True)] if a.shm else
+                [(q, False) for q in (("reliable", "best_effort") if a.qos == "both"
+                                      else (a.qos,))])
+        for q, shm in runs:
+            bench_recorder(a.seconds, q == "reliable", shm=shm)
     bags = a.bags if a.bags is not None else sorted(
         p for p in (REPO / "bags").glob("*") if (p / "metadata.yaml").exists())
     bench_episode_bags(bags)
