@@ -362,3 +362,28 @@ def test_lockstep_expert_over_dds_reaches_follow_and_matches_in_process(rclpy_no
     gt = np.array([[m.pose.position.x, m.pose.position.y] for m in rec.msgs["robot"]])
     assert len(gt) == len(shown) == end["metrics"]["steps"]
     np.testing.assert_allclose(gt, np.asarray(shown)[:, :2], atol=1e-6)
+
+
+def test_realtime_episode_sequence_then_idle(rclpy_node, spawn, ros2_cmd):
+    """Realtime, two 2-second episodes back to back, then idling (exit_on_done false)."""
+    seek_budget = 20
+    rec = Recorder(rclpy_node)
+    proc = start_bridge(spawn, ros2_cmd, "bridge_idle", mode="realtime", split=SPLIT,
+                        setting="single", episode_index=5, num_episodes=2,
+                        seek_budget=seek_budget, exit_on_done=False, image_width=SMALL[0],
+                        image_height=SMALL[1])
+    assert rec.spin_until(lambda: len(rec.events("end")) == 2, START_TIMEOUT_S, proc), \
+        proc.output()
+    rec.spin_for(1.0)
+    assert proc.popen.poll() is None, "exit_on_done:=false must keep the node up"
+    assert [e["event"] for e in rec.events()] == ["start", "end", "start", "end"]
+    assert all(e["metrics"]["steps"] == seek_budget for e in rec.events("end"))
+    # Each episode shows frames 0 .. seek_budget-1 and the clock goes on: episode 1 at
+    # t = 1..20 dt, episode 2 at t = 21..40 dt.  (Realtime does not wait for
+    # subscribers, so the first frames may be gone before this subscription matched.)
+    stamps = [stamp_ns(m.header.stamp) for m in rec.msgs["image"]]
+    assert stamps == sorted(set(stamps)), stamps
+    second = [t for t in stamps if t > seek_budget * DT_NS]
+    assert second == [(seek_budget + k) * DT_NS for k in range(1, seek_budget + 1)], stamps
+    assert "idling" in proc.output()
+    assert proc.stop() == 0
