@@ -108,6 +108,20 @@ QOS_CMD = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                      durability=DurabilityPolicy.VOLATILE)
 
 
+# Topic-name parameters and their defaults (ros-interfaces.md); /clock and /tf
+# keep their fixed names (every ROS 2 tool expects them there).
+TOPIC_DEFAULTS = {
+    "image_topic": "/camera/image_raw",
+    "camera_info_topic": "/camera/camera_info",
+    "odom_topic": "/odom",
+    "instruction_topic": "/uesf/instruction",
+    "gt_robot_topic": "/uesf/ground_truth/robot",
+    "gt_people_topic": "/uesf/ground_truth/people",
+    "episode_topic": "/uesf/episode",
+    "cmd_vel_topic": "/cmd_vel",
+}
+
+
 class StartupError(Exception):
     """Start-up cannot go on; the message is the one line the user sees."""
 
@@ -132,22 +146,16 @@ class BridgeNode(Node):
             raise StartupError(str(exc)) from None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
 
-        topic = self._topic
-        self.pub_image = self.create_publisher(Image, topic("image_topic", "/camera/image_raw"),
-                                               QOS_CAMERA)
-        self.pub_info = self.create_publisher(CameraInfo,
-                                              topic("camera_info_topic", "/camera/camera_info"),
-                                              QOS_CAMERA)
-        self.pub_odom = self.create_publisher(Odometry, topic("odom_topic", "/odom"), QOS_STATE)
+        t = self.topics
+        self.pub_image = self.create_publisher(Image, t["image_topic"], QOS_CAMERA)
+        self.pub_info = self.create_publisher(CameraInfo, t["camera_info_topic"], QOS_CAMERA)
+        self.pub_odom = self.create_publisher(Odometry, t["odom_topic"], QOS_STATE)
         self.pub_clock = self.create_publisher(ClockMsg, "/clock", QOS_CLOCK)
-        self.pub_instruction = self.create_publisher(
-            String, topic("instruction_topic", "/uesf/instruction"), QOS_INSTRUCTION)
-        self.pub_gt_robot = self.create_publisher(
-            PoseStamped, topic("gt_robot_topic", "/uesf/ground_truth/robot"), QOS_STATE)
-        self.pub_gt_people = self.create_publisher(
-            PoseArray, topic("gt_people_topic", "/uesf/ground_truth/people"), QOS_STATE)
-        self.pub_episode = self.create_publisher(
-            String, topic("episode_topic", "/uesf/episode"), QOS_EPISODE)
+        self.pub_instruction = self.create_publisher(String, t["instruction_topic"],
+                                                     QOS_INSTRUCTION)
+        self.pub_gt_robot = self.create_publisher(PoseStamped, t["gt_robot_topic"], QOS_STATE)
+        self.pub_gt_people = self.create_publisher(PoseArray, t["gt_people_topic"], QOS_STATE)
+        self.pub_episode = self.create_publisher(String, t["episode_topic"], QOS_EPISODE)
         self.pub_tf = None
         if TFMessage is not None:
             self.pub_tf = self.create_publisher(TFMessage, "/tf", QOS_STATE)
@@ -156,7 +164,7 @@ class BridgeNode(Node):
                 "tf2_msgs is not importable: /tf is skipped; /odom carries the same "
                 f"{self.odom_frame} -> {self.base_frame} transform")
 
-        cmd_topic = topic("cmd_vel_topic", "/cmd_vel")
+        cmd_topic = t["cmd_vel_topic"]
         self._cmd_topic = cmd_topic
         self.sub_cmd = self.create_subscription(
             TwistStamped if self.stamped else Twist, cmd_topic, self._on_cmd, QOS_CMD)
@@ -195,8 +203,6 @@ class BridgeNode(Node):
         return self.declare_parameter(
             name, default, ParameterDescriptor(description=description, **ranges)).value
 
-    def _topic(self, name: str, default: str) -> str:
-        return self._declare(name, default, f"topic name ({default} by default)")
 
     def _read_parameters(self) -> BridgeConfig:
         try:
@@ -207,6 +213,8 @@ class BridgeNode(Node):
 
     def _read_parameters_unchecked(self) -> BridgeConfig:
         d = self._declare
+        self.topics = {name: d(name, default, f"topic name ({default} by default)")
+                       for name, default in TOPIC_DEFAULTS.items()}
         self.stamped = d("stamped", False,
                          "subscribe to geometry_msgs/TwistStamped on /cmd_vel instead of Twist")
         self.camera_frame = d("camera_frame", "camera_optical",
