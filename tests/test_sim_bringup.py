@@ -15,7 +15,6 @@ import pytest
 
 from uesf_bringup.bagio import BagReader
 
-pytestmark = [pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]
 
 # Short episodes: the test checks the plumbing, not the policy.
 SEEK_BUDGET, FOLLOW_STEPS = 25, 10
@@ -64,6 +63,9 @@ def sim_run(tmp_path_factory):
     return proc.returncode, out, tmp, token
 
 
+@pytest.mark.ros
+@pytest.mark.sim
+@pytest.mark.slow
 def test_sim_prints_outcome_and_metrics(sim_run):
     code, out, tmp, token = sim_run
     assert code == 0, out
@@ -72,6 +74,9 @@ def test_sim_prints_outcome_and_metrics(sim_run):
     assert _processes_with(token) == [], "processes outlived sim"
 
 
+@pytest.mark.ros
+@pytest.mark.sim
+@pytest.mark.slow
 def test_sim_bag_closed_zero_last_and_replay_check(sim_run, ros2_cmd):
     code, out, tmp, _ = sim_run
     assert code == 0, out
@@ -90,6 +95,9 @@ def test_sim_bag_closed_zero_last_and_replay_check(sim_run, ros2_cmd):
     assert check.returncode == 0, check.stdout + check.stderr
 
 
+@pytest.mark.ros
+@pytest.mark.sim
+@pytest.mark.slow
 def test_sim_sigint_stops_everything_and_closes_the_bag(tmp_path, ros2_cmd):
     _world_available()
     token = uuid.uuid4().hex
@@ -114,3 +122,27 @@ def test_sim_sigint_stops_everything_and_closes_the_bag(tmp_path, ros2_cmd):
     assert r.counts["/camera/image_raw"] > 0
     cmds = [m.decode() for m in r.messages(["/cmd_vel"])]
     assert (cmds[-1].linear.x, cmds[-1].angular.z) == (0.0, 0.0)
+
+
+def test_demo_video_and_router_plot_from_a_shipped_bag(tmp_path):
+    """What `make demo` leaves besides the bag, made from bags/single."""
+    import cv2
+    from uesf_bringup.sim import found_time, plot_router_weights, trace_from_bag, write_video
+    bag = Path(__file__).resolve().parents[1] / "bags" / "single"
+    tr = trace_from_bag(bag)
+    assert tr.start["episode_id"] == "test-single-0000" and tr.end["event"] == "end"
+    assert len(tr.frames) == len(tr.robot) > 0 and len(tr.router) > 0
+    video = write_video(tr, tmp_path / "episode.mp4")
+    cap = cv2.VideoCapture(str(video))
+    n, shape = 0, None
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        n, shape = n + 1, frame.shape
+    assert n == len(tr.frames)
+    assert shape[1] > shape[0]                      # camera beside the map
+    png = plot_router_weights(tr, tmp_path / "router.png")
+    img = cv2.imread(str(png))
+    assert img is not None and img.shape[0] > 100
+    assert (found_time(tr) is None) == (not tr.end["metrics"]["found"])

@@ -526,9 +526,16 @@ class _TraceWorld:
         self.apartment = apartment
         self._robot = (0.0, 0.0, 0.0)
         self._people = np.zeros((0, 3))
+        self._path: list[tuple[float, float]] = []
 
     def set(self, robot, people) -> None:
         self._robot, self._people = robot, np.asarray(people, dtype=float).reshape(-1, 3)
+        if not self._path or self._path[-1] != tuple(robot[:2]):
+            self._path.append(tuple(robot[:2]))
+
+    @property
+    def robot_path(self) -> np.ndarray:
+        return np.asarray(self._path, dtype=float).reshape(-1, 2)        # (T, 2) xy
 
     def robot_pose(self):
         return self._robot
