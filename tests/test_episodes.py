@@ -127,3 +127,16 @@ def test_make_episodes_cli_writes_jsonl(tmp_path, capsys):
     specs = ep.read_jsonl(out)
     assert [s.episode_id for s in specs] == ["val-single-0000", "val-single-0001"]
     assert "list digest" in capsys.readouterr().out
+
+
+def test_published_test_list_is_reproduced():
+    m = ep.load_manifest()
+    assert m["version"] == ep.EPISODE_VERSION and m["n"] == ep.PUBLISHED_N
+    for setting in ep.SETTINGS:
+        ids = m["lists"][setting]["episodes"]
+        assert len(ids) == ep.PUBLISHED_N
+        for index in (0, ep.PUBLISHED_N - 1):
+            spec = ep.generate_episode("test", setting, index)
+            assert ids[spec.episode_id] == spec.digest(), (
+                f"{spec.episode_id} changed: bump EPISODE_VERSION and run "
+                "`ros2 run uesf_sim_bridge make_episodes --publish`")
