@@ -161,7 +161,7 @@ def run_in_process(specs, policy, opts: RunOptions, progress: bool = True) -> li
     return results
 
 
-def run_ros(specs, policy_name: str, opts: RunOptions) -> list[dict]:
+def run_ros(specs, policy_name: str, opts: RunOptions, device: str = "cpu") -> list[dict]:
     try:
         from . import ros_runner
     except ImportError as exc:
@@ -172,7 +172,9 @@ def run_ros(specs, policy_name: str, opts: RunOptions) -> list[dict]:
     if policy_name in ("expert", "random"):
         raise SystemExit("bench --ros runs checkpoint policies only (default or a directory)")
     cfg = ros_runner.RosRunConfig(checkpoint=None if policy_name == "default" else policy_name,
-                                  image_size=tuple(opts.image_size))
+                                  image_size=tuple(opts.image_size), device=device,
+                                  seek_budget=opts.limits.seek_budget,
+                                  follow_steps=opts.limits.follow_steps)
     return list(runner(specs, cfg))
 
 
@@ -223,7 +225,7 @@ def main(argv=None) -> int:
     if args.ros:
         policy_name = args.policy
         opts = _options(args, None)
-        results = run_ros(specs, policy_name, opts)
+        results = run_ros(specs, policy_name, opts, args.device)
         checkpoint = None if policy_name == "default" else policy_name
     else:
         policy = make_policy(args.policy, args.device, args.seed)
