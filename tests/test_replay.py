@@ -102,7 +102,8 @@ def test_replay_timing_clock_and_qos(tmp_path, rclpy_node, ros2_cmd, rate):
     th = threading.Thread(target=spin, daemon=True)
     th.start()
     try:
-        proc = _run(ros2_cmd, bag, "--rate", rate, "--clock", "--delay", "1.5")
+        proc = _run(ros2_cmd, bag, "--rate", rate, "--clock", "--wait-subscribers", "1",
+                    "--delay", "0.5")
     finally:
         time.sleep(0.2)
         stop.set()
@@ -120,3 +121,34 @@ def test_replay_timing_clock_and_qos(tmp_path, rclpy_node, ros2_cmd, rate):
     assert clocks[-1] == FRAMES * PERIOD_NS
     assert qos_seen["/camera/image_raw"].reliability == ReliabilityPolicy.BEST_EFFORT
     assert qos_seen["/uesf/instruction"].durability == DurabilityPolicy.TRANSIENT_LOCAL
+
+
+@pytest.mark.ros
+def test_replay_loops_until_sigterm(tmp_path, rclpy_node, ros2_cmd):
+    import signal
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import Image
+    bag = _make_bag(tmp_path / "bag")
+    stamps = []
+    rclpy_node.create_subscription(Image, "/camera/image_raw",
+                                   lambda m: stamps.append(m.header.stamp.sec),
+                                   qos_profile_sensor_data)
+    ex = SingleThreadedExecutor(context=rclpy_node.context)
+    ex.add_node(rclpy_node)
+    proc = subprocess.Popen([ros2_cmd, "run", "uesf_bringup", "replay", str(bag), "--loop",
+                             "--rate", "4", "--wait-subscribers", "1", "--delay", "0.3"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while len(stamps) < 2 * FRAMES + 2 and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        ex.shutdown()
+    assert proc.returncode == 0, err
+    # The bag came round again: frame 0 follows frame FRAMES-1.
+    assert stamps[:FRAMES] == list(range(FRAMES)) and stamps[FRAMES:FRAMES + 2] == [0, 1], stamps
