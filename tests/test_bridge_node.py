@@ -387,3 +387,21 @@ def test_realtime_episode_sequence_then_idle(rclpy_node, spawn, ros2_cmd):
     assert second == [(seek_budget + k) * DT_NS for k in range(1, seek_budget + 1)], stamps
     assert "idling" in proc.output()
     assert proc.stop() == 0
+
+
+def test_lockstep_republishes_the_frame_when_no_command_comes(rclpy_node, spawn, ros2_cmd):
+    """Deadlock guard: without an answer the same frame (same stamp) comes again, and
+    a re-publish never advances physics."""
+    rec = Recorder(rclpy_node)
+    proc = start_bridge(spawn, ros2_cmd, "bridge_guard", mode="lockstep", split=SPLIT,
+                        setting="single", seek_budget=5, lockstep_timeout_s=0.4,
+                        image_width=SMALL[0], image_height=SMALL[1])
+    assert rec.spin_until(lambda: rec.msgs["image"], START_TIMEOUT_S, proc), proc.output()
+    rec.spin_for(1.5)
+    stamps = {stamp_ns(m.header.stamp) for m in rec.msgs["image"]}
+    assert len(rec.msgs["image"]) >= 3 and len(stamps) == 1, len(rec.msgs["image"])
+    assert "re-publishing it" in proc.output()
+    n = len(rec.msgs["image"])
+    rec.send(0.0, 0.5)
+    assert rec.spin_until(lambda: len(rec.msgs["image"]) > n, 10.0, proc)
+    assert stamp_ns(rec.msgs["image"][n].header.stamp) == stamps.pop() + DT_NS
