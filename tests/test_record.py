@@ -190,10 +190,11 @@ def _publishers(node):
     }
 
 
-def _wait_subscribed(node, topics, timeout=20.0):
+def _wait_subscribed(pubs, names, timeout=30.0):
+    """Until each named publisher has matched a subscription (discovery done both ways)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if all(node.count_subscribers(t) > 0 for t in topics):
+        if all(pubs[n].get_subscription_count() > 0 for n in names):
             return True
         time.sleep(0.05)
     return False
@@ -209,8 +210,7 @@ def test_record_node_matches_qos_and_closes_on_signal(rclpy_node, spawn, ros2_cm
     bag = tmp_path / "rec"
     rec = spawn([ros2_cmd, "run", "uesf_bringup", "record", "--out", str(bag),
                  "--meta", "checkpoint_sha256=abc123"], "record")
-    assert _wait_subscribed(rclpy_node, ["/camera/image_raw", "/uesf/instruction", "/cmd_vel"]), \
-        rec.output()
+    assert _wait_subscribed(pubs, ["cam", "instr", "cmd"]), rec.output()
     assert rec.wait_for("subscribed /uesf/instruction [std_msgs/msg/String] reliable "
                         "transient_local", 10), rec.output()
     assert rec.wait_for("subscribed /camera/image_raw [sensor_msgs/msg/Image] best_effort", 10)
@@ -240,7 +240,7 @@ def test_record_split_and_sigkill_recovery(rclpy_node, spawn, ros2_cmd, tmp_path
     rec = spawn([ros2_cmd, "run", "uesf_bringup", "record", "--out", str(out),
                  "--split-on-episode", "--topics", "/camera/image_raw", "/uesf/episode",
                  "--ros-args", "-p", "flush_interval_s:=0.2"], "record")
-    assert _wait_subscribed(rclpy_node, ["/camera/image_raw", "/uesf/episode"]), rec.output()
+    assert _wait_subscribed(pubs, ["cam", "episode"]), rec.output()
     assert rec.wait_for("subscribed /camera/image_raw", 10)
     frame = 0
     for ep in ("ep_0", "ep_1", "ep_2"):
