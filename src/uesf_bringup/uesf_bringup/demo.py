@@ -1,6 +1,18 @@
-"""Interim demo (``make demo`` = ``ros2 run uesf_bringup demo``): the policy node on a camera clip.
+"""``make demo`` = ``ros2 run uesf_bringup demo``: one simulated test episode (issue 4).
 
-    ros2 run uesf_bringup demo [--seconds 8] [--rate 30] [--size 320x240] [--checkpoint DIR]
+    ros2 run uesf_bringup demo [--episode test-single-0000] [--out outputs/demo] [--checkpoint DIR]
+
+runs the episode through bringup (bridge, policy node with the shipped default
+checkpoint, recorder: ``uesf_bringup.sim.run_demo``), prints the outcome and
+the metrics, and leaves in outputs/demo/ the bag, episode.mp4 (camera beside a
+top-down map) and router_weights.png (p_seek, p_follow over time with the true
+stage marked, the paper's Fig. 3).  See docs/bags.md.
+
+The first demo, the policy node on a synthetic camera clip, is still there:
+
+    ros2 run uesf_bringup demo --clip [--seconds 8] [--rate 30] [--size 320x240] [--checkpoint DIR]
+
+and works as follows:
 
 1. starts ``ros2 run uesf_policy_node policy`` as a process (its log is shown
    with a ``policy |`` prefix) and waits until it publishes /uesf/phase;
@@ -12,9 +24,7 @@
    checks that the last command it published is zero; prints a summary.
 
 Exit code 0 when the policy ran, commanded motion and stopped with a zero
-command.  Until the MuJoCo bridge lands (issue 4 turns this into a full
-simulated episode) this is the main job.  `Child` and `Monitor` are reused by
-benchmarks/bench_node_rate.py.
+command.  `Child` and `Monitor` are reused by benchmarks/bench_node_rate.py.
 """
 from __future__ import annotations
 
@@ -232,7 +242,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    opts = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    args = list(sys.argv[1:] if argv is None else argv)
+    if "--clip" not in args:
+        from .sim import run_demo as run_episode_demo   # the full simulated episode
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        try:
+            return run_episode_demo(args)
+        except KeyboardInterrupt:
+            print("demo: interrupted", flush=True)
+            return 130
+    args.remove("--clip")
+    opts = build_parser().parse_args(args)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     try:
         return run_demo(opts)
