@@ -8,7 +8,6 @@ is plain Python.  See docs/bridge.md for topics, QoS, frames and the modes.
 from __future__ import annotations
 
 import hashlib
-import math
 import os
 import sys
 import tempfile
