@@ -5,7 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 run() { echo; echo "=== $* ==="; "$@"; }
-for script in bench_policy_step bench_world bench_node_rate bench_bags bench_expert; do
+for script in bench_policy_step bench_world bench_node_rate bench_bridge bench_bags bench_expert; do
   if [ -f "benchmarks/$script.py" ]; then
     run python "benchmarks/$script.py"
   fi
