@@ -31,6 +31,8 @@ from .metrics import (COLLISION_DISTANCE_M, GRID_RESOLUTION_M, ROBOT_RADIUS_M, b
 V_MIN, V_MAX = -0.3, 1.2       # m/s, the spec's limits
 OMEGA_MAX = 2.0                # rad/s, the spec's limit
 NUM_WAYPOINTS = 10             # M, the model's horizon
+VIEW_RADII = (1.3, 1.8, 2.4)   # m, rings around a hidden target searched for a viewpoint
+VIEW_ANGLES = 24               # samples per ring
 
 
 @dataclass
@@ -118,6 +120,8 @@ class Expert:
         self._clearance = cv2.distanceTransform(free0.free.astype(np.uint8), cv2.DIST_L2, 5) \
             * free0.resolution
         self._clear_grid = free0
+        from .episodes import walls_grid
+        self._walls = walls_grid(apt)        # line of sight past walls (viewpoints)
         self.stage = 0
         self._last_target = None
         self._last_people = None
@@ -324,12 +328,38 @@ class Expert:
             v = speed + cfg.follow_gain * (d - cfg.follow_distance)
             v = min(v, V_MAX * max(0.0, 1.0 - abs(alpha) / cfg.turn_in_place))
             return v, cfg.k_omega * alpha
+        view = self._viewpoint(pose, target_xy)
+        if view is not None:   # drive to the nearest place that sees the target past the walls
+            path = self._path(pose, view)
+            alpha = bearing(pose, _lookahead_point(path, pose[:2], cfg.lookahead))
+            v = min(V_MAX, cfg.approach_gain * max(_path_length(path), 0.3))
+            v = min(v * max(0.0, 1.0 - abs(alpha) / cfg.turn_in_place), V_MAX * self._wall_scale(pose[:2]))
+            return v, cfg.k_omega * alpha
         path = self._path(pose, target_xy)
         d = max(_path_length(path), math.dist(pose[:2], target_xy))
         alpha = bearing(pose, _lookahead_point(path, pose[:2], cfg.regain_lookahead))
         v = max(speed, 0.0) + cfg.follow_gain * (d - cfg.regain_distance)
         v = min(v, V_MAX * max(0.0, 1.0 - abs(alpha) / cfg.turn_in_place), V_MAX * self._wall_scale(pose[:2]))
         return v, cfg.k_omega * alpha
+
+    def _viewpoint(self, pose, target_xy):
+        """The free point 1.3-2.4 m from the target that sees it past the walls and is
+        the shortest drive from the robot; None if there is none."""
+        ang = np.linspace(-math.pi, math.pi, VIEW_ANGLES, endpoint=False)
+        pts = np.concatenate([np.column_stack([target_xy[0] + r * np.cos(ang), target_xy[1] + r * np.sin(ang)])
+                              for r in VIEW_RADII])                                    # (K, 2)
+        g = self.grid
+        rows = np.floor((pts[:, 1] - g.origin[1]) / g.resolution).astype(np.int64)
+        cols = np.floor((pts[:, 0] - g.origin[0]) / g.resolution).astype(np.int64)
+        ok = (rows >= 0) & (cols >= 0) & (rows < g.shape[0]) & (cols < g.shape[1])
+        ok[ok] = g.free[rows[ok], cols[ok]]
+        ok &= np.array([self._walls.line_of_sight(p, target_xy) if o else False for p, o in zip(pts, ok)])
+        if not ok.any():
+            return None
+        field = g.distance_field(pose[:2])                                          # (H, W) m
+        cost = np.where(ok, field[np.clip(rows, 0, g.shape[0] - 1), np.clip(cols, 0, g.shape[1] - 1)], np.inf)
+        k = int(np.argmin(cost))
+        return pts[k] if np.isfinite(cost[k]) else None
 
     # ------------------------------------------------------------------ API
     def act(self) -> tuple[float, float]:
