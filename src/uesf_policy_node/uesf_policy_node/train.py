@@ -589,7 +589,9 @@ class Trainer:
                 st["batch_in_epoch"] = 0
         bar.close()
         st["train_seconds"] = time.time() - wall0
-        finished = stop in ("steps", "max_epochs", "early_stopping")
+        # time_limit also validates at the end and guarantees a checkpoint in OUT (a run that is
+        # resumed later simply validates again); stop_after (time slicing in tests) does not.
+        finished = stop in ("steps", "max_epochs", "early_stopping", "time_limit")
         st["stopped"] = stop
         if self.val_set is not None and finished and st["step"] % self.hp.val_every:
             self._validation(writer, fh, wall0)  # a final validation (may become the best)
