@@ -151,6 +151,7 @@ def _check(*args):
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_bag_played_into_a_policy_node_is_reproduced(node_bag):
     out = _check(node_bag)
     assert out.returncode == 0, out.stdout + out.stderr
@@ -173,6 +174,7 @@ def test_bag_played_into_a_policy_node_is_reproduced(node_bag):
     assert len(original & again) >= 0.8 * len(again), (len(original & again), len(again))
 
 
+@pytest.mark.slow
 def test_replay_check_flags_a_changed_model(tmp_path):
     from safetensors.torch import load_file, save_file
     _require_fresh(SINGLE)
@@ -210,10 +212,11 @@ def test_shipped_bags_replay_check():
         if meta.get("checkpoint_sha256") != checkpoint_hash(_default_ckpt()):
             pytest.fail(f"{bag.name} was recorded with another checkpoint than the shipped "
                         "default: regenerate bags/ (bash bags/regenerate.sh, bags/README.md)")
-    out = _check(*SHIPPED)                       # one process for all bags
-    assert out.returncode == 0, out.stdout + out.stderr
-    assert out.stdout.count(": OK: ") == len(SHIPPED), out.stdout
-    dropout = next(ln for ln in out.stdout.splitlines() if "bags/dropout" in ln)
-    idle = int(dropout.split(" idle)")[0].rsplit(", ", 1)[1])
-    assert idle >= 5, dropout                    # the dead camera made the node idle
+    from uesf_bringup.replay_check import check_bag   # in-process: one torch start-up
+    for bag in SHIPPED:
+        report = check_bag(bag)
+        assert report.ok, f"{bag.name}: {report.divergence.line()}"
+        assert report.steps > 10 and not report.checkpoint_note, report
+        if bag.name == "dropout":
+            assert report.idle_ticks >= 5, report    # the dead camera made the node idle
 

@@ -90,9 +90,10 @@ def test_sim_bag_closed_zero_last_and_replay_check(sim_run, ros2_cmd):
         assert r.counts.get(topic, 0) > 0, (topic, r.counts)
     cmds = [m.decode() for m in r.messages(["/cmd_vel"])]
     assert (cmds[-1].linear.x, cmds[-1].angular.z) == (0.0, 0.0)
-    check = subprocess.run([ros2_cmd, "run", "uesf_bringup", "replay_check", str(bag)],
-                           capture_output=True, text=True, timeout=300)
-    assert check.returncode == 0, check.stdout + check.stderr
+    from uesf_bringup.replay_check import check_bag
+    report = check_bag(bag)
+    assert report.ok, report.divergence.line()
+    assert report.steps >= SEEK_BUDGET // 2, report
 
 
 @pytest.mark.ros
