@@ -3,7 +3,6 @@ the `record` node over real DDS (QoS matching, SIGINT/SIGTERM, split per episode
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
