@@ -334,8 +334,8 @@ def observe(world) -> StepObservation:
     """Read one StepObservation from a World (uesf_sim_bridge.world API)."""
     pose = tuple(float(v) for v in world.robot_pose())
     torsos = np.asarray(world.torso_points(), dtype=float)     # (N, 3)
-    cam = np.asarray(world.camera_pose()[0] if isinstance(world.camera_pose(), tuple)
-                     else world.camera_pose(), dtype=float).reshape(-1)[:3]
+    cam_pose = world.camera_pose()                              # (position (3,), rotation (3, 3))
+    cam = np.asarray(cam_pose[0] if isinstance(cam_pose, tuple) else cam_pose, dtype=float).reshape(-1)[:3]
     los = bool(world.line_of_sight(cam, torsos[0]))
     people = np.asarray(world.people_poses(), dtype=float)      # (N, 3)
     dists = np.hypot(people[:, 0] - pose[0], people[:, 1] - pose[1])
