@@ -2,9 +2,9 @@
 
 Publishes a bag's messages (raw CDR, never decoded) with their recorded timing
 scaled by --rate, so a policy node can be fed from a bag exactly as from a
-camera.  Each topic is published with the QoS its original publisher offered
-(stored in the bag), else the episode-set class of topics.py: the camera best
-effort, the instruction and episode events transient local.
+camera.  The camera topics go out with sensor-data QoS (best effort), the
+instruction and episode events transient local, every other topic with the QoS
+its original publisher offered (stored in the bag), else the class of topics.py.
 
 --clock publishes /clock from the bag's time (the recorded /clock topic is then
 not replayed, so there is one time source).  --policy-inputs replays only what
@@ -92,6 +92,9 @@ def _publishers(node, bag: BagReader, chosen: list[str], explicit: bool):
             continue
         offered = bag.qos.get(topic) or [QosSpec.for_class(default_qos_class(topic))]
         spec = offered[0]
+        if default_qos_class(topic) == "sensor":
+            # Camera topics: sensor-data QoS, as a camera driver publishes them.
+            spec = QosSpec.for_class("sensor")
         # Replay keeps the latched class's depth so a late joiner gets the history.
         if default_qos_class(topic) == "latched":
             spec = QosSpec("reliable", "transient_local", max(spec.depth,
