@@ -230,6 +230,15 @@ def test_record_node_matches_qos_and_closes_on_signal(rclpy_node, spawn, ros2_cm
     assert r.counts["/cmd_vel"] == n
     assert r.qos["/camera/image_raw"][0].reliability == "best_effort"
     assert r.qos["/uesf/instruction"][0].durability == "transient_local"
+    # metadata.yaml carries the same type hashes (RIHS01) the live publishers offer,
+    # as `ros2 bag` on a Jazzy install checks.
+    import yaml
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    hashes = {t["topic_metadata"]["name"]: t["topic_metadata"]["type_description_hash"]
+              for t in meta["topics_with_message_count"]}
+    for topic in ("/camera/image_raw", "/cmd_vel", "/uesf/instruction"):
+        live = rclpy_node.get_publishers_info_by_topic(topic)[0].topic_type_hash
+        assert hashes[topic] == str(live), topic
 
 
 @pytest.mark.ros
