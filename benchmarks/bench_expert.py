@@ -2,6 +2,7 @@
 
     python benchmarks/bench_expert.py                 # 100 episodes per setting, both policies
     python benchmarks/bench_expert.py --episodes 20 --settings single --policies expert
+    python benchmarks/bench_expert.py --settings multi --policies expert --partial outputs/multi.jsonl
 
 For each (setting, policy) it runs the first N test episodes in-process with
 rendering off (both policies are blind or privileged), prints the paper-style
@@ -25,7 +26,7 @@ from uesf_sim_bridge.bench import RunOptions, make_policy, run_episode  # noqa: 
 from uesf_sim_bridge.metrics import aggregate, format_row, table_header  # noqa: E402
 
 
-def run_one(setting: str, policy_name: str, n: int, start: int) -> dict:
+def run_one(setting: str, policy_name: str, n: int, start: int, partial: Path | None = None) -> dict:
     from tqdm import tqdm
     policy = make_policy(policy_name)
     opts = RunOptions()
@@ -36,6 +37,9 @@ def run_one(setting: str, policy_name: str, n: int, start: int) -> dict:
     bar = tqdm(specs, desc=f"{setting}/{policy_name}", unit="ep")
     for spec in bar:
         results.append(run_episode(spec, policy, opts))
+        if partial is not None:   # one JSON line per finished episode: a long run can be read early
+            with partial.open("a", encoding="utf-8") as f:
+                f.write(json.dumps({"setting": setting, "policy": policy_name, **results[-1]}) + "\n")
         done = len(results)
         bar.set_postfix(tsr=f"{sum(r['success'] for r in results) / done:.2f}",
                         eps=f"{done / (time.perf_counter() - t0):.2f}/s")
@@ -56,11 +60,13 @@ def main(argv=None) -> int:
     p.add_argument("--settings", nargs="+", default=["single", "multi"], choices=ep.SETTINGS)
     p.add_argument("--policies", nargs="+", default=["expert", "random"], choices=["expert", "random"])
     p.add_argument("--json", default="outputs/bench_expert.json")
+    p.add_argument("--partial", help="append each finished episode's result to this JSONL file")
     args = p.parse_args(argv)
     rows = []
     for setting in args.settings:
         for policy in args.policies:
-            agg = run_one(setting, policy, args.episodes, args.start)
+            agg = run_one(setting, policy, args.episodes, args.start,
+                          Path(args.partial) if args.partial else None)
             rows.append(agg)
             lo, hi = agg["tsr_ci95"]
             print(f"{format_row(setting, policy, agg)}  n={agg['episodes']} "
