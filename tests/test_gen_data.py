@@ -117,6 +117,18 @@ def test_resume_skips_complete_episodes(data_dir):
     assert card["episodes"] == N_EPISODES and len(card["runs"]) == 2
 
 
+def test_resume_refuses_data_of_other_simulator_code(data_dir, tmp_path):
+    import shutil
+    copy = tmp_path / "copy"
+    shutil.copytree(data_dir, copy)
+    meta = copy / "episodes" / "train-single-0000.json"
+    entry = json.loads(meta.read_text())
+    assert entry["code_digest"] == json.loads((data_dir / "dataset.json").read_text())["code_digests"][0]
+    meta.write_text(json.dumps({**entry, "code_digest": "0" * 16}))
+    proc = subprocess.run(_gen_cmd(copy), capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "other simulator code" in proc.stderr and "--out" in proc.stderr
+
+
 def test_rollout_is_deterministic(data_dir):
     from uesf_sim_bridge.episodes import generate_episode
     from uesf_sim_bridge.gen_data import GenOptions, rollout

@@ -41,6 +41,23 @@ from .metrics import EpisodeLimits
 
 DEFAULT_IMAGE_SIZE = 128  # px, square: the tiny preset's input size (render at the checkpoint's size)
 CARD_VERSION = 1
+# Source files whose code decides what an episode's data is.  EPISODE_VERSION only
+# versions the specs; the expert and the world change the rollouts too, so every
+# entry records a digest of these files and a resumed run refuses to mix digests.
+SIM_SOURCES = ("episodes.py", "expert.py", "world.py", "robot.py", "layout.py", "grid.py", "people.py",
+               "metrics.py", "instructions.py", "gen_data.py")
+
+
+def code_digest() -> str:
+    """sha256 (16 hex) over the simulator sources that shape the data."""
+    import hashlib
+    h = hashlib.sha256()
+    here = Path(__file__).resolve().parent
+    for name in SIM_SOURCES:
+        path = here / name
+        h.update(name.encode())
+        h.update(path.read_bytes() if path.is_file() else b"<missing>")
+    return h.hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -97,6 +114,7 @@ def rollout(spec, opts: GenOptions) -> ds.EpisodeRecord:
             "episode_version": spec.version, "spec_digest": spec.digest(),
             "n_distractors": spec.n_distractors, "outcome": result["outcome"], "success": result["success"],
             "found_step": result["found_step"], "dt": float(world.dt), "seconds": 0.0,
+            "code_digest": code_digest(),
             "spec": spec.to_dict()}
     record = ds.EpisodeRecord(frames=np.stack(frames), poses=poses_arr,
                               actions=np.asarray(actions, dtype=np.float32),
@@ -171,6 +189,7 @@ def write_index_and_card(out: Path, run: dict | None = None) -> dict:
         "image_size": sorted({tuple(e["image_size"]) for e in entries})[0] if entries else None,
         "codecs": sorted({e["codec"] for e in entries}),
         "expert_success_rate": (sum(bool(e["success"]) for e in entries) / len(entries)) if entries else None,
+        "code_digests": sorted({str(e.get("code_digest")) for e in entries}),
         "groups": groups,
         "seeds": "episode i of split/setting = episodes.generate_episode(split, setting, i) (SeedSequence of "
                  "split, setting, i); per-episode scene_seed, seed and spec_digest in index.json",
@@ -197,6 +216,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--seek-budget", type=int, default=None, help=argparse.SUPPRESS)  # short test runs
     p.add_argument("--follow-steps", type=int, default=None, help=argparse.SUPPRESS)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--allow-mixed-code", action="store_true",
+                   help="resume into DIR even if its episodes were made by other simulator code")
     args = p.parse_args(argv)
     if args.episodes < 1 or args.start < 0 or args.workers < 1:
         p.error("--episodes and --workers must be >= 1 and --start >= 0")
@@ -216,6 +237,12 @@ def main(argv=None) -> int:
         return 2
     out = Path(args.out)
     ds.episodes_dir(out).mkdir(parents=True, exist_ok=True)
+    digest = code_digest()
+    stale = sorted({e.get("code_digest") for e in ds.scan_entries(out)} - {digest})
+    if stale and not args.allow_mixed_code:
+        print(f"gen_data: {out} holds episodes made by other simulator code (digest {stale[0]}, now {digest}): "
+              "use a new --out (or --allow-mixed-code to add to it anyway)", file=sys.stderr)
+        return 2
     indices = range(args.start, args.start + args.episodes)
     todo = [i for i in indices
             if not ds.episode_complete(out, ep.episode_id(args.split, args.setting, i))]
