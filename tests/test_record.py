@@ -31,11 +31,12 @@ def _string(text: str):
 
 
 # ------------------------------------------------------------------ plain bagio
-def test_bag_roundtrip_readable_by_rosbags_and_mcap(tmp_path):
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_bag_roundtrip_readable_by_rosbags_and_mcap(tmp_path, compression):
     from rclpy.serialization import serialize_message, deserialize_message
     from sensor_msgs.msg import Image
     bag = tmp_path / "bag"
-    w = BagWriter(bag, {"checkpoint_sha256": "deadbeef"})
+    w = BagWriter(bag, {"checkpoint_sha256": "deadbeef"}, compression=compression)
     w.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", [QosSpec.for_class("sensor")])
     w.add_topic("/uesf/instruction", "std_msgs/msg/String", [QosSpec.for_class("latched")])
     w.write("/uesf/instruction", 1_000, serialize_message(_string("find the man")))
@@ -59,9 +60,14 @@ def test_bag_roundtrip_readable_by_rosbags_and_mcap(tmp_path):
     # Any MCAP reader opens it, with a summary (indexed, closed file).
     from mcap.reader import make_reader
     with open(bag / "bag.mcap", "rb") as fh:
-        summary = make_reader(fh).get_summary()
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        datas = [msg.data for _, _, msg in reader.iter_messages(topics=["/camera/image_raw"])]
     assert summary.statistics.message_count == 13
     assert {c.topic for c in summary.channels.values()} == set(r.topics)
+    assert {ci.compression for ci in summary.chunk_indexes} == \
+        ({""} if compression == "none" else {"zstd"})
+    assert datas == [m.data for m in msgs]
     meta = (bag / "metadata.yaml").read_text()
     assert "version: 9" in meta and "storage_identifier: mcap" in meta
 

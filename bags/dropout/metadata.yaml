@@ -11,20 +11,20 @@ rosbag2_bagfile_information:
     recorded_by: ros2 run uesf_bringup sim
     recorder_dropped: '0'
   duration:
-    nanoseconds: 2862748574
+    nanoseconds: 3887600192
   files:
   - duration:
-      nanoseconds: 2862748574
-    message_count: 569
+      nanoseconds: 3887600192
+    message_count: 573
     path: episode_000.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797279205941356308
-  message_count: 569
+      nanoseconds_since_epoch: 1797282078781807852
+  message_count: 573
   relative_file_paths:
   - episode_000.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797279205941356308
+    nanoseconds_since_epoch: 1797282078781807852
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 45
@@ -188,7 +188,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseArray
       type_description_hash: 
         RIHS01_af0cc36d190e104d546d168d6b39df04fa4b4ccecf59cb4c9ed328d3d5004aa0
-  - message_count: 1
+  - message_count: 2
     topic_metadata:
       name: /uesf/episode
       offered_qos_profiles:
@@ -257,7 +257,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/String
       type_description_hash: 
         RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
-  - message_count: 49
+  - message_count: 50
     topic_metadata:
       name: /uesf/router_weights
       offered_qos_profiles:
@@ -280,7 +280,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float32MultiArray
       type_description_hash: 
         RIHS01_0599f6f85b4bfca379873a0b4375a0aca022156bd2d7021275d116ed1fa8bfe0
-  - message_count: 49
+  - message_count: 50
     topic_metadata:
       name: /uesf/waypoints
       offered_qos_profiles:
@@ -303,7 +303,7 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Path
       type_description_hash: 
         RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b
-  - message_count: 2
+  - message_count: 3
     topic_metadata:
       name: /diagnostics
       offered_qos_profiles:

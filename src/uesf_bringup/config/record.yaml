@@ -7,3 +7,5 @@ uesf_recorder:
     use_sim_time: false
     queue_mb: 256
     flush_interval_s: 1.0
+    # Rendered frames compress ~25x: a minute of 128x128 episode ~1 MB instead of ~30.
+    compression: zstd

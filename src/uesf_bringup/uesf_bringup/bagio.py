@@ -33,7 +33,8 @@ from typing import Iterable, Iterator
 import yaml
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                 QosReliability, QosTime)
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2 import (CompressionFormat, CompressionMode, Reader, StoragePlugin,
+                             Writer)
 from rosbags.typesys import Stores, get_typestore
 
 from .topics import LATCHED_DEPTH, RELIABLE_DEPTH, SENSOR_DEPTH
@@ -48,6 +49,9 @@ FLUSH_INTERVAL_S = 1.0
 # Sidecar written when a bag opens, so a killed bag keeps its custom data.
 CUSTOM_DATA_FILE = "custom_data.json"
 METADATA_FILE = "metadata.yaml"
+# Chunk compression choices.  zstd shrinks rendered 128x128 episodes ~25x
+# (flat-shaded frames); noise-like real camera frames hardly compress.
+COMPRESSIONS = ("none", "zstd")
 # "Unspecified" QoS durations (rmw: 0 = the implementation default, infinite).
 _NO_DURATION = QosTime(0, 0)
 
@@ -159,15 +163,21 @@ class BagWriter:
     """
 
     def __init__(self, path: Path | str, custom_data: dict[str, str] | None = None,
-                 flush_interval_s: float = FLUSH_INTERVAL_S):
+                 flush_interval_s: float = FLUSH_INTERVAL_S, compression: str = "none"):
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"bag {self.path} exists already: choose another --out or remove it")
         if flush_interval_s <= 0:
             raise ValueError("flush_interval_s must be > 0")
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression {compression!r}: use one of {COMPRESSIONS}")
         self.flush_interval_s = flush_interval_s
         self.custom_data: dict[str, str] = {}
         self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        if compression == "zstd":
+            # MCAP chunk compression (rosbag2 "storage" mode: metadata says no
+            # bag-level compression; every MCAP reader decompresses chunks).
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
         self._connections: dict[str, object] = {}
         self.counts: dict[str, int] = {}
@@ -484,7 +494,7 @@ class BagSink:
                  instruction_topic: str = "/uesf/instruction",
                  custom_data: dict[str, str] | None = None,
                  max_queue_bytes: int = DEFAULT_QUEUE_BYTES,
-                 flush_interval_s: float = FLUSH_INTERVAL_S):
+                 flush_interval_s: float = FLUSH_INTERVAL_S, compression: str = "none"):
         import collections
         import threading
         if max_queue_bytes < 2**20:
@@ -499,6 +509,9 @@ class BagSink:
         self.custom_data = dict(custom_data or {})
         self.max_queue_bytes = max_queue_bytes
         self.flush_interval_s = flush_interval_s
+        if compression not in COMPRESSIONS:
+            raise BagError(f"compression {compression!r}: use one of {', '.join(COMPRESSIONS)}")
+        self.compression = compression
         self.stats = SinkStats()
         self._topics: dict[str, tuple[str, list[QosSpec]]] = {}
         self._queue: collections.deque = collections.deque()
@@ -551,7 +564,8 @@ class BagSink:
         return self.out / f"{EPISODE_BAG_PREFIX}{len(self.stats.bags):03d}"
 
     def _open(self) -> BagWriter:
-        w = BagWriter(self._bag_path(), self.custom_data, self.flush_interval_s)
+        w = BagWriter(self._bag_path(), self.custom_data, self.flush_interval_s,
+                      self.compression)
         for topic, (msgtype, qos) in self._topics.items():
             w.add_topic(topic, msgtype, qos)
         self.stats.bags.append(str(w.path))

@@ -56,6 +56,10 @@ class Recorder(Node):
             "flush_interval_s", FLUSH_INTERVAL_S,
             desc(description="close the pending MCAP chunk at least this often [s] "
                              "(bounds what a SIGKILL loses)")).value
+        compression = self.declare_parameter(
+            "compression", "none",
+            desc(description="MCAP chunk compression: none or zstd (rendered frames shrink "
+                             "~25x; costs CPU in the writer thread)")).value
         if not self.out:
             raise BagError("no output: give --out DIR (or the parameter out)")
         if not self.topic_names or any(not t.startswith("/") for t in self.topic_names):
@@ -65,7 +69,7 @@ class Recorder(Node):
         self.sink = BagSink(self.out, split_on_episode=self.split, episode_topic=EPISODE_TOPIC,
                             instruction_topic=INSTRUCTION_TOPIC,
                             custom_data=meta or {}, max_queue_bytes=int(queue_mb) * 2**20,
-                            flush_interval_s=float(flush_s))
+                            flush_interval_s=float(flush_s), compression=str(compression))
         self._subs: dict[str, object] = {}
         self._warned: set[str] = set()
         self._timer = self.create_timer(DISCOVERY_PERIOD_S, self._discover)

@@ -8,17 +8,19 @@ divergence (time, topic, expected, got) and exits 1 on a mismatch, 0 when every
 tick matches, 2 on bad input.
 
 How bag messages map to the node's control ticks (uesf_policy_node.node):
-every tick publishes /cmd_vel first, then /uesf/phase, and (unless idle)
-/uesf/router_weights and /uesf/waypoints.  So each recorded /cmd_vel opens a
-tick, and the messages that follow it up to the next /cmd_vel are that tick's
-outputs.  A tick with phase 'idle' ran no model (no instruction, no image for
+every tick publishes exactly one /cmd_vel and one /uesf/phase, and unless idle
+one /uesf/router_weights and one /uesf/waypoints (stamped with the /clock value
+that fired the tick).  DDS keeps the order within a topic but not across
+topics (under load a tick's phase can be recorded after the next tick's
+command), so ticks are rebuilt by index per topic: the k-th command with the
+k-th phase, the j-th non-idle tick with the j-th router weights and waypoints.
+A tick with phase 'idle' ran no model (no instruction, no image for
 image_timeout_s, non-finite output) and must command zero.  Any other tick
 stepped the model iff a camera frame newer than the last used one had arrived
-(bag order) before the tick's /cmd_vel - the node appends only the newest frame
-per tick, and holds its last output when no new frame came; a new instruction
-resets the window, and only a frame that arrives after it starts the new one.  In lockstep mode the
-bridge publishes frame k+1 only after the command for frame k, so this order is
-exact.
+before the tick started - the recorder saw the tick's /clock message when the
+node did, so the frames recorded before it are the frames the node had - and
+otherwise held its last output.  A new instruction resets the window, and only
+a frame that arrives after it starts the new one.
 
 Tolerances (absolute): commands and router weights DEFAULT_TOL, waypoints
 DEFAULT_TOL metres / radians; the phase must be equal unless the router is
@@ -46,6 +48,9 @@ from .topics import (CAMERA_TOPIC, CLOCK_TOPIC, CMD_TOPIC, INSTRUCTION_TOPIC, PH
 # while a changed model or controller moves commands by >1e-2.
 DEFAULT_TOL = 1e-3
 PHASE_IDLE = "idle"
+# Two streams' first messages more than half a control period apart [ns]
+# belong to different ticks.
+HALF_TICK_NS = 50_000_000
 # Image encodings the policy node accepts -> channels (node.py ENCODING_CHANNELS).
 ENCODING_CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "mono8": 1}
 
@@ -123,6 +128,7 @@ class _Tick:
 
 
 def _stamp_ns(stamp) -> int:
+    """builtin_interfaces/Time (or rosgraph Clock.clock) -> ns."""
     return int(stamp.sec) * 10**9 + int(stamp.nanosec)
 
 
@@ -224,37 +230,63 @@ class ReplayChecker:
         return tick.t_ns
 
     def _collect(self, bag: BagReader):
+        """Frames, instructions, the node's ticks and the /clock arrival times.
+
+        Ticks are rebuilt per topic by index, not by arrival order: DDS keeps
+        the order within a topic, but under load a tick's /uesf/phase can be
+        recorded after the next tick's /cmd_vel.  The node publishes exactly
+        one /cmd_vel and one /uesf/phase every tick, and one
+        /uesf/router_weights and one /uesf/waypoints every non-idle tick.
+        """
         frames: list[tuple[int, object]] = []        # (bag t, BagMessage)
         instructions: list[tuple[int, str]] = []
-        ticks: list[_Tick] = []
         clock_at: dict[int, int] = {}                 # /clock value [ns] -> first bag t
+        cmds: list[tuple[int, tuple[float, float], int | None]] = []   # (t, (v, w), stamp)
+        phases: list[tuple[int, str]] = []
+        weights: list[tuple[float, float] | None] = []
+        paths: list[tuple[int, np.ndarray]] = []      # (stamp, (M, 3))
         topics = [CAMERA_TOPIC, INSTRUCTION_TOPIC, CMD_TOPIC, PHASE_TOPIC, ROUTER_TOPIC,
                   WAYPOINTS_TOPIC, CLOCK_TOPIC]
-        tick: _Tick | None = None
         for m in bag.messages([t for t in topics if t in bag.topics]):
             if m.topic == CAMERA_TOPIC:
                 frames.append((m.t_ns, m))
-            elif m.topic == CLOCK_TOPIC:
-                c = m.decode().clock
-                clock_at.setdefault(c.sec * 10**9 + c.nanosec, m.t_ns)
+                continue
+            msg = m.decode()
+            if m.topic == CLOCK_TOPIC:
+                clock_at.setdefault(_stamp_ns(msg.clock), m.t_ns)
             elif m.topic == INSTRUCTION_TOPIC:
-                instructions.append((m.t_ns, m.decode().data))
+                instructions.append((m.t_ns, msg.data))
             elif m.topic == CMD_TOPIC:
-                msg = m.decode()
-                tick = _Tick(m.t_ns, _cmd(msg), 0, None)
-                if hasattr(msg, "header"):
-                    tick.stamp_ns = _stamp_ns(msg.header.stamp)
-                ticks.append(tick)
-            elif tick is not None:
-                msg = m.decode()
-                if m.topic == PHASE_TOPIC and tick.phase is None:
-                    tick.phase = msg.data
-                elif m.topic == ROUTER_TOPIC and tick.weights is None:
-                    d = list(msg.data)
-                    tick.weights = (float(d[0]), float(d[1])) if len(d) >= 2 else None
-                elif m.topic == WAYPOINTS_TOPIC and tick.waypoints is None:
-                    tick.waypoints = _waypoints(msg)
-                    tick.stamp_ns = tick.stamp_ns or _stamp_ns(msg.header.stamp)
+                stamp = _stamp_ns(msg.header.stamp) if hasattr(msg, "header") else None
+                cmds.append((m.t_ns, _cmd(msg), stamp))
+            elif m.topic == PHASE_TOPIC:
+                phases.append((m.t_ns, msg.data))
+            elif m.topic == ROUTER_TOPIC:
+                d = list(msg.data)
+                weights.append((float(d[0]), float(d[1])) if len(d) >= 2 else None)
+            elif m.topic == WAYPOINTS_TOPIC:
+                paths.append((_stamp_ns(msg.header.stamp), _waypoints(msg)))
+        # The recorder may have subscribed to /cmd_vel and /uesf/phase a tick
+        # apart: drop the leading messages only one of them has.
+        while cmds and phases and cmds[0][0] < phases[0][0] - HALF_TICK_NS:
+            cmds.pop(0)
+        while cmds and phases and phases[0][0] < cmds[0][0] - HALF_TICK_NS:
+            phases.pop(0)
+        ticks: list[_Tick] = []
+        active = 0
+        for (t_c, cmd, stamp), (t_p, phase) in zip(cmds, phases):
+            tick = _Tick(min(t_c, t_p), cmd, 0, None, phase=phase, stamp_ns=stamp)
+            if phase != PHASE_IDLE:
+                if active < len(paths):
+                    tick.stamp_ns = tick.stamp_ns or paths[active][0]
+                    tick.waypoints = paths[active][1]
+                if active < len(weights):
+                    tick.weights = weights[active]
+                active += 1
+            ticks.append(tick)
+        if paths and active != len(paths):
+            raise BagError(f"bag {bag.path}: {active} non-idle ticks but {len(paths)} "
+                           f"{WAYPOINTS_TOPIC} messages: the recording lost messages")
         return frames, instructions, ticks, clock_at
 
     # --- per message -------------------------------------------------------
