@@ -11,20 +11,20 @@ rosbag2_bagfile_information:
     recorded_by: ros2 run uesf_bringup sim
     recorder_dropped: '0'
   duration:
-    nanoseconds: 3887600192
+    nanoseconds: 4142521048
   files:
   - duration:
-      nanoseconds: 3887600192
-    message_count: 573
+      nanoseconds: 4142521048
+    message_count: 574
     path: episode_000.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797282078781807852
-  message_count: 573
+      nanoseconds_since_epoch: 1797282644542054297
+  message_count: 574
   relative_file_paths:
   - episode_000.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797282078781807852
+    nanoseconds_since_epoch: 1797282644542054297
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 45
@@ -303,7 +303,7 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Path
       type_description_hash: 
         RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b
-  - message_count: 3
+  - message_count: 4
     topic_metadata:
       name: /diagnostics
       offered_qos_profiles:

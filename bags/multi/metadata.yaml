@@ -10,20 +10,20 @@ rosbag2_bagfile_information:
     recorded_by: ros2 run uesf_bringup sim
     recorder_dropped: '0'
   duration:
-    nanoseconds: 5474550680
+    nanoseconds: 4354825930
   files:
   - duration:
-      nanoseconds: 5474550680
-    message_count: 610
+      nanoseconds: 4354825930
+    message_count: 609
     path: episode_000.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797282022124278893
-  message_count: 610
+      nanoseconds_since_epoch: 1797282573848497682
+  message_count: 609
   relative_file_paths:
   - episode_000.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797282022124278893
+    nanoseconds_since_epoch: 1797282573848497682
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 60
@@ -302,7 +302,7 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Path
       type_description_hash: 
         RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b
-  - message_count: 5
+  - message_count: 4
     topic_metadata:
       name: /diagnostics
       offered_qos_profiles:
