@@ -252,7 +252,8 @@ def test_record_split_and_sigkill_recovery(rclpy_node, spawn, ros2_cmd, tmp_path
     pubs = _publishers(rclpy_node)
     out = tmp_path / "episodes"
     rec = spawn([ros2_cmd, "run", "uesf_bringup", "record", "--out", str(out),
-                 "--split-on-episode", "--topics", "/camera/image_raw", "/uesf/episode",
+                 "--split-on-episode", "--compression", "zstd",
+                 "--topics", "/camera/image_raw", "/uesf/episode",
                  "--ros-args", "-p", "flush_interval_s:=0.2"], "record")
     assert _wait_subscribed(pubs, ["cam", "episode"]), rec.output()
     assert rec.wait_for("subscribed /camera/image_raw", 10)

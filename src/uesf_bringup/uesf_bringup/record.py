@@ -35,7 +35,8 @@ SUBSCRIBER_DEPTH = 30
 
 class Recorder(Node):
     def __init__(self, out: str | None = None, topics: list[str] | None = None,
-                 split_on_episode: bool | None = None, meta: dict[str, str] | None = None):
+                 split_on_episode: bool | None = None, meta: dict[str, str] | None = None,
+                 compression: str | None = None):
         super().__init__("uesf_recorder")
         desc = ParameterDescriptor
         self.out = self.declare_parameter(
@@ -57,7 +58,7 @@ class Recorder(Node):
             desc(description="close the pending MCAP chunk at least this often [s] "
                              "(bounds what a SIGKILL loses)")).value
         compression = self.declare_parameter(
-            "compression", "none",
+            "compression", compression or "none",
             desc(description="MCAP chunk compression: none or zstd (rendered frames shrink "
                              "~25x; costs CPU in the writer thread)")).value
         if not self.out:
@@ -159,13 +160,16 @@ def main(args: list[str] | None = None) -> int:
     ap.add_argument("--split-on-episode", action="store_true", default=None,
                     help="a bag per episode (the next episode's instruction or start event "
                          "after an end event opens a new bag)")
+    ap.add_argument("--compression", choices=("none", "zstd"), default=None,
+                    help="MCAP chunk compression (default: the parameter, none)")
     ap.add_argument("--meta", action="append", default=[], metavar="KEY=VALUE",
                     help="custom_data entry stored in metadata.yaml (repeatable)")
     opts = ap.parse_args(cli)
     rclpy.init(args=argv)
     node = None
     try:
-        node = Recorder(opts.out, opts.topics, opts.split_on_episode, _parse_meta(opts.meta))
+        node = Recorder(opts.out, opts.topics, opts.split_on_episode, _parse_meta(opts.meta),
+                        opts.compression)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
