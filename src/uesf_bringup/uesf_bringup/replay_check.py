@@ -216,7 +216,7 @@ class ReplayChecker:
         return report
 
     @staticmethod
-    def _anchor(tick: "_Tick", clock_at: dict[int, int]) -> int:
+    def _anchor(tick: "_Tick", clock_at: dict[int, list[int]]) -> int:
         """Bag time at which the node's tick started.
 
         A use_sim_time node stamps its outputs with the /clock value that fired
@@ -225,8 +225,12 @@ class ReplayChecker:
         matching /clock (wall-clock node, no /clock recorded) the tick's first
         output, /cmd_vel, is the anchor.
         """
-        if tick.stamp_ns is not None and tick.stamp_ns in clock_at:
-            return min(clock_at[tick.stamp_ns], tick.t_ns)
+        # The same /clock value recurs when the bridge restarts physics time for
+        # the next episode: take its last arrival before the tick's outputs.
+        times = clock_at.get(tick.stamp_ns) if tick.stamp_ns is not None else None
+        if times:
+            i = bisect.bisect_right(times, tick.t_ns)
+            return times[i - 1] if i else times[0]
         return tick.t_ns
 
     def _collect(self, bag: BagReader):
@@ -240,7 +244,7 @@ class ReplayChecker:
         """
         frames: list[tuple[int, object]] = []        # (bag t, BagMessage)
         instructions: list[tuple[int, str]] = []
-        clock_at: dict[int, int] = {}                 # /clock value [ns] -> first bag t
+        clock_at: dict[int, list[int]] = {}           # /clock value [ns] -> bag times (sorted)
         cmds: list[tuple[int, tuple[float, float], int | None]] = []   # (t, (v, w), stamp)
         phases: list[tuple[int, str]] = []
         weights: list[tuple[float, float] | None] = []
@@ -253,7 +257,7 @@ class ReplayChecker:
                 continue
             msg = m.decode()
             if m.topic == CLOCK_TOPIC:
-                clock_at.setdefault(_stamp_ns(msg.clock), m.t_ns)
+                clock_at.setdefault(_stamp_ns(msg.clock), []).append(m.t_ns)
             elif m.topic == INSTRUCTION_TOPIC:
                 instructions.append((m.t_ns, msg.data))
             elif m.topic == CMD_TOPIC:
