@@ -92,10 +92,10 @@ class EpisodeVideo:
         self._topdown = None if self._external else TopDown(world)
         self.frames: list[np.ndarray] = []
 
-    def _map(self) -> np.ndarray:
+    def _map(self, phase: str = "") -> np.ndarray:
         if self._external is not None:
             try:
-                return np.asarray(self._external(self.world), dtype=np.uint8)
+                return np.asarray(self._external(self.world, phase=phase or None), dtype=np.uint8)
             except TypeError:
                 self._external = None
                 self._topdown = TopDown(self.world)
@@ -103,7 +103,7 @@ class EpisodeVideo:
 
     def add(self, camera_rgb: np.ndarray, phase: str = "") -> None:
         cam = _resize_h(np.asarray(camera_rgb, dtype=np.uint8), PANEL_H)
-        top = _resize_h(self._map()[..., :3], PANEL_H)
+        top = _resize_h(self._map(phase)[..., :3], PANEL_H)
         frame = np.concatenate([cam, top], axis=1)
         if phase:
             color = PHASE_COLORS.get(phase, (255, 255, 255))
