@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # Runs every benchmark and prints its figures (`make bench`). Each script can
-# also be run on its own; see its --help and the docs it reports into.
+# also be run on its own; see its --help and the doc it reports into.
+# The last one (the expert and random policies on 100 test episodes of each
+# setting) takes 30-60 minutes on a 2-core CPU; BENCH_EPISODES=20 shortens it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 run() { echo; echo "=== $* ==="; "$@"; }
-for script in bench_policy_step bench_world bench_node_rate bench_bridge bench_bags bench_expert; do
-  if [ -f "benchmarks/$script.py" ]; then
-    run python "benchmarks/$script.py"
-  fi
-done
+run python benchmarks/bench_policy_step.py
+run python benchmarks/bench_world.py
+run python benchmarks/bench_node_rate.py
+run python benchmarks/bench_bridge.py
+run python benchmarks/bench_bags.py
+run python benchmarks/bench_expert.py --episodes "${BENCH_EPISODES:-100}"
