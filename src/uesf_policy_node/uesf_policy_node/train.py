@@ -99,8 +99,8 @@ class HParams:
 HPARAM_PRESETS: dict[str, HParams] = {
     "paper": HParams(lr=2e-5, batch=22, max_epochs=10, val_every=1000, patience=3, warmup=500,
                      min_lr_ratio=0.1, weight_decay=0.0, grad_clip=1.0),
-    # tiny: consecutive windows (stride 1) share the most frames: 2 chunks of 11 need ~84 frame
-    # encodings per batch of 22 windows instead of 704 (the CPU's bottleneck).
+    # tiny: consecutive windows (stride 1) share the most frames: 2 chunks of 11 need ~110 frame
+    # encodings per batch of 22 windows instead of 704 (measured; the CPU's bottleneck).
     "tiny": HParams(lr=5e-4, batch=22, max_epochs=10, val_every=200, patience=5, warmup=100,
                     min_lr_ratio=0.1, weight_decay=0.01, grad_clip=1.0, chunk_len=11, stride=1),
 }
