@@ -5,12 +5,13 @@ SHELL := /bin/bash
 ROOT := $(CURDIR)
 RUN := source $(ROOT)/.venv/bin/activate && source $(ROOT)/ros2_ws/install/setup.bash &&
 
-.PHONY: help setup demo test bench clean
+.PHONY: help setup demo test bench bags clean
 
 help:
 	@echo "make demo   set up (venv, apt, colcon) and run the demo"
 	@echo "make test   set up and run the whole test suite"
 	@echo "make bench  set up and run the benchmarks (prints figures)"
+	@echo "make bags   re-record bags/ through the real nodes and replay_check them"
 
 setup:
 	@bash scripts/setup.sh
@@ -23,6 +24,9 @@ test: setup
 
 bench: setup
 	@$(RUN) bash benchmarks/run_all.sh
+
+bags: setup
+	@$(RUN) bash bags/regenerate.sh
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log outputs
