@@ -24,6 +24,7 @@ custom_data: episode id, checkpoint path and sha256, recorder drops).
 from __future__ import annotations
 
 import argparse
+import importlib.resources
 import json
 import os
 import shutil
@@ -566,6 +567,21 @@ def write_video(tr: EpisodeTrace, path: Path) -> Path | None:
     return video.close()
 
 
+def describe_checkpoint(checkpoint: str) -> str:
+    """One line naming the checkpoint the policy node will load, read from its config.json
+    (no torch import), with a loud note when it is untrained."""
+    directory = Path(checkpoint) if checkpoint else Path(
+        str(importlib.resources.files("uesf_policy_node") / "default_checkpoint")).resolve()
+    try:
+        cfg = json.loads((directory / "config.json").read_text())
+    except (OSError, ValueError) as exc:
+        return f"{directory} (config.json unreadable: {exc}; the policy node will say more)"
+    text = f"{directory} (preset {cfg.get('preset')}, head {cfg.get('head')})"
+    if not cfg.get("trained", False):
+        text += " - UNTRAINED: random weights, so the robot wanders; this shows the plumbing, not the policy"
+    return text
+
+
 def run_demo(argv: list[str] | None = None) -> int:
     """`make demo`: one test episode through bringup -> bag, video, router plot, metrics."""
     ap = argparse.ArgumentParser(prog="demo", description=run_demo.__doc__)
@@ -584,6 +600,7 @@ def run_demo(argv: list[str] | None = None) -> int:
                       log_dir=out_dir / "logs")
     print(f"[demo] running {a.episode} through bridge + policy node + recorder "
           f"(logs in {out_dir / 'logs'})", flush=True)
+    print(f"[demo] checkpoint: {describe_checkpoint(a.checkpoint)}", flush=True)
     try:
         events = run(opts)
     except SimError as exc:
