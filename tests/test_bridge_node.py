@@ -312,7 +312,7 @@ def test_lockstep_640x480_reaches_a_best_effort_subscriber(rclpy_node, spawn, ro
     rec.on_image = lambda m: rec.send(0.2, 0.0)
     proc = start_bridge(spawn, ros2_cmd, "bridge_vga", mode="lockstep", split=SPLIT,
                         setting="single", image_width=640, image_height=480,
-                        seek_budget=steps, lockstep_timeout_s=3.0)
+                        seek_budget=steps, lockstep_timeout_s=3)   # an int for a double: promoted
     assert rec.spin_until(lambda: rec.events("end"), START_TIMEOUT_S, proc), proc.output()
     images = rec.msgs["image"]
     assert len(images) == steps and {(m.width, m.height) for m in images} == {(640, 480)}

@@ -21,6 +21,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.exceptions import ParameterException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -199,9 +200,15 @@ class BridgeNode(Node):
 
     # --- parameters ---------------------------------------------------------
     def _declare(self, name, default, description, **ranges):
+        # `-p real_time_factor:=2` (or `2` in YAML) is typed as an integer; an integer
+        # is exact in a double, so it is promoted instead of refused.
+        override = self._parameter_overrides.get(name)
+        if isinstance(default, float) and override is not None \
+                and override.type_ == Parameter.Type.INTEGER:
+            self._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE,
+                                                        float(override.value))
         return self.declare_parameter(
             name, default, ParameterDescriptor(description=description, **ranges)).value
-
 
     def _read_parameters(self) -> BridgeConfig:
         try:
