@@ -379,12 +379,15 @@ def test_realtime_episode_sequence_then_idle(rclpy_node, spawn, ros2_cmd):
     assert [e["event"] for e in rec.events()] == ["start", "end", "start", "end"]
     assert all(e["metrics"]["steps"] == seek_budget for e in rec.events("end"))
     # Each episode shows frames 0 .. seek_budget-1 and the clock goes on: episode 1 at
-    # t = 1..20 dt, episode 2 at t = 21..40 dt.  (Realtime does not wait for
-    # subscribers, so the first frames may be gone before this subscription matched.)
+    # t = 1..20 dt, episode 2 at t = 21..40 dt.  Realtime does not wait for
+    # subscribers, so the frames sent before this subscription matched are gone (under
+    # load discovery took ~2.7 s, into episode 2): what arrives must be consecutive
+    # control steps that carry on past episode 1's clock and end at 40 dt.
     stamps = [stamp_ns(m.header.stamp) for m in rec.msgs["image"]]
     assert stamps == sorted(set(stamps)), stamps
     second = [t for t in stamps if t > seek_budget * DT_NS]
-    assert second == [(seek_budget + k) * DT_NS for k in range(1, seek_budget + 1)], stamps
+    assert second, stamps
+    assert second == list(range(second[0], 2 * seek_budget * DT_NS + 1, DT_NS)), stamps
     assert "idling" in proc.output()
     assert proc.stop() == 0
 
