@@ -521,6 +521,12 @@ def main(args=None) -> int:
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # rclpy's SIGINT/SIGTERM handler shuts the context down; landing while spin_once
+        # builds its wait set, that surfaces as RCLError ("context is not valid") rather
+        # than ExternalShutdownException.  Only then is it a clean shutdown.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
