@@ -243,19 +243,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
-    if "--clip" not in args:
-        from .sim import run_demo as run_episode_demo   # the full simulated episode
-        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        try:
-            return run_episode_demo(args)
-        except KeyboardInterrupt:
-            print("demo: interrupted", flush=True)
-            return 130
-    args.remove("--clip")
-    opts = build_parser().parse_args(args)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     try:
-        return run_demo(opts)
+        if "--clip" in args:
+            args.remove("--clip")
+            return run_demo(build_parser().parse_args(args))
+        from .sim import run_demo as run_episode_demo   # the full simulated episode
+        return run_episode_demo(args)
     except KeyboardInterrupt:
         print("demo: interrupted", flush=True)
         return 130
