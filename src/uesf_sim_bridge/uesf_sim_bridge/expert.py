@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .metrics import (COLLISION_DISTANCE_M, GRID_RESOLUTION_M, ROBOT_RADIUS_M, bearing, found,
+from .metrics import (COLLISION_DISTANCE_M, FOLLOW_STEPS, GRID_RESOLUTION_M, ROBOT_RADIUS_M, bearing, found,
                       observe, wrap_angle)
 
 V_MIN, V_MAX = -0.3, 1.2       # m/s, the spec's limits
@@ -33,6 +33,7 @@ OMEGA_MAX = 2.0                # rad/s, the spec's limit
 NUM_WAYPOINTS = 10             # M, the model's horizon
 VIEW_RADII = (1.3, 1.8, 2.4)   # m, rings around a hidden target searched for a viewpoint
 VIEW_ANGLES = 24               # samples per ring
+FORECAST_STEPS = 120           # people forecast block (exact, reused until it runs out)
 
 
 @dataclass
@@ -123,8 +124,19 @@ class Expert:
         from .episodes import walls_grid
         self._walls = walls_grid(apt)        # line of sight past walls (viewpoints)
         self.stage = 0
+        self.found_at = None             # world step count at which found first held
         self._last_target = None
         self._last_people = None
+        self._forecast = None            # (step_count at t, (T, N, 2) people after t+1..t+T)
+        self.planner = None
+        if hasattr(world, "predict_people"):
+            from . import robot as robot_mod
+            from .follow_planner import FollowPlanner, view_grid
+            seed = int(getattr(spec, "seed", 0) or 0)
+            fine = apt.occupancy(resolution=0.05, inflate=0.0)
+            clearance = cv2.distanceTransform(fine.free.astype(np.uint8), cv2.DIST_L2, 5) * fine.resolution
+            self.planner = FollowPlanner(view_grid(apt), self.fallback_grid, clearance, fine,
+                                         world.dt, robot_mod.CAMERA_FORWARD, seed=seed)
 
     # ------------------------------------------------------------------ helpers
     def _update_stage(self, pose) -> None:
@@ -132,6 +144,7 @@ class Expert:
             obs = observe(self.world)
             if found(pose, obs.target_torso, obs.line_of_sight):
                 self.stage = 1
+                self.found_at = int(self.world.step_count)   # the evaluator's found step
 
     def _path(self, pose, goal) -> np.ndarray:
         path = self.grid.shortest_path(pose[:2], goal)
@@ -161,6 +174,21 @@ class Expert:
         v = V_MAX * turn * self._wall_scale(pose[:2])
         return v, omega
 
+    def _exact_people(self, steps: int) -> np.ndarray | None:
+        """(steps, N, 2) exact people positions after each of the next ``steps`` steps
+        (World.predict_people, computed in blocks of FORECAST_STEPS and reused:
+        the walkers are deterministic, so a forecast stays exact); None without it."""
+        if not hasattr(self.world, "predict_people"):
+            return None
+        now = int(self.world.step_count)
+        if self._forecast is not None:
+            t0, block = self._forecast
+            if 0 <= now - t0 and now - t0 + steps <= len(block):
+                return block[now - t0: now - t0 + steps]
+        block = np.asarray(self.world.predict_people(max(steps, FORECAST_STEPS)), dtype=float)
+        self._forecast = (now, block)
+        return block[:steps]
+
     def _predict_people(self, steps: int) -> np.ndarray:
         """(T, N, 2) predicted positions of every person at t = 1..T steps.
 
@@ -169,6 +197,9 @@ class Expert:
         in (future pauses and the next route are unknown: it is assumed to stand at
         the end of its route).  A world without those accessors: constant velocity.
         """
+        exact = self._exact_people(steps)
+        if exact is not None:
+            return exact
         people = np.asarray(self.world.people_poses(), dtype=float)               # (N, 3)
         prev = self._last_people if self._last_people is not None \
             and len(self._last_people) == len(people) else people
@@ -373,6 +404,13 @@ class Expert:
         if self.stage == 0:
             v, omega = self._seek(pose, target_xy, obs.line_of_sight)
         else:
+            if self.planner is not None:
+                people = self._exact_people(self.planner.cfg.horizon_steps)
+                final = self.found_at + FOLLOW_STEPS - int(self.world.step_count) - 1
+                v, omega, hopeful = self.planner.act(pose, people, final)
+                if hopeful:
+                    return float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
+                self.planner.reset()
             v, omega = self._follow(pose, target_pose, obs.line_of_sight, speed)
         v, omega = float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
         v, omega = self._safe_command(pose, v, omega, obs.line_of_sight)

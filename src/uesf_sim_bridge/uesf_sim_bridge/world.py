@@ -18,6 +18,7 @@ substeps with its velocity servos targeting the unicycle command.
 from __future__ import annotations
 
 import atexit
+import copy
 import math
 import os
 import weakref
@@ -372,6 +373,24 @@ class World:
         the waypoints still ahead on its current route.  The next route is drawn only when
         this one ends, so it is not known in advance."""
         return [np.vstack([w.xy[None, :], w.route[w.next_i:]]) for w in self._walkers]
+
+    def predict_people(self, steps: int) -> np.ndarray:
+        """Privileged (for the expert): (steps, N, 2) where every person's root will be
+        after each of the next ``steps`` control steps.  Exact: copies of the walkers,
+        with their random state, walk on (pauses and the next routes included); the
+        world itself is not touched."""
+        steps = int(steps)
+        if steps < 0:
+            raise ValueError(f"steps must be >= 0, got {steps}")
+        out = np.empty((steps, len(self._walkers), 2))
+        for i, w in enumerate(self._walkers):
+            ghost = copy.copy(w)                       # route arrays are replaced, never mutated
+            ghost.rng = copy.deepcopy(w.rng)
+            ghost.xy = w.xy.copy()
+            for k in range(steps):
+                ghost.step(DT)
+                out[k, i] = ghost.xy
+        return out
 
     def people_speeds(self) -> np.ndarray:
         """(N,) walking speed of every person, m/s (0 while pausing is not reflected here)."""
