@@ -48,7 +48,9 @@ class PlannerConfig:
     d_high: float = 2.6
     d_pref: float = 1.8
     bearing_margin: float = math.radians(8.0)   # inside the +-30 deg cone
-    los_weight: float = 3.0
+    los_weight: float = 1.0          # extra cost of a hidden target over the worst visible step
+    fail_weight: float = 2.0         # a step that fails the spec's following test
+    shaping_cap: float = 6.0         # cap of the band + cone shaping
     band_weight: float = 2.0
     bearing_weight: float = 2.0
     person_soft: float = 0.85        # m: penalised below this centre distance
@@ -63,6 +65,9 @@ class PlannerConfig:
     terminal_slack: float = 2.2      # m
     n_path: int = 60                 # perturbations of the path-pursuit rollout
     lookahead: float = 0.4           # m, path pursuit
+    switch_steps: tuple = (4, 10)
+    view_steps: tuple = (5, 15, 29)   # viewpoint candidates: see the target at these future steps
+    view_radii: tuple = (1.2, 1.6, 2.1)    # switch-law candidates: first command held this many steps
     final_weight: float = 10.0       # the episode's last following step counts this many steps
     follow_gain: float = 1.0         # the follow law: v = gain * (d - d_pref), omega = k * bearing
     k_omega: float = 3.0
@@ -152,9 +157,29 @@ class FollowPlanner:
             out[k] = (v, om)
         return out
 
-    def _pursue(self, pose, path: np.ndarray, h: int) -> np.ndarray:
+    def _viewpoints(self, pose, target: np.ndarray) -> list[np.ndarray]:
+        """Up to ``n_viewpoints`` free points that see the predicted target at a few
+        future steps from within the band, nearest to the robot first."""
+        cfg = self.cfg
+        ang = np.linspace(-math.pi, math.pi, 24, endpoint=False)
+        out = []
+        for j in cfg.view_steps:
+            t = target[min(j, len(target) - 1)]
+            pts = np.concatenate([np.column_stack([t[0] + r * np.cos(ang), t[1] + r * np.sin(ang)])
+                                  for r in cfg.view_radii])
+            ok = _lookup(self.robot_grid, pts)
+            if not ok.any():
+                continue
+            pts = pts[ok]
+            pts = pts[segments_visible(self.view, pts, np.broadcast_to(t, pts.shape).copy())]
+            if len(pts):
+                out.append(pts[int(np.argmin(np.hypot(pts[:, 0] - pose[0], pts[:, 1] - pose[1])))])
+        return out
+
+    def _pursue(self, pose, path: np.ndarray, h: int, face: np.ndarray | None = None) -> np.ndarray:
         """(h, 2) controls of pure pursuit along ``path`` (N, 2), slowing to stop
-        d_pref short of its end."""
+        d_pref short of its end; with ``face`` (h, 2), it drives to the end of the path
+        and turns to face that track there."""
         cfg = self.cfg
         x, y, th = (float(v) for v in pose)
         out = np.empty((h, 2))
@@ -172,13 +197,49 @@ class FollowPlanner:
             gx, gy = np.interp(s_goal, cum, path[:, 0]), np.interp(s_goal, cum, path[:, 1])
             err = (math.atan2(gy - y, gx - x) - th + math.pi) % (2 * math.pi) - math.pi
             left = cum[-1] - s_here
-            v = min(V_MAX, max(0.0, cfg.follow_gain * (left - cfg.d_pref + 0.4)) + 0.2)
+            if face is None:
+                v = min(V_MAX, max(0.0, cfg.follow_gain * (left - cfg.d_pref + 0.4)) + 0.2)
+            else:
+                v = min(V_MAX, 1.5 * left)
+                if left < 0.15:   # there: face the target
+                    err = (math.atan2(face[k, 1] - y, face[k, 0] - x) - th + math.pi) % (2 * math.pi) - math.pi
+                    v = 0.0
             v *= max(0.0, 1.0 - abs(err) / math.radians(70.0))
             om = min(max(cfg.k_omega * err, -OMEGA_MAX), OMEGA_MAX)
             th += om * self.dt
             x += v * math.cos(th) * self.dt
             y += v * math.sin(th) * self.dt
             out[k] = (v, om)
+        return out
+
+    def _switch_law(self, pose, target: np.ndarray) -> np.ndarray:
+        """(K, H, 2): every (v, omega) of a coarse grid held for a few steps, then the
+        follow law against the predicted target track (H, 2): turn-arounds, side steps."""
+        cfg = self.cfg
+        h = len(target)
+        vs, oms, ns = np.meshgrid(np.linspace(V_MIN, V_MAX, 6), np.linspace(-OMEGA_MAX, OMEGA_MAX, 9),
+                                  np.array(cfg.switch_steps), indexing="ij")
+        v1, om1, n1 = vs.ravel(), oms.ravel(), ns.ravel()
+        k = len(v1)
+        x = np.full(k, float(pose[0]))
+        y = np.full(k, float(pose[1]))
+        th = np.full(k, float(pose[2]))
+        out = np.empty((k, h, 2))
+        speed = np.linalg.norm(np.diff(np.vstack([target[:1], target]), axis=0), axis=1) / self.dt
+        for t in range(h):
+            rel_x, rel_y = target[t, 0] - x, target[t, 1] - y
+            err = (np.arctan2(rel_y, rel_x) - th + np.pi) % (2 * np.pi) - np.pi
+            v = speed[t] + cfg.follow_gain * (np.hypot(rel_x, rel_y) - cfg.d_pref)
+            v = np.clip(v, V_MIN, V_MAX) * np.clip(1.0 - np.abs(err) / math.radians(70.0), 0.0, 1.0)
+            om = np.clip(cfg.k_omega * err, -OMEGA_MAX, OMEGA_MAX)
+            first = t < n1
+            v = np.where(first, v1, v)
+            om = np.where(first, om1, om)
+            th_mid = th + 0.5 * om * self.dt
+            th = th + om * self.dt
+            x = x + v * np.cos(th_mid) * self.dt
+            y = y + v * np.sin(th_mid) * self.dt
+            out[:, t, 0], out[:, t, 1] = v, om
         return out
 
     def _perturb(self, centre: np.ndarray, n: int) -> np.ndarray:
@@ -189,15 +250,16 @@ class FollowPlanner:
         noise = np.repeat(noise, cfg.block_steps, axis=1)[:, :h]
         return centre[None] + noise
 
-    def _candidates(self, law: np.ndarray, pursue: np.ndarray | None) -> np.ndarray:
+    def _candidates(self, law: np.ndarray, pursue: list, switch: np.ndarray) -> np.ndarray:
         cfg = self.cfg
         h = len(law)
         warm = law if self.plan is None or len(self.plan) != h else np.vstack([self.plan[1:], self.plan[-1:]])
         vs, oms = np.meshgrid(np.linspace(V_MIN, V_MAX, 6), np.linspace(-OMEGA_MAX, OMEGA_MAX, 9), indexing="ij")
         const = np.repeat(np.stack([vs.ravel(), oms.ravel()], axis=1)[:, None, :], h, axis=1)
-        parts = [warm[None], law[None], self._perturb(warm, cfg.n_warm), self._perturb(law, cfg.n_law), const]
-        if pursue is not None:
-            parts += [pursue[None], self._perturb(pursue, cfg.n_path)]
+        parts = [warm[None], law[None], self._perturb(warm, cfg.n_warm), self._perturb(law, cfg.n_law), const,
+                 switch]
+        for p in pursue:
+            parts += [p[None], self._perturb(p, cfg.n_path // len(pursue))]
         cands = np.concatenate(parts)
         cands[..., 0] = np.clip(cands[..., 0], V_MIN, V_MAX)
         cands[..., 1] = np.clip(cands[..., 1], -OMEGA_MAX, OMEGA_MAX)
@@ -221,9 +283,10 @@ class FollowPlanner:
         ok = (d >= FOLLOW_MIN_M) & (d <= FOLLOW_MAX_M) & (bear <= FACING_HALF_ANGLE_RAD) & vis
         band = np.clip(cfg.d_low - d, 0, None) / 0.25 + np.clip(d - cfg.d_high, 0, None) / 0.4
         cone = np.clip(bear - (FACING_HALF_ANGLE_RAD - cfg.bearing_margin), 0, None) / cfg.bearing_margin
-        step = (cfg.los_weight * ~vis + cfg.band_weight * np.minimum(band, 3.0)
-                + cfg.bearing_weight * np.minimum(cone, 3.0) + 2.0 * ~ok
-                + 0.1 * ((d - cfg.d_pref) / 1.0) ** 2)
+        # a step that sees the target never costs more than one that does not
+        shaped = np.minimum(cfg.band_weight * np.minimum(band, 3.0) + cfg.bearing_weight * np.minimum(cone, 3.0),
+                            cfg.shaping_cap) + cfg.fail_weight * ~ok + 0.1 * np.minimum((d - cfg.d_pref) ** 2, 1.0)
+        step = np.where(vis, shaped, cfg.shaping_cap + cfg.fail_weight + 0.1 + cfg.los_weight)
         dp = np.linalg.norm(xy[:, :, None, :] - people[None], axis=-1)          # (K, H, N)
         soft = np.clip(cfg.person_soft - dp, 0, None) / (cfg.person_soft - cfg.person_hard)
         step = step + cfg.person_weight * (soft ** 2).sum(-1) \
@@ -261,8 +324,12 @@ class FollowPlanner:
         goal = people[-1, 0]
         field = self.robot_grid.distance_field(goal)
         path = self.robot_grid.shortest_path(pose[:2], goal)
-        pursue = self._pursue(pose, path, h) if len(path) >= 2 else None
-        cands = self._candidates(law, pursue)
+        pursue = [self._pursue(pose, path, h)] if len(path) >= 2 else []
+        for vp in self._viewpoints(pose, people[:, 0]):
+            vpath = self.robot_grid.shortest_path(pose[:2], vp, method="astar")
+            if len(vpath) >= 2:
+                pursue.append(self._pursue(pose, vpath, h, face=people[:, 0]))
+        cands = self._candidates(law, pursue, self._switch_law(pose, people[:, 0]))
         total, ok = self.cost(pose, cands, people, field, final)
         best = int(np.argmin(total))
         self.plan = cands[best].copy()
