@@ -37,7 +37,7 @@ VIEW_BLOCK_HEIGHT_M = 0.9      # furniture taller than this can hide a torso fro
 
 @dataclass
 class PlannerConfig:
-    horizon_steps: int = 30          # 3 s at 10 Hz
+    horizon_steps: int = 40          # 4 s at 10 Hz
     block_steps: int = 5             # random sequences change command every 0.5 s
     n_warm: int = 160                # perturbations of the previous plan
     n_law: int = 80                  # perturbations of the follow-law rollout
@@ -48,12 +48,13 @@ class PlannerConfig:
     d_high: float = 2.6
     d_pref: float = 1.8
     bearing_margin: float = math.radians(8.0)   # inside the +-30 deg cone
+    los_samples: int = 40            # points per line-of-sight test (<= 0.09 m apart within 3.5 m)
     los_weight: float = 1.0          # extra cost of a hidden target over the worst visible step
     fail_weight: float = 2.0         # a step that fails the spec's following test
     shaping_cap: float = 6.0         # cap of the band + cone shaping
     band_weight: float = 2.0
     bearing_weight: float = 2.0
-    person_soft: float = 0.85        # m: penalised below this centre distance
+    person_soft: float = 0.8         # m: penalised below this centre distance
     person_hard: float = COLLISION_DISTANCE_M + 0.12
     person_weight: float = 40.0
     collision_weight: float = 400.0
@@ -66,7 +67,7 @@ class PlannerConfig:
     n_path: int = 60                 # perturbations of the path-pursuit rollout
     lookahead: float = 0.4           # m, path pursuit
     switch_steps: tuple = (4, 10)
-    view_steps: tuple = (5, 15, 29)   # viewpoint candidates: see the target at these future steps
+    view_steps: tuple = (5, 15, 39)   # viewpoint candidates: see the target at these future steps
     view_radii: tuple = (1.2, 1.6, 2.1)    # switch-law candidates: first command held this many steps
     final_weight: float = 10.0       # the episode's last following step counts this many steps
     follow_gain: float = 1.0         # the follow law: v = gain * (d - d_pref), omega = k * bearing
@@ -278,8 +279,13 @@ class FollowPlanner:
         d = np.linalg.norm(rel, axis=-1)
         bear = np.abs((np.arctan2(rel[..., 1], rel[..., 0]) - th + np.pi) % (2 * np.pi) - np.pi)
         cam = xy + self.cam_fwd * np.stack([np.cos(th), np.sin(th)], axis=-1)
-        vis = segments_visible(self.view, cam.reshape(-1, 2),
-                               np.broadcast_to(target[None], (k, h, 2)).reshape(-1, 2)).reshape(k, h)
+        # line of sight only where it can decide the step (near the band and the cone);
+        # elsewhere the step fails anyway and the shaping alone steers
+        vis = np.ones((k, h), dtype=bool)
+        need = (d <= FOLLOW_MAX_M + 0.3) & (bear <= FACING_HALF_ANGLE_RAD + 0.2)
+        if need.any():
+            vis[need] = segments_visible(self.view, cam[need], np.broadcast_to(target[None], (k, h, 2))[need],
+                                         samples=cfg.los_samples)
         ok = (d >= FOLLOW_MIN_M) & (d <= FOLLOW_MAX_M) & (bear <= FACING_HALF_ANGLE_RAD) & vis
         band = np.clip(cfg.d_low - d, 0, None) / 0.25 + np.clip(d - cfg.d_high, 0, None) / 0.4
         cone = np.clip(bear - (FACING_HALF_ANGLE_RAD - cfg.bearing_margin), 0, None) / cfg.bearing_margin
