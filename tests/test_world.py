@@ -197,3 +197,24 @@ def test_a_dropped_world_is_freed_at_once():
     ref = weakref.ref(w)
     del w                       # no reference cycle: freed (with its GL context) right away
     assert ref() is None
+
+
+def test_people_forecast_is_exact_and_leaves_the_world_untouched():
+    # Two walkers with pauses and new routes (the world replans when a route ends).
+    specs = [PersonSpec(_person(), [(1.0, 6.5), (5.0, 6.5)], 0.9, pause_seed=3),
+             PersonSpec(_person(top="blue"), [(8.0, 6.0), (8.0, 2.0)], 0.7, pause_seed=11)]
+    w = World(_box_apartment(), specs, robot_start=(9.0, 1.0, 0.0))
+    w.step(0.0, 0.0)
+    before = w.people_poses().copy()
+    forecast = w.predict_people(300)
+    assert forecast.shape == (300, 2, 2)
+    np.testing.assert_array_equal(w.people_poses(), before)   # predicting moved nobody
+    actual = []
+    for _ in range(300):
+        w.step(0.3, 0.2)
+        actual.append(w.people_poses()[:, :2].copy())
+    np.testing.assert_array_equal(np.array(actual), forecast)
+    assert w.people_done.all()                                # the forecast covered new routes
+    assert w.predict_people(0).shape == (0, 2, 2)
+    with pytest.raises(ValueError, match="steps"):
+        w.predict_people(-1)
