@@ -1,12 +1,14 @@
-"""The privileged expert: it knows the map and every person's pose.
+"""The privileged expert: it knows the map and where every person will be.
 
 Seek: the shortest path to the target's CURRENT position, replanned every step
 (a geodesic distance field on the robot-inflated occupancy grid, cached per
 goal cell), followed by pure pursuit; it slows down near walls and in turns,
-and turns to face the target once close.  Follow: keep about FOLLOW_DISTANCE_M
-behind the target along the path, facing it.  People (target and distractors)
-are kept out of COLLISION_DISTANCE_M by a speed limit towards anyone in front
-and by backing off when someone comes close.
+and turns to face the target once close.  People are kept out of
+COLLISION_DISTANCE_M by checking candidate commands against the people's exact
+forecast (``World.predict_people``).  Follow: sampling model-predictive control
+against the forecast target track with the spec's own following test
+(``follow_planner.FollowPlanner``); when no sampled plan sees the target within
+its horizon, a reactive follower drives to a viewpoint or along the path.
 
     ex = Expert(world, spec)
     v, omega = ex.act()          # before each world.step
