@@ -103,10 +103,31 @@ def _lookup(grid, xy: np.ndarray) -> np.ndarray:
 
 
 def segments_visible(grid, a: np.ndarray, b: np.ndarray, samples: int = 64) -> np.ndarray:
-    """(S,) True where the segment a[i]-b[i] crosses only free cells (a, b: (S, 2))."""
-    t = np.linspace(0.0, 1.0, samples)[None, :, None]
-    pts = a[:, None, :] + (b - a)[:, None, :] * t                 # (S, samples, 2)
-    return _lookup(grid, pts).all(axis=1)
+    """(S,) True where the segment a[i]-b[i] crosses only free cells (a, b: (S, 2));
+    a point outside the grid is blocked."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    t = np.linspace(0.0, 1.0, samples)[None, :]
+    inv = 1.0 / grid.resolution
+    # cell coordinates of the samples, shifted by one: row/col 0 and the last are a
+    # blocked border, so clipping sends every outside point to a blocked cell
+    fc = (a[:, :1] - grid.origin[0]) * inv + 1.0 + ((b[:, :1] - a[:, :1]) * inv) * t
+    fr = (a[:, 1:] - grid.origin[1]) * inv + 1.0 + ((b[:, 1:] - a[:, 1:]) * inv) * t
+    padded = _padded_free(grid)
+    h, w = padded.shape
+    rows = np.clip(np.floor(fr), 0, h - 1).astype(np.intp)
+    cols = np.clip(np.floor(fc), 0, w - 1).astype(np.intp)
+    return padded.ravel()[rows * w + cols].all(axis=1)
+
+
+def _padded_free(grid) -> np.ndarray:
+    """grid.free with a one-cell blocked border (cached on the grid)."""
+    padded = getattr(grid, "_padded_free", None)
+    if padded is None or padded.shape != (grid.shape[0] + 2, grid.shape[1] + 2):
+        padded = np.zeros((grid.shape[0] + 2, grid.shape[1] + 2), dtype=bool)
+        padded[1:-1, 1:-1] = grid.free
+        grid._padded_free = padded
+    return padded
 
 
 class FollowPlanner:
@@ -184,26 +205,42 @@ class FollowPlanner:
         cfg = self.cfg
         x, y, th = (float(v) for v in pose)
         out = np.empty((h, 2))
-        a, d = path[:-1], np.diff(path, axis=0)                          # segments a + t d
-        seg = np.linalg.norm(d, axis=1)
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        # plain floats: paths have a handful of segments, so numpy's per-call cost dominates
+        pts = [(float(p[0]), float(p[1])) for p in path]
+        segs = []                                   # (ax, ay, dx, dy, length, arc length at a)
+        arc = 0.0
+        for (ax, ay), (bx, by) in zip(pts[:-1], pts[1:]):
+            length = math.hypot(bx - ax, by - ay)
+            segs.append((ax, ay, bx - ax, by - ay, length, arc))
+            arc += length
+        total = arc
         s_here = 0.0
+        two_pi = 2 * math.pi
         for k in range(h):
             # arc length of the robot's projection on the path (never backwards)
-            t = np.clip(((x - a[:, 0]) * d[:, 0] + (y - a[:, 1]) * d[:, 1]) / np.maximum(seg ** 2, 1e-12), 0, 1)
-            gap = np.hypot(a[:, 0] + t * d[:, 0] - x, a[:, 1] + t * d[:, 1] - y)
-            j = int(np.argmin(gap))
-            s_here = max(s_here, float(cum[j] + t[j] * seg[j]))
-            s_goal = min(s_here + cfg.lookahead, cum[-1])
-            gx, gy = np.interp(s_goal, cum, path[:, 0]), np.interp(s_goal, cum, path[:, 1])
-            err = (math.atan2(gy - y, gx - x) - th + math.pi) % (2 * math.pi) - math.pi
-            left = cum[-1] - s_here
+            best, s_proj = math.inf, 0.0
+            for ax, ay, dx, dy, length, arc0 in segs:
+                t = ((x - ax) * dx + (y - ay) * dy) / max(length * length, 1e-12)
+                t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+                gap = math.hypot(ax + t * dx - x, ay + t * dy - y)
+                if gap < best:
+                    best, s_proj = gap, arc0 + t * length
+            s_here = max(s_here, s_proj)
+            s_goal = min(s_here + cfg.lookahead, total)
+            gx, gy = pts[-1]
+            for ax, ay, dx, dy, length, arc0 in segs:
+                if s_goal <= arc0 + length:
+                    f = (s_goal - arc0) / length if length > 0 else 0.0
+                    gx, gy = ax + f * dx, ay + f * dy
+                    break
+            err = (math.atan2(gy - y, gx - x) - th + math.pi) % two_pi - math.pi
+            left = total - s_here
             if face is None:
                 v = min(V_MAX, max(0.0, cfg.follow_gain * (left - cfg.d_pref + 0.4)) + 0.2)
             else:
                 v = min(V_MAX, 1.5 * left)
                 if left < 0.15:   # there: face the target
-                    err = (math.atan2(face[k, 1] - y, face[k, 0] - x) - th + math.pi) % (2 * math.pi) - math.pi
+                    err = (math.atan2(face[k, 1] - y, face[k, 0] - x) - th + math.pi) % two_pi - math.pi
                     v = 0.0
             v *= max(0.0, 1.0 - abs(err) / math.radians(70.0))
             om = min(max(cfg.k_omega * err, -OMEGA_MAX), OMEGA_MAX)
