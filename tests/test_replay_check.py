@@ -212,3 +212,38 @@ def test_shipped_bags_replay_check():
         if bag.name == "dropout":
             assert report.idle_ticks >= 5, report    # the dead camera made the node idle
 
+
+
+def test_batched_check_equals_per_step_check(tmp_path):
+    """replay_check's default (frames and windows in batches, DEFAULT_BATCH) gives the same
+    verdict as --batch 1 (PolicyRuntime.step per frame, the node's own path) on every shipped
+    bag, and on a changed model the same first divergence, with the same values within
+    the tolerance."""
+    from safetensors.torch import load_file, save_file
+
+    from uesf_bringup.replay_check import DEFAULT_BATCH, DEFAULT_TOL, check_bag
+    assert DEFAULT_BATCH > 1
+    for bag in SHIPPED:
+        _require_fresh(bag)
+        batched, per_step = check_bag(bag), check_bag(bag, batch=1)
+        assert batched.ok and per_step.ok, (batched.divergence, per_step.divergence)
+        for key in ("ticks", "steps", "idle_ticks", "episodes"):
+            assert getattr(batched, key) == getattr(per_step, key), key
+        assert max(batched.max_err.values()) <= 1e-5, batched.max_err
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(_default_ckpt(), ckpt)
+    weights = load_file(ckpt / "model.safetensors")
+    for name in weights:                      # the "model change" of the test above, smaller
+        if name.endswith("bias") and "head" in name:
+            weights[name] = weights[name] + 0.01
+    save_file(weights, ckpt / "model.safetensors")
+    reports = [check_bag(SINGLE, ckpt, batch=b) for b in (1, DEFAULT_BATCH, 7)]
+    first = reports[0].divergence
+    assert first is not None
+    for r in reports[1:]:
+        d = r.divergence
+        assert d is not None, r
+        assert (d.tick, d.topic, d.field, d.expected) == (first.tick, first.topic, first.field,
+                                                          first.expected)
+        assert abs(d.got - first.got) <= DEFAULT_TOL if isinstance(d.got, float) else d.got == first.got
+        assert r.steps == reports[0].steps and r.ticks == reports[0].ticks

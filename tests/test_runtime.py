@@ -155,3 +155,64 @@ def test_frame_views_and_sizes(runtime):
     runtime.reset(INSTRUCTION)
     for shape in ((1, 1, 3), (2000, 3000, 3), (128, 128, 3)):
         assert runtime.step(np.full(shape, 127, np.uint8)).finite
+
+
+def _bag_frames_and_instruction(name: str = "single"):
+    """A shipped episode bag's camera frames (as the policy node converts them) and instruction."""
+    from pathlib import Path
+
+    from uesf_bringup.bagio import BagReader
+    from uesf_bringup.replay_check import image_to_rgb
+    bag = Path(__file__).resolve().parents[1] / "bags" / name
+    if not (bag / "metadata.yaml").exists():
+        pytest.fail(f"{bag} is missing: bash bags/regenerate.sh (bags/README.md)")
+    with BagReader(bag) as r:
+        frames = [image_to_rgb(m.decode()) for m in r.messages(["/camera/image_raw"])]
+        text = [m.decode().data for m in r.messages(["/uesf/instruction"])][0]
+    return frames, text
+
+
+@pytest.mark.parametrize("batch", [16, 5])
+def test_offline_batched_path_equals_step_on_bag_frames(runtime, batch):
+    """encode_frames + steps_from_tokens (replay_check's path: vision and backbone batched, the
+    last layer at the last position only) == step() frame by frame, on a real bag's frames:
+    padded, partly padded, full and sliding windows (60 frames > window 32), within the
+    replay_check tolerance; and the window is left as step() leaves it."""
+    from uesf_bringup.replay_check import DEFAULT_TOL
+    frames, text = _bag_frames_and_instruction()
+    assert len(frames) > runtime.config.window + batch
+    runtime.reset(text)
+    ref = [runtime.step(f) for f in frames]
+    ref_next = runtime.step(frames[0])
+    runtime.reset(text)
+    tokens = runtime.encode_frames(frames, batch)
+    assert len(tokens) == len(frames) and runtime.frames_in_window == 0
+    got = runtime.steps_from_tokens(tokens, batch)
+    assert runtime.frames_in_window == runtime.config.window
+    got_next = runtime.step(frames[0])   # the per-step path continues from the batched window
+    worst = 0.0
+    for a, b in zip(ref + [ref_next], got + [got_next]):
+        assert a.phase == b.phase and a.finite and b.finite
+        worst = max(worst, abs(a.v - b.v), abs(a.omega - b.omega),
+                    float(np.abs(a.waypoints - b.waypoints).max()),
+                    max(abs(x - y) for x, y in zip(a.router_weights, b.router_weights)))
+    assert len(got) == len(ref)
+    assert worst <= DEFAULT_TOL, worst
+    assert worst <= 1e-5, worst    # in fact float32 summation order only (~1e-7 here)
+
+
+def test_last_position_backbone_equals_full_pass(runtime):
+    """forward_tokens(last_only=True) == the full Qwen3 pass read at the last position."""
+    frames, text = _bag_frames_and_instruction("multi")
+    runtime.reset(text)
+    fine, coarse = runtime.model.encode_frames(*runtime.preprocess(frames[:34]))
+    b = 3
+    fine_b = fine[-b:]                                             # (3, 64, C)
+    coarse_b = torch.stack([coarse[i:i + 31] for i in range(b)])   # (3, 31, 4, C)
+    ids = runtime._input_ids.expand(b, -1)
+    with torch.inference_mode():
+        full = runtime.model.forward_tokens(fine_b, coarse_b, ids)
+        last = runtime.model.forward_tokens(fine_b, coarse_b, ids, last_only=True)
+    for key in ("waypoints", "alpha", "logits"):
+        torch.testing.assert_close(last[key], full[key], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(last["e_t"], full["e_t"], rtol=1e-5, atol=1e-4)

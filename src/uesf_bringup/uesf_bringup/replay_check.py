@@ -22,6 +22,17 @@ node did, so the frames recorded before it are the frames the node had - and
 otherwise held its last output.  A new instruction resets the window, and only
 a frame that arrives after it starts the new one.
 
+Which frame each model step uses follows from the bag's timing alone, never
+from the model's outputs, so the check first plans every step of the bag and
+then runs them in batches (--batch, default DEFAULT_BATCH): the frames of the
+next `batch` steps of an episode go through the vision towers together
+(PolicyRuntime.encode_frames) and their windows through the backbone together
+(PolicyRuntime.steps_from_tokens), which equals PolicyRuntime.step frame by
+frame within float32 summation order (~1e-7 here, tests/test_runtime.py).
+--batch 1 calls PolicyRuntime.step for every frame, the node's own path.
+Ticks are still checked one by one, in order, and the check stops at the first
+divergence; a batch is computed when its first step is checked.
+
 Tolerances (absolute): commands and router weights DEFAULT_TOL, waypoints
 DEFAULT_TOL metres / radians; the phase must be equal unless the router is
 within the tolerance of a tie.
@@ -51,6 +62,10 @@ PHASE_IDLE = "idle"
 # Two streams' first messages more than half a control period apart [ns]
 # belong to different ticks.
 HALF_TICK_NS = 50_000_000
+# Model steps computed together (vision batch and backbone batch); 1 = PolicyRuntime.step
+# per frame.  Same value as uesf_policy_node.runtime.OFFLINE_BATCH (not imported here, so
+# that bad input fails before torch is imported).
+DEFAULT_BATCH = 16
 # Image encodings the policy node accepts -> channels (node.py ENCODING_CHANNELS).
 ENCODING_CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "mono8": 1}
 
@@ -181,9 +196,10 @@ def require_topics(bag: BagReader) -> None:
 class ReplayChecker:
     """Walks a bag's messages and checks each control tick against the runtime."""
 
-    def __init__(self, runtime, tol: Tolerances):
+    def __init__(self, runtime, tol: Tolerances, batch: int = DEFAULT_BATCH):
         self.rt = runtime
         self.tol = tol
+        self.batch = max(1, int(batch))
 
     def run(self, bag: BagReader) -> CheckReport:
         report = CheckReport(bag=bag.path, dt=float(self.rt.config.dt))
@@ -198,6 +214,9 @@ class ReplayChecker:
         events += [(self._anchor(k, clock_at), 1, i, k) for i, k in enumerate(ticks)]
         events.sort(key=lambda e: (e[0], e[1], e[2]))
         frame_times = [t for t, _ in frames]
+        self._frames = frames
+        self._plan = self._plan_steps(events, instructions, frame_times) if self.batch > 1 else None
+        self._episode, self._results, self._k = -1, [], 0
         self._used_seq, self._result, self._active = None, None, False
         for t_ns, kind, i, tick in events:
             if kind == 0:
@@ -214,6 +233,55 @@ class ReplayChecker:
             raise BagError(f"bag {bag.path} holds no policy ticks (/cmd_vel messages after an "
                            "instruction): was the policy node running while recording?")
         return report
+
+    @staticmethod
+    def _plan_steps(events, instructions, frame_times) -> list[list[int]]:
+        """The frame (as frame_seq) each model step uses, per episode, in order.
+
+        Mirrors run / _new_episode / _finish, which decide whether a tick steps the model
+        from the bag alone (instruction arrivals, recorded phases, frame and tick times).
+        Where the check pass would stop (a mid-episode start) the plan simply has no steps.
+        """
+        episodes: list[list[int]] = []
+        active, used = False, None
+        for t_ns, kind, i, tick in events:
+            if kind == 0:
+                if instructions[i][1].strip():
+                    episodes.append([])
+                    active, used = True, bisect.bisect_left(frame_times, t_ns)
+                continue
+            if not active or tick.phase == PHASE_IDLE:
+                continue
+            seq = bisect.bisect_left(frame_times, t_ns)
+            if seq and seq != used:
+                episodes[-1].append(seq)
+                used = seq
+        return episodes
+
+    def _step(self, tick: "_Tick"):
+        """The runtime's StepResult for the tick's frame (the next planned step)."""
+        if self._plan is None:
+            return self.rt.step(image_to_rgb(tick.frame.decode()))
+        planned = self._plan[self._episode]
+        if self._k >= len(planned) or planned[self._k] != tick.frame_seq:
+            raise RuntimeError(f"replay_check plan out of step at tick t={tick.t_ns} ns: "
+                               "this is a bug, rerun with --batch 1")
+        if self._k == len(self._results):
+            # The next batch of this episode's steps: decode up to the first frame that
+            # cannot be fed (it raises its BagError when its own tick comes, as --batch 1).
+            images = []
+            for seq in planned[self._k:self._k + self.batch]:
+                try:
+                    images.append(image_to_rgb(self._frames[seq - 1][1].decode()))
+                except BagError:
+                    if not images:
+                        raise
+                    break
+            tokens = self.rt.encode_frames(images, self.batch)
+            self._results += self.rt.steps_from_tokens(tokens, self.batch)
+        result = self._results[self._k]
+        self._k += 1
+        return result
 
     @staticmethod
     def _anchor(tick: "_Tick", clock_at: dict[int, list[int]]) -> int:
@@ -300,6 +368,7 @@ class ReplayChecker:
         self.rt.reset(text.strip())
         self._active = True
         self._used_seq, self._result = frames_before, None
+        self._episode, self._results, self._k = self._episode + 1, [], 0
         report.episodes += 1
 
     def _diverge(self, report, tick, topic, fld, expected, got) -> bool:
@@ -323,7 +392,7 @@ class ReplayChecker:
                     return self._diverge(report, tick, CMD_TOPIC, f"{name} (idle tick)", val, 0.0)
             return True
         if tick.frame is not None and tick.frame_seq != self._used_seq:
-            self._result = self.rt.step(image_to_rgb(tick.frame.decode()))
+            self._result = self._step(tick)
             self._used_seq = tick.frame_seq
             report.steps += 1
         r = self._result
@@ -364,13 +433,17 @@ class ReplayChecker:
         return True
 
 
-def check_bag(bag_path, checkpoint=None, tol: Tolerances = Tolerances(), device: str = "cpu"):
-    """Open the bag and the checkpoint, run the check; returns the CheckReport."""
+def check_bag(bag_path, checkpoint=None, tol: Tolerances = Tolerances(), device: str = "cpu",
+              batch: int = DEFAULT_BATCH):
+    """Open the bag and the checkpoint, run the check; returns the CheckReport.
+
+    batch: model steps computed together (1 = PolicyRuntime.step per frame, the node's path).
+    """
     from uesf_policy_node.runtime import PolicyRuntime
     bag = BagReader(bag_path)
     try:
         rt = PolicyRuntime.from_checkpoint(checkpoint, device=device)
-        report = ReplayChecker(rt, tol).run(bag)
+        report = ReplayChecker(rt, tol, batch).run(bag)
         report.checkpoint = str(rt.checkpoint_dir)
         recorded = bag.custom_data.get("checkpoint_sha256", "")
         if recorded and rt.checkpoint_dir is not None:
@@ -385,6 +458,26 @@ def check_bag(bag_path, checkpoint=None, tol: Tolerances = Tolerances(), device:
         bag.close()
 
 
+def _keep_freed_memory() -> None:
+    """glibc malloc: serve large blocks from the heap and keep freed memory (best effort).
+
+    By default glibc maps each large block (the batched activations, ~1-6 MB) with
+    mmap and unmaps it on free, so every batch pays fresh page faults; with these
+    settings the check ran ~5% faster here (in-process A/B, 4 x 3 shipped bags each
+    way, alternating: mean 10.2x vs 9.7x real time).  The process keeps its peak
+    heap (tens of MB for the tiny preset) until it exits.  No-op off glibc.
+    """
+    try:
+        import ctypes
+        libc = ctypes.CDLL("libc.so.6")
+        m_trim_threshold, m_top_pad, m_mmap_threshold = -1, -2, -3
+        libc.mallopt(m_mmap_threshold, 256 << 20)
+        libc.mallopt(m_trim_threshold, 1 << 30)
+        libc.mallopt(m_top_pad, 64 << 20)
+    except (OSError, AttributeError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="replay_check", description="Check that the policy still "
                                  "reproduces a recorded episode bag.")
@@ -395,6 +488,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--waypoint-tolerance", type=float, default=None,
                     help="absolute tolerance for waypoints [m, rad] (default: --tolerance)")
     ap.add_argument("--device", default="cpu", help="cpu, cuda or auto")
+    ap.add_argument("--batch", type=int, default=DEFAULT_BATCH,
+                    help=f"model steps computed together: frames through the vision towers and "
+                         f"windows through the backbone (default {DEFAULT_BATCH}; 1 = "
+                         "PolicyRuntime.step per frame, the policy node's own path)")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch CPU threads (1 = reproducible figures on a shared machine)")
     args = ap.parse_args(argv)
@@ -405,6 +502,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"replay_check: error: {exc}", file=sys.stderr)
         return 2
+    if args.batch < 1:
+        print(f"replay_check: error: --batch {args.batch}: give 1 or more", file=sys.stderr)
+        return 2
     for bag in args.bag:           # bad paths fail fast, before torch is imported
         try:
             with BagReader(bag) as r:
@@ -412,13 +512,14 @@ def main(argv: list[str] | None = None) -> int:
         except BagError as exc:
             print(f"replay_check: error: {exc}", file=sys.stderr)
             return 2
+    _keep_freed_memory()
     import torch
     from uesf_policy_node.checkpoint import CheckpointError
     torch.set_num_threads(max(1, args.threads))
     worst = 0
     for bag in args.bag:
         try:
-            report = check_bag(bag, args.checkpoint, tol, args.device)
+            report = check_bag(bag, args.checkpoint, tol, args.device, args.batch)
         except (BagError, CheckpointError) as exc:
             print(f"replay_check: error: {exc}", file=sys.stderr)
             return 2

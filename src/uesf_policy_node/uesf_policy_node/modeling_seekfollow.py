@@ -228,12 +228,16 @@ class SeekFollowVLA(nn.Module):
     # ---------------------------------------------------------------- backbone
     def forward_tokens(self, fine: torch.Tensor, coarse_history: torch.Tensor, input_ids: torch.Tensor,
                        attention_mask: torch.Tensor | None = None,
-                       history_mask: torch.Tensor | None = None) -> dict[str, torch.Tensor | None]:
+                       history_mask: torch.Tensor | None = None,
+                       last_only: bool = False) -> dict[str, torch.Tensor | None]:
         """Run backbone and heads from cached vision tokens.
 
         fine (B, 64, C); coarse_history (B, 31, 4, C); input_ids (B, L) right-padded;
         attention_mask (B, L) 1 = real token; history_mask (B, 31) 1 = real history frame
         (the runtime repeats the first frame instead and passes None).
+        last_only (only without masks): the last decoder layer runs its query, output
+        projection and MLP at the last position only, the one E_T reads (see
+        `_last_position_hidden`); equal to the full pass within float32 rounding.
         Returns waypoints (B, M, 3) in tanh units, alpha (B, 2) | None, logits (B, 2) | None, e_t (B, D).
         """
         b = fine.shape[0]
@@ -243,6 +247,8 @@ class SeekFollowVLA(nn.Module):
         if attention_mask is None and history_mask is None:
             # Every position is real (the runtime's case): plain causal attention, E_T = last position.
             # (No data-dependent mask checks either, so this path also runs on the meta device.)
+            if last_only and self._last_only_supported():
+                return self.heads(self._last_position_hidden(embeds))
             hidden = self.backbone(inputs_embeds=embeds).last_hidden_state  # (B, V + L, D)
             return self.heads(hidden[:, -1])
         n_coarse = coarse_history.shape[1] * coarse_history.shape[2]
@@ -258,6 +264,59 @@ class SeekFollowVLA(nn.Module):
         last = (mask * pos).argmax(dim=1)  # (B,)
         e_t = hidden[torch.arange(b, device=hidden.device), last]  # (B, D)
         return self.heads(e_t)
+
+    def _last_only_supported(self) -> bool:
+        bb = self.backbone
+        cfg = bb.config
+        return (not getattr(bb, "has_sliding_layers", True)
+                and cfg._attn_implementation in ("sdpa", "eager") and len(bb.layers) >= 1)
+
+    def _last_position_hidden(self, embeds: torch.Tensor) -> torch.Tensor:
+        """Qwen3Model(inputs_embeds=embeds).last_hidden_state[:, -1], computing less.
+
+        embeds (B, S, D), every position real, causal.  Layers 1..n-1 run as in
+        Qwen3Model.forward (the same modules, rotary embedding and causal mask).  Only the
+        last position of the last layer is read, and in a causal decoder it needs that
+        layer's keys and values at every position but its query, attention output,
+        output projection and MLP at the last position only: the rest of the last
+        layer (about 90% of its multiply-adds) is skipped.  The same float32 operations on the
+        rows that are kept, so it equals the full pass up to kernel summation order.
+        Returns (B, D).
+        """
+        from transformers.masking_utils import create_causal_mask
+        from transformers.modeling_utils import ALL_ATTENTION_FUNCTIONS
+        from transformers.models.qwen3.modeling_qwen3 import apply_rotary_pos_emb, eager_attention_forward
+
+        bb = self.backbone
+        b, seq, _ = embeds.shape
+        cache_position = torch.arange(seq, device=embeds.device)
+        position_ids = cache_position.unsqueeze(0)
+        # No position_ids here: with them and no cache, transformers looks for packed sequences
+        # and builds an explicit (S, S) mask; without, SDPA gets None and runs is_causal, as
+        # in Qwen3Model.forward (which passes its cache).
+        mask = create_causal_mask(config=bb.config, input_embeds=embeds, attention_mask=None,
+                                  cache_position=cache_position, past_key_values=None)
+        cos, sin = bb.rotary_emb(embeds, position_ids)  # (1, S, head_dim) each
+        hidden = embeds
+        for layer in bb.layers[:-1]:
+            hidden = layer(hidden, attention_mask=mask, position_ids=position_ids,
+                           position_embeddings=(cos, sin))
+        layer = bb.layers[-1]
+        attn = layer.self_attn
+        x = layer.input_layernorm(hidden)  # (B, S, D)
+        k = attn.k_norm(attn.k_proj(x).view(b, seq, -1, attn.head_dim)).transpose(1, 2)  # (B, Hkv, S, hd)
+        v = attn.v_proj(x).view(b, seq, -1, attn.head_dim).transpose(1, 2)
+        q = attn.q_norm(attn.q_proj(x[:, -1:]).view(b, 1, -1, attn.head_dim)).transpose(1, 2)  # (B, H, 1, hd)
+        q, _ = apply_rotary_pos_emb(q, q, cos[:, -1:], sin[:, -1:])
+        _, k = apply_rotary_pos_emb(k, k, cos, sin)
+        attention = (eager_attention_forward if bb.config._attn_implementation == "eager"
+                     else ALL_ATTENTION_FUNCTIONS[bb.config._attn_implementation])
+        # The last query sees every key: no mask (SDPA then runs non-causal for a 1-long query).
+        out, _ = attention(attn, q, k, v, None, dropout=0.0, scaling=attn.scaling,
+                           sliding_window=attn.sliding_window)  # (B, 1, H, hd)
+        h = hidden[:, -1:] + attn.o_proj(out.reshape(b, 1, -1).contiguous())  # (B, 1, D)
+        h = h + layer.mlp(layer.post_attention_layernorm(h))
+        return bb.norm(h)[:, 0]  # (B, D)
 
     def heads(self, e_t: torch.Tensor) -> dict[str, torch.Tensor | None]:
         if not self.config.is_dual:

@@ -8,6 +8,14 @@ Each frame is encoded ONCE when it enters the window; its fine (64) and coarse (
 tokens are cached in a deque of `window` entries, so a step runs the vision
 towers on one frame only.  At the start of an episode the window is padded by
 repeating the first frame (model.md "Inputs").
+
+Offline (replay_check knows every frame of a bag in advance) the same steps run
+in batches:
+
+    tokens = rt.encode_frames(frames)             # vision towers, batched: one cache entry per frame
+    results = rt.steps_from_tokens(tokens)        # == [rt.step(f) for f in frames], backbone batched
+
+A live caller (the ROS node) cannot see the future and uses step().
 """
 from __future__ import annotations
 
@@ -15,6 +23,7 @@ import collections
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -26,13 +35,19 @@ from .modeling_seekfollow import FOLLOW, SEEK, SeekFollowVLA
 from .preprocessing import FramePreprocessor
 from .tokenization import encode_instruction
 
-__all__ = ["PolicyRuntime", "StepResult", "CheckpointError", "resolve_device"]
+__all__ = ["PolicyRuntime", "StepResult", "CheckpointError", "resolve_device", "OFFLINE_BATCH"]
 
 # Intra-op CPU threads the runtime sets (None = leave torch's default).  Measured on
 # the 2-core dev machine with other processes busy: tiny step p50 8 ms with 1 thread,
 # ~800 ms with 2 (OpenMP threads spin-wait for a core).  A batch-1 step of the tiny
 # model gains little from more threads anyway; pass num_threads to change it.
 CPU_THREADS = 1
+# Frames per vision batch and windows per backbone batch of the offline path
+# (encode_frames / steps_from_tokens).  Tiny preset, 1 thread, this 2-core CPU
+# (shared): vision 12 ms a frame alone, 4.9-6 ms a frame in batches of 8-64;
+# backbone 5-7 ms a window alone, 2.4-2.5 ms a window in batches of 8-16 with
+# the last-position-only last layer.
+OFFLINE_BATCH = 16
 
 
 @dataclass
@@ -121,6 +136,59 @@ class PolicyRuntime:
         result.inference_ms = (time.perf_counter() - t0) * 1e3
         return result
 
+    # ------------------------------------------------------------------ offline (all frames known)
+    @torch.inference_mode()
+    def encode_frames(self, frames: Sequence[np.ndarray],
+                      batch_size: int = OFFLINE_BATCH) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Encode frames ahead of time, `batch_size` at a time; the window is not touched.
+
+        Returns one entry per frame, (fine (1, 64, C), coarse (1, 4, C)): what step() caches
+        for that frame.  Feed them, in order, to steps_from_tokens.
+        """
+        if not self.cache_frames:
+            raise RuntimeError("encode_frames needs a runtime with cache_frames=True")
+        entries: list[tuple[torch.Tensor, torch.Tensor]] = []
+        for i in range(0, len(frames), max(1, batch_size)):
+            dino_px, siglip_px = self.preprocess(list(frames[i:i + max(1, batch_size)]))  # (n, 3, S, S)
+            fine, coarse = self.model.encode_frames(dino_px, siglip_px)  # (n, 64, C), (n, 4, C)
+            entries += [(fine[j:j + 1], coarse[j:j + 1]) for j in range(fine.shape[0])]
+        return entries
+
+    @torch.inference_mode()
+    def steps_from_tokens(self, tokens: Sequence[tuple[torch.Tensor, torch.Tensor]],
+                          batch_size: int = OFFLINE_BATCH) -> list[StepResult]:
+        """Same as step() on each frame in turn, given the frames' encode_frames() entries.
+
+        Pushes every entry into the window, oldest first, and returns one StepResult per entry;
+        the backbone and heads run over up to `batch_size` windows at once, the backbone's last
+        layer at the last position only (SeekFollowVLA.forward_tokens last_only).  Afterwards the
+        window holds what the same step() calls would have left.  inference_ms is each
+        step's share of its batch's wall time (vision not included: see encode_frames).
+        """
+        if self._input_ids is None:
+            raise RuntimeError("no instruction: call reset(instruction) before steps_from_tokens()")
+        if not self.cache_frames:
+            raise RuntimeError("steps_from_tokens needs a runtime with cache_frames=True")
+        results: list[StepResult] = []
+        size = max(1, batch_size)
+        for i in range(0, len(tokens), size):
+            t0 = time.perf_counter()
+            fines, coarses = [], []
+            for entry in tokens[i:i + size]:
+                self._window.append(entry)
+                fine, coarse = self._window_tokens()  # (1, 64, C), (1, 31, 4, C)
+                fines.append(fine)
+                coarses.append(coarse)
+            n = len(fines)
+            out = self.model.forward_tokens(torch.cat(fines), torch.cat(coarses),
+                                            self._input_ids.expand(n, -1), last_only=True)
+            batch = [self._postprocess(out, j) for j in range(n)]
+            per_step_ms = (time.perf_counter() - t0) * 1e3 / n
+            for r in batch:
+                r.inference_ms = per_step_ms
+            results += batch
+        return results
+
     # ------------------------------------------------------------------
     def _padded(self) -> list:
         """Window entries oldest first, padded at the front by repeating the first frame."""
@@ -140,15 +208,17 @@ class PolicyRuntime:
         fine, coarse = self.model.encode_frames(dino, siglip)  # (32, 64, C), (32, 4, C)
         return fine[-1:], coarse[:-1].unsqueeze(0)
 
-    def _postprocess(self, out: dict) -> StepResult:
+    def _postprocess(self, out: dict, row: int = 0) -> StepResult:
+        """Row `row` of a model output batch -> StepResult."""
         cfg = self.config
-        wp = self.model.metric_waypoints(out["waypoints"])[0].float().cpu().numpy().astype(np.float64)  # (M, 3)
+        wp = self.model.metric_waypoints(out["waypoints"][row:row + 1])[0].float().cpu().numpy().astype(
+            np.float64)  # (M, 3)
         alpha = out["alpha"]
         router = None
         phase = "unknown"
         finite = bool(np.all(np.isfinite(wp)))
         if alpha is not None:
-            a = alpha[0].float().cpu().numpy()
+            a = alpha[row].float().cpu().numpy()
             finite = finite and bool(np.all(np.isfinite(a)))
             router = (float(a[SEEK]), float(a[FOLLOW]))
             if finite:
