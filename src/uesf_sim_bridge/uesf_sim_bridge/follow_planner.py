@@ -56,7 +56,7 @@ class PlannerConfig:
     bearing_weight: float = 2.0
     person_soft: float = 0.8         # m: penalised below this centre distance
     person_hard: float = COLLISION_DISTANCE_M + 0.12
-    person_weight: float = 40.0
+    person_weight: float = 8.0
     collision_weight: float = 400.0
     wall_weight: float = 60.0
     smooth_weight: float = 0.05
