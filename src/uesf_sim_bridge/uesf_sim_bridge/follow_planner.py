@@ -171,17 +171,22 @@ class FollowPlanner:
             speed = float(np.linalg.norm(p - prev)) / self.dt
             prev = p
             v = speed + cfg.follow_gain * (math.hypot(*rel) - cfg.d_pref)
-            v = min(max(v, V_MIN), V_MAX) * max(0.0, 1.0 - abs(err) / math.radians(70.0))
-            om = min(max(cfg.k_omega * err, -OMEGA_MAX), OMEGA_MAX)
-            th += om * self.dt
-            x += v * math.cos(th) * self.dt
-            y += v * math.sin(th) * self.dt
-            out[k] = (v, om)
+            x, y, th, out[k] = self._steer(x, y, th, min(max(v, V_MIN), V_MAX), err)
         return out
 
+    def _steer(self, x: float, y: float, th: float, v: float, err: float):
+        """One unicycle step of the feedback laws: omega = k * heading error, the speed
+        scaled down towards zero at 70 deg of error.  Returns x, y, th, (v, omega)."""
+        v *= max(0.0, 1.0 - abs(err) / math.radians(70.0))
+        om = min(max(self.cfg.k_omega * err, -OMEGA_MAX), OMEGA_MAX)
+        th += om * self.dt
+        x += v * math.cos(th) * self.dt
+        y += v * math.sin(th) * self.dt
+        return x, y, th, (v, om)
+
     def _viewpoints(self, pose, target: np.ndarray) -> list[np.ndarray]:
-        """Up to ``n_viewpoints`` free points that see the predicted target at a few
-        future steps from within the band, nearest to the robot first."""
+        """For each future step in ``view_steps``: the free point nearest to the robot,
+        on rings of ``view_radii`` round the predicted target, that sees it."""
         cfg = self.cfg
         ang = np.linspace(-math.pi, math.pi, 24, endpoint=False)
         out = []
@@ -242,12 +247,7 @@ class FollowPlanner:
                 if left < 0.15:   # there: face the target
                     err = (math.atan2(face[k, 1] - y, face[k, 0] - x) - th + math.pi) % two_pi - math.pi
                     v = 0.0
-            v *= max(0.0, 1.0 - abs(err) / math.radians(70.0))
-            om = min(max(cfg.k_omega * err, -OMEGA_MAX), OMEGA_MAX)
-            th += om * self.dt
-            x += v * math.cos(th) * self.dt
-            y += v * math.sin(th) * self.dt
-            out[k] = (v, om)
+            x, y, th, out[k] = self._steer(x, y, th, v, err)
         return out
 
     def _switch_law(self, pose, target: np.ndarray) -> np.ndarray:
