@@ -2,7 +2,7 @@
 # Runs every benchmark and prints its figures (`make bench`). Each script can
 # also be run on its own; see its --help and the doc it reports into.
 # The last one (the expert and random policies on 100 test episodes of each
-# setting) takes 30-60 minutes on a 2-core CPU; BENCH_EPISODES=20 shortens it.
+# setting) takes about 35 minutes on a 2-core CPU; BENCH_EPISODES=20 shortens it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=${MUJOCO_GL:-egl}
