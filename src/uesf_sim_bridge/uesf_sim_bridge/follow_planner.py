@@ -66,10 +66,9 @@ class PlannerConfig:
     terminal_slack: float = 2.2      # m
     n_path: int = 60                 # perturbations of the path-pursuit rollout
     lookahead: float = 0.4           # m, path pursuit
-    switch_steps: tuple = (4, 10)    # switch-law candidates: first command held this many steps
-    wait_steps: tuple = (10,)        # switch-law candidates held this long may then stop facing the target
+    switch_steps: tuple = (4, 10)
     view_steps: tuple = (5, 15, 39)   # viewpoint candidates: see the target at these future steps
-    view_radii: tuple = (1.2, 1.6, 2.1)   # m, rings round the target searched for viewpoints
+    view_radii: tuple = (1.2, 1.6, 2.1)    # switch-law candidates: first command held this many steps
     final_weight: float = 10.0       # the episode's last following step counts this many steps
     follow_gain: float = 1.0         # the follow law: v = gain * (d - d_pref), omega = k * bearing
     k_omega: float = 3.0
@@ -252,16 +251,13 @@ class FollowPlanner:
         return out
 
     def _switch_law(self, pose, target: np.ndarray) -> np.ndarray:
-        """(K, H, 2): every (v, omega) of a coarse grid held for a few steps, then either
-        the follow law against the predicted target track (H, 2) (turn-arounds, side
-        steps) or, with ``wait_steps``, a stop facing the target (step out of someone's
-        way and let them pass)."""
+        """(K, H, 2): every (v, omega) of a coarse grid held for a few steps, then the
+        follow law against the predicted target track (H, 2): turn-arounds, side steps."""
         cfg = self.cfg
         h = len(target)
-        vs, oms, ns, waits = np.meshgrid(np.linspace(V_MIN, V_MAX, 6), np.linspace(-OMEGA_MAX, OMEGA_MAX, 9),
-                                         np.array(cfg.switch_steps), np.array([False, True]), indexing="ij")
-        keep = ~waits | np.isin(ns, cfg.wait_steps)
-        v1, om1, n1, wait = vs[keep], oms[keep], ns[keep], waits[keep]
+        vs, oms, ns = np.meshgrid(np.linspace(V_MIN, V_MAX, 6), np.linspace(-OMEGA_MAX, OMEGA_MAX, 9),
+                                  np.array(cfg.switch_steps), indexing="ij")
+        v1, om1, n1 = vs.ravel(), oms.ravel(), ns.ravel()
         k = len(v1)
         x = np.full(k, float(pose[0]))
         y = np.full(k, float(pose[1]))
@@ -274,7 +270,6 @@ class FollowPlanner:
             v = speed[t] + cfg.follow_gain * (np.hypot(rel_x, rel_y) - cfg.d_pref)
             v = np.clip(v, V_MIN, V_MAX) * np.clip(1.0 - np.abs(err) / math.radians(70.0), 0.0, 1.0)
             om = np.clip(cfg.k_omega * err, -OMEGA_MAX, OMEGA_MAX)
-            v = np.where(wait, 0.0, v)
             first = t < n1
             v = np.where(first, v1, v)
             om = np.where(first, om1, om)
