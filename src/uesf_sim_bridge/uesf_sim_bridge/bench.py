@@ -41,9 +41,11 @@ class ExpertPolicy:
     name = "expert"
     needs_frames = False
 
+    follow_steps = None     # F of the run (RunOptions.limits), set by run_episode
+
     def reset(self, spec, world) -> None:
-        from .expert import Expert
-        self.expert = Expert(world, spec)
+        from .expert import FOLLOW_STEPS, Expert
+        self.expert = Expert(world, spec, follow_steps=self.follow_steps or FOLLOW_STEPS)
 
     def act(self, world, frame) -> tuple[float, float, str]:
         v, omega = self.expert.act()
@@ -128,6 +130,8 @@ def run_episode(spec, policy, opts: RunOptions) -> dict:
     """One episode in-process; returns the evaluator's per-episode result."""
     world = ep.build_world(spec, image_size=opts.image_size)
     evaluator = EpisodeEvaluator(spec, world, limits=opts.limits)
+    if isinstance(policy, ExpertPolicy):
+        policy.follow_steps = opts.limits.follow_steps
     policy.reset(spec, world)
     video = None
     if opts.video_dir is not None:

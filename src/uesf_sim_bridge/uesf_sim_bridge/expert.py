@@ -110,8 +110,9 @@ def _path_length(path: np.ndarray) -> float:
 class Expert:
     """Privileged seek-and-follow controller for one episode (see module doc)."""
 
-    def __init__(self, world, spec=None, config: ExpertConfig | None = None):
+    def __init__(self, world, spec=None, config: ExpertConfig | None = None, follow_steps: int = FOLLOW_STEPS):
         self.world = world
+        self.follow_steps = int(follow_steps)   # F of the episode (its last following step decides success)
         self.spec = spec
         self.cfg = config or ExpertConfig()
         apt = getattr(world, "apartment", None) or getattr(world, "apt")
@@ -194,10 +195,10 @@ class Expert:
     def _predict_people(self, steps: int) -> np.ndarray:
         """(T, N, 2) predicted positions of every person at t = 1..T steps.
 
-        Privileged (World.remaining_routes / people_speeds / people_pause_left): each
-        person walks the rest of its current route at its speed after the pause it is
-        in (future pauses and the next route are unknown: it is assumed to stand at
-        the end of its route).  A world without those accessors: constant velocity.
+        Exact with World.predict_people.  Otherwise, with World.remaining_routes /
+        people_speeds / people_pause_left: each person walks the rest of its current
+        route at its speed after the pause it is in (future pauses and the next route
+        unknown: it stands at the end of its route).  Without those: constant velocity.
         """
         exact = self._exact_people(steps)
         if exact is not None:
@@ -408,7 +409,7 @@ class Expert:
         else:
             if self.planner is not None:
                 people = self._exact_people(self.planner.cfg.horizon_steps)
-                final = self.found_at + FOLLOW_STEPS - int(self.world.step_count) - 1
+                final = self.found_at + self.follow_steps - int(self.world.step_count) - 1
                 v, omega, hopeful = self.planner.act(pose, people, final)
                 if hopeful:
                     return float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))

@@ -93,8 +93,9 @@ def rollout(spec, opts: GenOptions) -> ds.EpisodeRecord:
 
     t0 = time.perf_counter()
     world = ep.build_world(spec, image_size=(opts.image_size, opts.image_size))
-    expert = Expert(world, spec)
-    evaluator = EpisodeEvaluator(spec, world, limits=opts.limits())
+    limits = opts.limits()
+    expert = Expert(world, spec, follow_steps=limits.follow_steps)
+    evaluator = EpisodeEvaluator(spec, world, limits=limits)
     frames, actions, stages = [], [], []
     poses = [tuple(float(x) for x in world.robot_pose())]
     done = False
