@@ -108,3 +108,12 @@ def test_astar_paths_are_optimal_and_no_path_depends_on_the_cache():
         assert np.array_equal(g.shortest_path(a, b, method="astar"), path)
     with pytest.raises(ValueError, match="method"):
         g.shortest_path((0.5, 0.5), (1.0, 1.0), method="bfs")
+
+
+def test_free_at_is_is_free_for_many_points():
+    rng = np.random.default_rng(4)
+    g = OccupancyGrid(rng.random((30, 40)) > 0.3, (-1.0, 2.0), 0.1)
+    pts = np.column_stack([rng.uniform(-1.5, 3.5, 500), rng.uniform(1.5, 5.5, 500)])   # some outside
+    flags = g.free_at(pts.reshape(25, 20, 2))
+    assert flags.shape == (25, 20)
+    assert flags.ravel().tolist() == [g.is_free(x, y) for x, y in pts]

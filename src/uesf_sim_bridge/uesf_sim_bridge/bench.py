@@ -41,11 +41,9 @@ class ExpertPolicy:
     name = "expert"
     needs_frames = False
 
-    follow_steps = None     # F of the run (RunOptions.limits), set by run_episode
-
-    def reset(self, spec, world) -> None:
-        from .expert import FOLLOW_STEPS, Expert
-        self.expert = Expert(world, spec, follow_steps=self.follow_steps or FOLLOW_STEPS)
+    def reset(self, spec, world, limits: EpisodeLimits) -> None:
+        from .expert import Expert
+        self.expert = Expert(world, spec, follow_steps=limits.follow_steps)
 
     def act(self, world, frame) -> tuple[float, float, str]:
         v, omega = self.expert.act()
@@ -59,7 +57,7 @@ class RandomPolicy:
     def __init__(self, seed: int = BENCH_SEED):
         self.seed = seed
 
-    def reset(self, spec, world) -> None:
+    def reset(self, spec, world, limits: EpisodeLimits) -> None:
         self.rng = np.random.default_rng([self.seed, spec.seed])
 
     def act(self, world, frame) -> tuple[float, float, str]:
@@ -81,7 +79,7 @@ class RuntimePolicy:
     def image_size(self) -> int:
         return int(self.rt.config.image_size)
 
-    def reset(self, spec, world) -> None:
+    def reset(self, spec, world, limits: EpisodeLimits) -> None:
         self.rt.reset(spec.instruction)
 
     def act(self, world, frame) -> tuple[float, float, str]:
@@ -130,9 +128,7 @@ def run_episode(spec, policy, opts: RunOptions) -> dict:
     """One episode in-process; returns the evaluator's per-episode result."""
     world = ep.build_world(spec, image_size=opts.image_size)
     evaluator = EpisodeEvaluator(spec, world, limits=opts.limits)
-    if isinstance(policy, ExpertPolicy):
-        policy.follow_steps = opts.limits.follow_steps
-    policy.reset(spec, world)
+    policy.reset(spec, world, opts.limits)
     video = None
     if opts.video_dir is not None:
         from .video import EpisodeVideo

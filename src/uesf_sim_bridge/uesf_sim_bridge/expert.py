@@ -264,13 +264,7 @@ class Expert:
 
     def _wall_steps(self, traj: np.ndarray) -> np.ndarray:
         """(C,) rollout steps inside the robot-inflated obstacles."""
-        g = self.fallback_grid
-        rows = np.floor((traj[..., 1] - g.origin[1]) / g.resolution).astype(np.int64)
-        cols = np.floor((traj[..., 0] - g.origin[0]) / g.resolution).astype(np.int64)
-        inside = (rows >= 0) & (cols >= 0) & (rows < g.shape[0]) & (cols < g.shape[1])
-        free = np.zeros(rows.shape, dtype=bool)
-        free[inside] = g.free[rows[inside], cols[inside]]
-        return (~free).sum(axis=1)
+        return (~self.fallback_grid.free_at(traj)).sum(axis=1)
 
     def _person_cost(self, traj: np.ndarray, future: np.ndarray, t: np.ndarray,
                      tracking: bool) -> np.ndarray:

@@ -66,9 +66,9 @@ class PlannerConfig:
     terminal_slack: float = 2.2      # m
     n_path: int = 60                 # perturbations of the path-pursuit rollout
     lookahead: float = 0.4           # m, path pursuit
-    switch_steps: tuple = (4, 10)
+    switch_steps: tuple = (4, 10)    # switch-law candidates: first command held this many steps
     view_steps: tuple = (5, 15, 39)   # viewpoint candidates: see the target at these future steps
-    view_radii: tuple = (1.2, 1.6, 2.1)    # switch-law candidates: first command held this many steps
+    view_radii: tuple = (1.2, 1.6, 2.1)   # m, rings round the target searched for viewpoints
     final_weight: float = 10.0       # the episode's last following step counts this many steps
     follow_gain: float = 1.0         # the follow law: v = gain * (d - d_pref), omega = k * bearing
     k_omega: float = 3.0
@@ -92,14 +92,11 @@ def view_grid(apt, resolution: float = VIEW_GRID_RESOLUTION_M, block_height: flo
     return OccupancyGrid(free, g.origin, g.resolution)
 
 
-def _lookup(grid, xy: np.ndarray) -> np.ndarray:
-    """Free flags of grid cells under points xy (..., 2); outside the grid is blocked."""
-    rows = np.floor((xy[..., 1] - grid.origin[1]) / grid.resolution).astype(np.int64)
-    cols = np.floor((xy[..., 0] - grid.origin[0]) / grid.resolution).astype(np.int64)
-    inside = (rows >= 0) & (cols >= 0) & (rows < grid.shape[0]) & (cols < grid.shape[1])
-    out = np.zeros(rows.shape, dtype=bool)
-    out[inside] = grid.free[rows[inside], cols[inside]]
-    return out
+def _clipped_cells(grid, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of the cells under points xy (..., 2), clipped onto the grid."""
+    rows = np.clip(np.floor((xy[..., 1] - grid.origin[1]) / grid.resolution).astype(np.int64), 0, grid.shape[0] - 1)
+    cols = np.clip(np.floor((xy[..., 0] - grid.origin[0]) / grid.resolution).astype(np.int64), 0, grid.shape[1] - 1)
+    return rows, cols
 
 
 def segments_visible(grid, a: np.ndarray, b: np.ndarray, samples: int = 64) -> np.ndarray:
@@ -194,7 +191,7 @@ class FollowPlanner:
             t = target[min(j, len(target) - 1)]
             pts = np.concatenate([np.column_stack([t[0] + r * np.cos(ang), t[1] + r * np.sin(ang)])
                                   for r in cfg.view_radii])
-            ok = _lookup(self.robot_grid, pts)
+            ok = self.robot_grid.free_at(pts)
             if not ok.any():
                 continue
             pts = pts[ok]
@@ -334,9 +331,7 @@ class FollowPlanner:
         soft = np.clip(cfg.person_soft - dp, 0, None) / (cfg.person_soft - cfg.person_hard)
         step = step + cfg.person_weight * (soft ** 2).sum(-1) \
             + cfg.collision_weight * (dp < cfg.person_hard).sum(-1)
-        g = self.clearance_grid
-        rows = np.clip(np.floor((xy[..., 1] - g.origin[1]) / g.resolution).astype(np.int64), 0, g.shape[0] - 1)
-        cols = np.clip(np.floor((xy[..., 0] - g.origin[0]) / g.resolution).astype(np.int64), 0, g.shape[1] - 1)
+        rows, cols = _clipped_cells(self.clearance_grid, xy)
         depth = np.clip(cfg.robot_radius + cfg.wall_margin - self.clearance[rows, cols], 0, None)
         step = step + cfg.wall_weight * depth / 0.1
         w = cfg.discount ** np.arange(h)
@@ -345,9 +340,7 @@ class FollowPlanner:
             w[final + 1:] = 0.0
         total = (step * w[None]).sum(axis=1)
         if field is not None:       # terminal: geodesic from the end of the rollout to the target
-            r = self.robot_grid
-            er = np.clip(np.floor((xy[:, -1, 1] - r.origin[1]) / r.resolution).astype(np.int64), 0, r.shape[0] - 1)
-            ec = np.clip(np.floor((xy[:, -1, 0] - r.origin[0]) / r.resolution).astype(np.int64), 0, r.shape[1] - 1)
+            er, ec = _clipped_cells(self.robot_grid, xy[:, -1])
             geo = np.minimum(field[er, ec], 50.0)
             total += cfg.terminal_weight * np.clip(geo - cfg.terminal_slack, 0, None)
         dv = np.diff(controls, axis=1)

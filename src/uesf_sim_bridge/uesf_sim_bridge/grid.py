@@ -167,6 +167,16 @@ class OccupancyGrid:
         r, c = self.world_to_cell(x, y)
         return self.in_bounds(r, c) and bool(self.free[r, c])
 
+    def free_at(self, xy) -> np.ndarray:
+        """Vectorised is_free: (...) bool for points xy (..., 2); outside the grid is blocked."""
+        xy = np.asarray(xy, dtype=np.float64)
+        rows = np.floor((xy[..., 1] - self.origin[1]) / self.resolution).astype(np.int64)
+        cols = np.floor((xy[..., 0] - self.origin[0]) / self.resolution).astype(np.int64)
+        inside = (rows >= 0) & (cols >= 0) & (rows < self.shape[0]) & (cols < self.shape[1])
+        out = np.zeros(rows.shape, dtype=bool)
+        out[inside] = self.free[rows[inside], cols[inside]]
+        return out
+
     @property
     def extent(self) -> tuple[float, float, float, float]:
         """(x0, y0, x1, y1) of the whole grid in metres."""
