@@ -166,6 +166,21 @@ def test_shipped_default_loads():
     assert tok.get_vocab_size() <= cfg.qwen3_config["vocab_size"]
 
 
+def test_shipped_default_has_a_model_card_for_these_weights():
+    """A trained default ships with MODEL_CARD.md naming the sha256 of the very weights."""
+    import hashlib
+    shipped = ck.default_checkpoint_dir()
+    cfg = json.loads((shipped / "config.json").read_text())
+    assert sum(p.stat().st_size for p in shipped.iterdir()) < 25 * 1024 * 1024
+    if not cfg["trained"]:
+        pytest.skip("the shipped default is the untrained placeholder")
+    card = (shipped / "MODEL_CARD.md").read_text(encoding="utf-8")
+    sha = hashlib.sha256((shipped / "model.safetensors").read_bytes()).hexdigest()
+    assert sha in card, "MODEL_CARD.md does not name the sha256 of the shipped model.safetensors"
+    for needed in ("ros2 run uesf_policy_node train", "gen_data", "TSR"):
+        assert needed in card, f"MODEL_CARD.md lacks {needed!r}"
+
+
 # --------------------------------------------------------------------- tokenizer
 def test_tokenizer_round_trip(saved):
     tok = load_tokenizer(saved[2])
