@@ -129,6 +129,21 @@ def test_resume_refuses_data_of_other_simulator_code(data_dir, tmp_path):
     assert proc.returncode == 2 and "other simulator code" in proc.stderr and "--out" in proc.stderr
 
 
+def test_digest_describes_the_code_loaded_not_the_files_now(data_dir, tmp_path, monkeypatch):
+    """Entries record the digest of the sources the process imported; a worker that
+    loaded other sources than the run started with refuses to work."""
+    import pytest
+    from uesf_sim_bridge import gen_data
+    entry = json.loads((data_dir / "episodes" / "train-single-0000.json").read_text())
+    assert entry["code_digest"] == gen_data.loaded_code_digest()
+    # the files on disk change while the process runs: what it records does not
+    monkeypatch.setattr(gen_data, "SIM_SOURCES", gen_data.SIM_SOURCES + ("no_such_module.py",))
+    assert gen_data.code_digest() != gen_data.loaded_code_digest()
+    gen_data._worker_init(gen_data.loaded_code_digest())
+    with pytest.raises(RuntimeError, match="changed after gen_data started"):
+        gen_data._worker_init("0" * 16)
+
+
 def test_rollout_is_deterministic(data_dir):
     from uesf_sim_bridge.episodes import generate_episode
     from uesf_sim_bridge.gen_data import GenOptions, rollout

@@ -37,6 +37,8 @@ import numpy as np
 from uesf_policy_node import dataset as ds
 
 from . import episodes as ep
+# every module of SIM_SOURCES is loaded now, so the digest taken at import describes them
+from . import expert, grid, instructions, layout, people, robot, world  # noqa: F401
 from .metrics import EpisodeLimits
 
 DEFAULT_IMAGE_SIZE = 128  # px, square: the tiny preset's input size (render at the checkpoint's size)
@@ -58,6 +60,16 @@ def code_digest() -> str:
         h.update(name.encode())
         h.update(path.read_bytes() if path.is_file() else b"<missing>")
     return h.hexdigest()[:16]
+
+
+def loaded_code_digest() -> str:
+    """code_digest() of the sources as they were when this process imported them (the
+    code that actually runs here); reading the files again later would describe
+    whatever is on disk by then."""
+    return _LOADED_DIGEST
+
+
+_LOADED_DIGEST = code_digest()
 
 
 @dataclass(frozen=True)
@@ -115,7 +127,7 @@ def rollout(spec, opts: GenOptions) -> ds.EpisodeRecord:
             "episode_version": spec.version, "spec_digest": spec.digest(),
             "n_distractors": spec.n_distractors, "outcome": result["outcome"], "success": result["success"],
             "found_step": result["found_step"], "dt": float(world.dt), "seconds": 0.0,
-            "code_digest": code_digest(),
+            "code_digest": loaded_code_digest(),
             "spec": spec.to_dict()}
     record = ds.EpisodeRecord(frames=np.stack(frames), poses=poses_arr,
                               actions=np.asarray(actions, dtype=np.float32),
@@ -133,10 +145,13 @@ def generate_one(split: str, setting: str, index: int, opts: GenOptions) -> dict
     return ds.save_episode(opts.out, record, opts.codec, opts.quality)
 
 
-def _worker_init() -> None:
+def _worker_init(expected_digest: str | None = None) -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import cv2
     cv2.setNumThreads(1)  # one core per worker; the pool provides the parallelism
+    if expected_digest is not None and loaded_code_digest() != expected_digest:
+        raise RuntimeError(f"the simulator sources changed after gen_data started (digest {expected_digest}, "
+                           f"this worker loaded {loaded_code_digest()}): run gen_data again")
 
 
 def _work(task) -> dict:
@@ -238,7 +253,7 @@ def main(argv=None) -> int:
         return 2
     out = Path(args.out)
     ds.episodes_dir(out).mkdir(parents=True, exist_ok=True)
-    digest = code_digest()
+    digest = loaded_code_digest()
     stale = sorted({e.get("code_digest") for e in ds.scan_entries(out)} - {digest})
     if stale and not args.allow_mixed_code:
         print(f"gen_data: {out} holds episodes made by other simulator code (digest {stale[0]}, now {digest}): "
@@ -268,7 +283,7 @@ def main(argv=None) -> int:
             done(_work(task))
     else:
         ctx = mp.get_context("spawn")  # a fresh process per worker: its own MuJoCo/EGL context
-        with ctx.Pool(min(args.workers, len(tasks)), initializer=_worker_init) as pool:
+        with ctx.Pool(min(args.workers, len(tasks)), initializer=_worker_init, initargs=(digest,)) as pool:
             for entry in pool.imap_unordered(_work, tasks):
                 done(entry)
     bar.close()
