@@ -8,7 +8,7 @@ test split, run as resumable chunks of `bench` in parallel, merged into one tabl
 Each job is `ros2 run uesf_sim_bridge bench --policy DIR --setting S --start I
 --episodes CHUNK --json OUT/NAME-S-I.json`; a chunk whose JSON exists is not run
 again, so an interrupted evaluation resumes.  Jobs are queued policy by policy
-(the first --policy completes first).  The table gives, per (setting, policy),
+(chunk by chunk, every policy and setting in turn, so an evaluation cut short leaves the same episodes done for all).  The table gives, per (setting, policy),
 the episodes merged so far: TSR, CR, FR, SPL, n, the TSR 95% interval, found
 rate and seek collisions (metrics.aggregate over the per-episode results).
 --reference NAME=JSON adds rows from other runs (bench or bench_expert JSON).
@@ -36,12 +36,16 @@ def _pair(text: str) -> tuple[str, str]:
     return name, value
 
 
-def jobs_for(policies, settings, episodes: int, chunk: int, out: Path):
-    for name, path in policies:
+def jobs_for(policies, settings, episodes: int, chunk: int, out: Path) -> list[tuple]:
+    """Every (policy, setting, chunk) job, ordered chunk by chunk so that all
+    policies have the same episodes done if the evaluation is cut short."""
+    jobs = []
+    for start in range(0, episodes, chunk):
         for setting in settings:
-            for start in range(0, episodes, chunk):
+            for name, path in policies:
                 n = min(chunk, episodes - start)
-                yield name, path, setting, start, n, out / f"{name}-{setting}-{start:04d}.json"
+                jobs.append((name, path, setting, start, n, out / f"{name}-{setting}-{start:04d}.json"))
+    return jobs
 
 
 def run_job(job) -> tuple[str, float, int]:
