@@ -247,3 +247,24 @@ def test_batched_check_equals_per_step_check(tmp_path):
                                                           first.expected)
         assert abs(d.got - first.got) <= DEFAULT_TOL if isinstance(d.got, float) else d.got == first.got
         assert r.steps == reports[0].steps and r.ticks == reports[0].ticks
+
+
+def test_checkpoint_hash_covers_the_model_files_only(tmp_path):
+    """The hash bags store changes with the weights, config or tokenizer, not with a
+    model card or training logs beside them."""
+    import shutil
+    from uesf_bringup.bagio import CHECKPOINT_FILES
+    from uesf_policy_node.checkpoint import CONFIG_FILE, WEIGHTS_FILE
+    from uesf_policy_node.tokenization import TOKENIZER_FILE
+    assert set(CHECKPOINT_FILES) == {CONFIG_FILE, WEIGHTS_FILE, TOKENIZER_FILE}
+    ck = tmp_path / "ck"
+    ck.mkdir()
+    for name in CHECKPOINT_FILES:
+        shutil.copy(_default_ckpt() / name, ck / name)
+    h0 = checkpoint_hash(ck)
+    (ck / "MODEL_CARD.md").write_text("# card\n")
+    (ck / "training.json").write_text("{}")
+    assert checkpoint_hash(ck) == h0
+    cfg = ck / CONFIG_FILE
+    cfg.write_text(cfg.read_text().replace('"dt"', '"dt" ', 1))
+    assert checkpoint_hash(ck) != h0

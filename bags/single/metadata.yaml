@@ -4,26 +4,26 @@ rosbag2_bagfile_information:
   custom_data:
     checkpoint: default
     checkpoint_sha256: 
-      f1dccf80d99f992bf9104ec6bb92c89c88cc7968f5455bce6c7b3df04e4ea387
+      d3d5b3d6575d77a1c4ea44853a555e084d6a04cfc5c3c5a5996bbcb8db0217b4
     episode_id: test-single-0000
     episode_ids: test-single-0000
     recorded_by: ros2 run uesf_bringup sim
     recorder_dropped: '0'
   duration:
-    nanoseconds: 4857752932
+    nanoseconds: 2919935517
   files:
   - duration:
-      nanoseconds: 4857752932
-    message_count: 609
+      nanoseconds: 2919935517
+    message_count: 607
     path: episode_000.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797282522279156650
-  message_count: 609
+      nanoseconds_since_epoch: 1797300878259810477
+  message_count: 607
   relative_file_paths:
   - episode_000.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797282522279156650
+    nanoseconds_since_epoch: 1797300878259810477
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 60
@@ -302,7 +302,7 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Path
       type_description_hash: 
         RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b
-  - message_count: 4
+  - message_count: 2
     topic_metadata:
       name: /diagnostics
       offered_qos_profiles:

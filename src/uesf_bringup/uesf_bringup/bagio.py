@@ -138,8 +138,14 @@ def decode(msgtype: str, data: bytes, topic: str = "?"):
                        f"({type(exc).__name__}: {exc}); the bag is corrupt") from None
 
 
+# The files that make a checkpoint (uesf_policy_node.checkpoint: CONFIG_FILE, WEIGHTS_FILE,
+# TOKENIZER_FILE; named here so that recording never imports torch).  Anything else in
+# the directory (a model card, training logs, resume state) does not change the model.
+CHECKPOINT_FILES = ("config.json", "model.safetensors", "tokenizer.json")
+
+
 def checkpoint_hash(checkpoint_dir: Path | str) -> str:
-    """sha256 over a checkpoint directory's files (names + contents), hex.
+    """sha256 over a checkpoint's model files (CHECKPOINT_FILES: names + contents), hex.
 
     Stored in each recorded bag (custom_data 'checkpoint_sha256') so a replay
     check knows whether it runs against the checkpoint that recorded the bag.
@@ -147,8 +153,11 @@ def checkpoint_hash(checkpoint_dir: Path | str) -> str:
     import hashlib
     root = Path(checkpoint_dir)
     h = hashlib.sha256()
-    for f in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
-        h.update(str(f.relative_to(root)).encode())
+    for name in CHECKPOINT_FILES:
+        f = root / name
+        if not f.is_file():
+            continue
+        h.update(name.encode())
         with open(f, "rb") as fh:
             for block in iter(lambda: fh.read(1 << 20), b""):
                 h.update(block)
