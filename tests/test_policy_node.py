@@ -342,6 +342,7 @@ def test_diagnostics(bus, policy, checkpoint_config):
     assert 0.5 * CONTROL_HZ <= float(v["control_rate_hz"]) <= 1.3 * CONTROL_HZ
     if not cfg.trained:
         assert level >= 1, "an untrained checkpoint must report WARN"
+    # (an untrained checkpoint's WARN is checked in test_stamped_compressed_and_sigint)
 
 
 def test_new_instruction_resets_the_window(bus, policy):
@@ -433,15 +434,22 @@ def test_sigterm_last_command_is_zero(bus, policy):
 
 # ======================================================= stamped + compressed + SIGINT
 def test_stamped_compressed_and_sigint(ros2_cmd, tmp_path, checkpoint_config):
+    """Also: an untrained checkpoint (make_default_checkpoint's placeholder) is announced
+    at start-up and keeps the diagnostics at WARN."""
+    from uesf_policy_node.checkpoint import make_default_checkpoint
     cfg, _ = checkpoint_config
+    untrained = make_default_checkpoint(tmp_path / "untrained", seed=0)
     ctx, node = make_bus_node()
     bus = Bus(node, stamped=True)
     try:
         bus.camera_pub, bus.camera = bus.jpeg_pub, jpeg_msg
         bus.instruct(INSTRUCTION)
         proc = start_policy(ros2_cmd, tmp_path / "policy.log", stamped=True, compressed=True,
-                            frame_id="test_base")
+                            frame_id="test_base", checkpoint=str(untrained))
         assert bus.wait_active(60), proc.output()
+        assert "UNTRAINED CHECKPOINT" in proc.output()
+        diag = bus.wait_diag(lambda level, v: v.get("trained") == "false", timeout=5)
+        assert diag is not None and diag[0] >= 1, "an untrained checkpoint must report WARN"
         t0 = time.monotonic()
         time.sleep(1.5)
         cmds = bus.since("cmd", t0)
