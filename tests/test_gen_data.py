@@ -139,9 +139,9 @@ def test_digest_describes_the_code_loaded_not_the_files_now(data_dir, tmp_path, 
     # the files on disk change while the process runs: what it records does not
     monkeypatch.setattr(gen_data, "SIM_SOURCES", gen_data.SIM_SOURCES + ("no_such_module.py",))
     assert gen_data.code_digest() != gen_data.loaded_code_digest()
-    gen_data._worker_init(gen_data.loaded_code_digest())
+    gen_data.check_loaded_digest(gen_data.loaded_code_digest())
     with pytest.raises(RuntimeError, match="changed after gen_data started"):
-        gen_data._worker_init("0" * 16)
+        gen_data.check_loaded_digest("0" * 16)
 
 
 def test_rollout_is_deterministic(data_dir):

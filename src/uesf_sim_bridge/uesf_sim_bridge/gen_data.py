@@ -145,16 +145,27 @@ def generate_one(split: str, setting: str, index: int, opts: GenOptions) -> dict
     return ds.save_episode(opts.out, record, opts.codec, opts.quality)
 
 
+_EXPECTED_DIGEST: str | None = None   # the run's digest, set in each worker by _worker_init
+
+
+def check_loaded_digest(expected: str | None) -> None:
+    """RuntimeError when this process loaded other simulator sources than ``expected``."""
+    if expected is not None and loaded_code_digest() != expected:
+        raise RuntimeError(f"the simulator sources changed after gen_data started (digest {expected}, "
+                           f"a worker loaded {loaded_code_digest()}): run gen_data again")
+
+
 def _worker_init(expected_digest: str | None = None) -> None:
+    global _EXPECTED_DIGEST
     os.environ.setdefault("MUJOCO_GL", "egl")
     import cv2
     cv2.setNumThreads(1)  # one core per worker; the pool provides the parallelism
-    if expected_digest is not None and loaded_code_digest() != expected_digest:
-        raise RuntimeError(f"the simulator sources changed after gen_data started (digest {expected_digest}, "
-                           f"this worker loaded {loaded_code_digest()}): run gen_data again")
+    _EXPECTED_DIGEST = expected_digest
 
 
 def _work(task) -> dict:
+    # checked per task, not in the initializer: a pool respawns a worker whose initializer fails
+    check_loaded_digest(_EXPECTED_DIGEST)
     split, setting, index, opts = task
     return generate_one(split, setting, index, opts)
 
@@ -283,9 +294,14 @@ def main(argv=None) -> int:
             done(_work(task))
     else:
         ctx = mp.get_context("spawn")  # a fresh process per worker: its own MuJoCo/EGL context
-        with ctx.Pool(min(args.workers, len(tasks)), initializer=_worker_init, initargs=(digest,)) as pool:
-            for entry in pool.imap_unordered(_work, tasks):
-                done(entry)
+        try:
+            with ctx.Pool(min(args.workers, len(tasks)), initializer=_worker_init, initargs=(digest,)) as pool:
+                for entry in pool.imap_unordered(_work, tasks):
+                    done(entry)
+        except RuntimeError as e:   # the episodes done so far are complete and kept
+            bar.close()
+            print(f"gen_data: {e}", file=sys.stderr)
+            return 2
     bar.close()
     run = {"split": args.split, "setting": args.setting, "start": args.start, "episodes": args.episodes,
            "generated": len(tasks), "skipped": skipped, "samples": steps, "workers": args.workers,
