@@ -24,7 +24,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from uesf_sim_bridge.metrics import aggregate
+from uesf_sim_bridge.metrics import aggregate, format_row, table_header
 
 SETTINGS = ("single", "multi")
 
@@ -80,14 +80,16 @@ def merged(out: Path) -> dict[tuple[str, str], list[dict]]:
 
 
 def table(rows: dict[tuple[str, str], list[dict]], order: list[str]) -> str:
-    lines = ["| setting | method | TSR | CR | FR | SPL | n | TSR 95% CI | found | seek coll. |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    """metrics.table_header / format_row (the paper's columns) with n, the TSR interval,
+    the found rate and seek collisions appended."""
+    head, rule = table_header().split("\n")
+    lines = [head + " n | TSR 95% CI | found | seek coll. |", rule + " --- | --- | --- | --- |"]
     rank = {name: i for i, name in enumerate(order)}
     for (setting, name) in sorted(rows, key=lambda k: (SETTINGS.index(k[0]), rank.get(k[1], len(rank)), k[1])):
         a = aggregate(rows[(setting, name)])
         lo, hi = a["tsr_ci95"]
-        lines.append(f"| {setting} | {name} | {a['tsr']:.2f} | {a['cr']:.2f} | {a['fr']:.2f} | {a['spl']:.2f} | "
-                     f"{a['episodes']} | [{lo:.2f}, {hi:.2f}] | {a['found_rate']:.2f} | {a['seek_collisions']:.2f} |")
+        lines.append(format_row(setting, name, a) + f" {a['episodes']} | [{lo:.2f}, {hi:.2f}] | "
+                     f"{a['found_rate']:.2f} | {a['seek_collisions']:.2f} |")
     return "\n".join(lines)
 
 

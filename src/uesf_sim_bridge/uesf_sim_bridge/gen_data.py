@@ -23,6 +23,7 @@ Worker processes (multiprocessing, spawn), one MuJoCo renderer each
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import multiprocessing as mp
 import os
@@ -37,9 +38,8 @@ import numpy as np
 from uesf_policy_node import dataset as ds
 
 from . import episodes as ep
-# every module of SIM_SOURCES is loaded now, so the digest taken at import describes them
-from . import expert, grid, instructions, layout, people, robot, world  # noqa: F401
-from .metrics import EpisodeLimits
+from .expert import NUM_WAYPOINTS, Expert, future_waypoints
+from .metrics import EpisodeEvaluator, EpisodeLimits
 
 DEFAULT_IMAGE_SIZE = 128  # px, square: the tiny preset's input size (render at the checkpoint's size)
 CARD_VERSION = 1
@@ -69,6 +69,10 @@ def loaded_code_digest() -> str:
     return _LOADED_DIGEST
 
 
+# load every module of SIM_SOURCES now (several are imported lazily elsewhere), so that
+# the digest taken here describes the code this process runs
+for _source in SIM_SOURCES:
+    importlib.import_module(f".{Path(_source).stem}", __package__)
 _LOADED_DIGEST = code_digest()
 
 
@@ -100,9 +104,6 @@ class GenOptions:
 # --------------------------------------------------------------------------- one episode
 def rollout(spec, opts: GenOptions) -> ds.EpisodeRecord:
     """Run the expert on one episode and turn the trajectory into an EpisodeRecord."""
-    from .expert import NUM_WAYPOINTS, Expert, future_waypoints
-    from .metrics import EpisodeEvaluator
-
     t0 = time.perf_counter()
     world = ep.build_world(spec, image_size=(opts.image_size, opts.image_size))
     limits = opts.limits()
