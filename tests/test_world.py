@@ -6,7 +6,7 @@ import pytest
 
 from uesf_sim_bridge import robot as robot_mod
 from uesf_sim_bridge.layout import Apartment, FloorStyle, Room, Wall, generate_apartment
-from uesf_sim_bridge.people import COLOR_RGB, PersonAttributes, SPEED_RANGE
+from uesf_sim_bridge.people import COLOR_RGB, SIDESTEP_MAX, SPEED_RANGE, PersonAttributes
 from uesf_sim_bridge.world import DT, PersonSpec, World
 
 pytestmark = pytest.mark.sim
@@ -108,8 +108,9 @@ def test_person_walks_at_its_speed_and_swings_limbs_and_keeps_walking():
 
 
 def test_contact_with_a_person_is_detected():
+    # people_step_aside=False: the person walks its route into the robot
     spec = PersonSpec(_person(), [(2.0, 7.0), (4.5, 7.0)], 0.8, pause_seed=1)
-    w = World(_box_apartment(), [spec], robot_start=(4.0, 7.0, 0.0))
+    w = World(_box_apartment(), [spec], robot_start=(4.0, 7.0, 0.0), people_step_aside=False)
     touched = False
     for _ in range(80):       # 2 m to walk at 0.8 m/s, plus any pause
         w.step(0.0, 0.0)
@@ -125,7 +126,7 @@ def test_contact_with_a_person_is_detected():
 def test_a_person_walking_into_the_robot_is_detected_but_does_not_shove_it():
     # the robot stands against the east wall; a person walks east straight through it
     w = World(_box_apartment(), [PersonSpec(_person(), [(8.0, 4.0), (11.0, 4.0)], 1.1, 5)],
-              robot_start=(9.7, 4.0, 0.0))
+              robot_start=(9.7, 4.0, 0.0), people_step_aside=False)
     touched = 0
     for _ in range(40):
         w.step(0.0, 0.0)
@@ -199,11 +200,14 @@ def test_a_dropped_world_is_freed_at_once():
     assert ref() is None
 
 
-def test_people_forecast_is_exact_and_leaves_the_world_untouched():
-    # Two walkers with pauses and new routes (the world replans when a route ends).
+@pytest.mark.parametrize("step_aside, command", [(True, (0.0, 0.0)), (False, (0.3, 0.2))])
+def test_people_forecast_is_exact_and_leaves_the_world_untouched(step_aside, command):
+    # Two walkers with pauses and new routes (the world replans when a route ends); the second
+    # walks down x = 8 past the robot at (8.6, 3.0).  With people stepping aside the forecast
+    # assumes the robot stays where it is: exact for a standing robot; without, for any robot.
     specs = [PersonSpec(_person(), [(1.0, 6.5), (5.0, 6.5)], 0.9, pause_seed=3),
              PersonSpec(_person(top="blue"), [(8.0, 6.0), (8.0, 2.0)], 0.7, pause_seed=11)]
-    w = World(_box_apartment(), specs, robot_start=(9.0, 1.0, 0.0))
+    w = World(_box_apartment(), specs, robot_start=(8.6, 3.0, 0.0), people_step_aside=step_aside)
     w.step(0.0, 0.0)
     before = w.people_poses().copy()
     forecast = w.predict_people(300)
@@ -211,10 +215,54 @@ def test_people_forecast_is_exact_and_leaves_the_world_untouched():
     np.testing.assert_array_equal(w.people_poses(), before)   # predicting moved nobody
     actual = []
     for _ in range(300):
-        w.step(0.3, 0.2)
+        w.step(*command)
         actual.append(w.people_poses()[:, :2].copy())
     np.testing.assert_array_equal(np.array(actual), forecast)
     assert w.people_done.all()                                # the forecast covered new routes
     assert w.predict_people(0).shape == (0, 2, 2)
     with pytest.raises(ValueError, match="steps"):
         w.predict_people(-1)
+
+
+def _pass_a_standing_robot(step_aside: bool, robot_xy=(4.0, 4.0)):
+    """A person walks east along y = 4 through where the robot stands: closest centre distance
+    and whether they touched."""
+    w = World(_box_apartment(inner_wall=False), [PersonSpec(_person(), [(1.0, 4.0), (9.5, 4.0)], 1.0, 5)],
+              robot_start=(*robot_xy, 0.0), people_step_aside=step_aside)
+    closest, touched, poses = np.inf, False, []
+    for _ in range(85):
+        w.step(0.0, 0.0)
+        p = w.people_poses()[0]
+        poses.append(p.copy())
+        closest = min(closest, float(np.hypot(p[0] - robot_xy[0], p[1] - robot_xy[1])))
+        touched |= 0 in w.person_contacts()
+    return closest, touched, np.array(poses), w
+
+
+def test_people_step_aside_for_the_robot_and_walk_on():
+    closest, touched, poses, w = _pass_a_standing_robot(True)
+    assert not touched and closest > 0.75          # passed clear of it (collision: 0.5 m)
+    assert np.all(poses[:, 1] <= 4.0 + 1e-9)       # dead ahead: to the person's right (south)
+    assert 4.0 - poses[:, 1].min() <= SIDESTEP_MAX + 1e-9   # at most SIDESTEP_MAX off the route
+    after = poses[poses[:, 0] > 8.0]               # walked on and drifted back onto the route
+    assert len(after) and np.all(np.abs(after[:, 1] - 4.0) < 0.05)
+    assert w.people_moving()[0] or w.people_done[0]
+    # the same walk without stepping aside goes through the robot
+    closest, touched, _, _ = _pass_a_standing_robot(False)
+    assert touched and closest < 0.5
+
+
+def test_people_step_aside_only_into_free_space():
+    # along the south wall: the person's right (south) is blocked, so it passes on its left;
+    # it never stands where the world's people grid is not free
+    w = World(_box_apartment(inner_wall=False), [PersonSpec(_person(), [(1.0, 0.5), (9.5, 0.5)], 1.0, 5)],
+              robot_start=(4.0, 0.5, 0.0))
+    grid = w.occupancy(0.3)
+    closest, touched = np.inf, False
+    for _ in range(85):
+        w.step(0.0, 0.0)
+        x, y, _ = w.people_poses()[0]
+        assert grid.is_free(x, y)
+        closest = min(closest, float(np.hypot(x - 4.0, y - 0.5)))
+        touched |= 0 in w.person_contacts()
+    assert not touched and closest > 0.75

@@ -35,7 +35,7 @@ OMEGA_MAX = 2.0                # rad/s, the spec's limit
 NUM_WAYPOINTS = 10             # M, the model's horizon
 VIEW_RADII = (1.3, 1.8, 2.4)   # m, rings around a hidden target searched for a viewpoint
 VIEW_ANGLES = 24               # samples per ring
-FORECAST_STEPS = 120           # people forecast block (exact, reused until it runs out)
+FORECAST_STEPS = 40            # people forecast steps, made afresh every step (people step aside for the robot)
 
 
 @dataclass
@@ -178,16 +178,17 @@ class Expert:
         return v, omega
 
     def _exact_people(self, steps: int) -> np.ndarray | None:
-        """(steps, N, 2) exact people positions after each of the next ``steps`` steps
-        (World.predict_people, computed in blocks of FORECAST_STEPS and reused:
-        the walkers are deterministic, so a forecast stays exact); None without it."""
+        """(steps, N, 2) people positions after each of the next ``steps`` steps
+        (World.predict_people, at least FORECAST_STEPS, made once per step: people
+        step aside for the robot where it is, so a forecast holds for one step only);
+        None without it."""
         if not hasattr(self.world, "predict_people"):
             return None
         now = int(self.world.step_count)
         if self._forecast is not None:
             t0, block = self._forecast
-            if 0 <= now - t0 and now - t0 + steps <= len(block):
-                return block[now - t0: now - t0 + steps]
+            if now == t0 and steps <= len(block):
+                return block[:steps]
         block = np.asarray(self.world.predict_people(max(steps, FORECAST_STEPS)), dtype=float)
         self._forecast = (now, block)
         return block[:steps]

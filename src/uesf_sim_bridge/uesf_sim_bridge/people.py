@@ -439,15 +439,33 @@ TURN_RATE = 6.0                 # rad/s, how fast a walker turns to face its dir
 STRIDE = 1.25                   # m per full gait cycle at 1.70 m height (two steps)
 SWING_AMPLITUDE = {"leg": 0.42, "arm": 0.38}   # rad at the extreme of the swing
 SWING_FADE = 4.0                # 1/s, how fast the swing starts and stops
+# Keeping clear of the robot (our choice; people step aside for a robot that is in
+# their way, as people do, instead of walking into it): while the robot is within
+# AVOID_RANGE and in front of a walker (within AVOID_HALF_ANGLE of its heading), the
+# walker moves sideways, away from the robot, at SIDESTEP_SPEED, up to SIDESTEP_MAX
+# from its route, where the world says the spot is free; while the robot is beside or
+# behind it within HOLD_RANGE it keeps that offset; otherwise it drifts back onto its
+# route at RETURN_SPEED.  It never stops or turns back for the robot.
+AVOID_RANGE = 2.0               # m, robot centre to walker centre
+AVOID_HALF_ANGLE = math.radians(75.0)
+SIDESTEP_SPEED = 0.5            # m/s
+SIDESTEP_MAX = 0.8              # m
+RETURN_SPEED = 0.3              # m/s
+HOLD_RANGE = 1.0                # m: a robot this close beside or behind: the offset is held
+MIRROR_SIDE = 0.3               # m: a robot this near the walker's line may be passed on either side
 
 
 class Walker:
     """Kinematic walker: constant speed along a polyline, seeded pauses, then a new route.
 
     ``replan(rng, xy) -> (N, 2) waypoints`` supplies the next route when one is done
-    (the world plans along shortest paths to a random room)."""
+    (the world plans along shortest paths to a random room).  ``free(xy) -> bool``
+    says where a person may stand; with it, ``step(dt, robot_xy)`` steps aside for a
+    robot in the walker's way (AVOID_RANGE ...).  ``xy`` = ``base`` (the point on
+    the route) + ``offset`` (the sidestep)."""
 
-    def __init__(self, route, speed: float, pause_seed: int, replan=None, height: float = _REF_HEIGHT):
+    def __init__(self, route, speed: float, pause_seed: int, replan=None, height: float = _REF_HEIGHT,
+                 free=None):
         pts = np.asarray(route, dtype=np.float64).reshape(-1, 2)
         if len(pts) == 0:
             raise ValueError("Walker needs a route with at least one waypoint")
@@ -459,7 +477,10 @@ class Walker:
         self.rng = np.random.default_rng(int(pause_seed))
         self.speed = float(speed)
         self.replan = replan
+        self.free = free
         self.stride = STRIDE * height / _REF_HEIGHT
+        self.base = pts[0].copy()
+        self.offset = np.zeros(2)
         self.xy = pts[0].copy()
         self.route = pts
         self.next_i = 1
@@ -477,11 +498,12 @@ class Walker:
         if self.replan is None:       # no planner: walk the route back
             self.route = self.route[::-1].copy()
         else:
-            r = np.asarray(self.replan(self.rng, self.xy), dtype=np.float64).reshape(-1, 2)
-            self.route = r if len(r) >= 2 else np.vstack([self.xy, self.xy])
+            r = np.asarray(self.replan(self.rng, self.base), dtype=np.float64).reshape(-1, 2)
+            self.route = r if len(r) >= 2 else np.vstack([self.base, self.base])
         self.next_i = 1
 
-    def step(self, dt: float) -> None:
+    def step(self, dt: float, robot_xy=None) -> None:
+        """Advance ``dt`` seconds; ``robot_xy`` (x, y) or None: the robot to keep clear of."""
         self.moving = False
         if self.pause_left > 0.0:
             self.pause_left = max(0.0, self.pause_left - dt)
@@ -497,27 +519,68 @@ class Walker:
                         break
                     continue
                 target = self.route[self.next_i]
-                d = target - self.xy
+                d = target - self.base
                 dist = float(math.hypot(d[0], d[1]))
                 if dist > 1e-9:
                     heading = math.atan2(d[1], d[0])
                 if dist <= budget:
-                    self.xy = target.copy()
+                    self.base = target.copy()
                     budget -= dist
                     self.next_i += 1
                 else:
-                    self.xy = self.xy + d * (budget / dist)
+                    self.base = self.base + d * (budget / dist)
                     budget = 0.0
                 self.moving = True
             if heading is not None:
                 err = (heading - self.yaw + math.pi) % (2 * math.pi) - math.pi
                 self.yaw += max(-TURN_RATE * dt, min(TURN_RATE * dt, err))
                 self.yaw = (self.yaw + math.pi) % (2 * math.pi) - math.pi
+        self._sidestep(dt, robot_xy)
         if self.moving:
             self.gait = (self.gait + 2 * math.pi * self.speed * dt / self.stride) % (2 * math.pi)
         # the swing fades in when walking starts and out when the walker stands still
         target = 1.0 if self.moving else 0.0
         self.swing_gain += max(-SWING_FADE * dt, min(SWING_FADE * dt, target - self.swing_gain))
+
+    @staticmethod
+    def _capped(offset: np.ndarray) -> np.ndarray:
+        n = float(np.hypot(*offset))
+        return offset * (SIDESTEP_MAX / n) if n > SIDESTEP_MAX else offset
+
+    def _sidestep(self, dt: float, robot_xy) -> None:
+        """Update ``offset`` (see AVOID_RANGE) and ``xy``; a spot that is not free is never taken."""
+        want = None                            # None: drift back onto the route
+        if robot_xy is not None and self.free is not None:
+            rel = np.asarray(robot_xy, dtype=np.float64)[:2] - self.xy
+            dist = float(math.hypot(rel[0], rel[1]))
+            h = np.array([math.cos(self.yaw), math.sin(self.yaw)])
+            if 1e-6 < dist < AVOID_RANGE:
+                if float(h @ rel) > dist * math.cos(AVOID_HALF_ANGLE):     # in the way: step aside
+                    left = np.array([-h[1], h[0]])
+                    side = float(left @ rel)                               # > 0: robot on the left
+                    away = -left if side >= 0.0 else left                  # dead ahead: keep right
+                    n = float(np.hypot(*self.offset))
+                    if abs(side) < MIRROR_SIDE:
+                        if n > 1e-9:                       # nearly dead ahead: keep the side taken
+                            away = self.offset / n
+                        elif not self.free(self.base + away * MIRROR_SIDE) \
+                                and self.free(self.base - away * MIRROR_SIDE):
+                            away = -away                   # no room on that side (a wall): the other
+                    want = self._capped(self.offset + away * (SIDESTEP_SPEED * dt))
+                elif dist < HOLD_RANGE:                                    # passing it: hold
+                    want = self.offset
+        if want is None:
+            n = float(np.hypot(*self.offset))
+            back = RETURN_SPEED * dt
+            want = np.zeros(2) if n <= back else self.offset * (1.0 - back / n)
+        # the first free choice: the wanted offset, the current one, half of it, none
+        for cand in (want, self.offset, 0.5 * self.offset):
+            if self.free is None or not np.any(cand) or self.free(self.base + cand):
+                self.offset = np.asarray(cand, dtype=np.float64)
+                break
+        else:
+            self.offset = np.zeros(2)
+        self.xy = self.base + self.offset
 
     def swing(self, kind: str) -> float:
         """Current swing angle (rad) of a limb of sign +1 of this kind."""

@@ -144,7 +144,7 @@ class World:
     dt = DT
 
     def __init__(self, apt: Apartment, people: list[PersonSpec], robot_start=(0.0, 0.0, 0.0),
-                 image_size=DEFAULT_IMAGE_SIZE, seed: int = 0):
+                 image_size=DEFAULT_IMAGE_SIZE, seed: int = 0, people_step_aside: bool = True):
         h, w = int(image_size[0]), int(image_size[1])
         if h <= 0 or w <= 0 or h > MAX_RENDER_SIZE[0] * 2 or w > MAX_RENDER_SIZE[1] * 2:
             raise ValueError(f"image_size (H, W) must be positive and at most twice {MAX_RENDER_SIZE}, got {image_size}")
@@ -162,6 +162,9 @@ class World:
         if self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed}")
         self._grids: dict[float, object] = {}
+        # People step aside for the robot (people.AVOID_RANGE); False: they walk their routes
+        # whatever the robot does (the world of sessions 1-3, and contact tests).
+        self.people_step_aside = bool(people_step_aside)
 
         spec = mujoco.MjSpec()
         spec.modelname = f"uesf_apartment_{apt.seed}"
@@ -233,7 +236,12 @@ class World:
             world = wself()
             return world._replan(rng, xy) if world is not None else np.array([xy, xy])
 
-        self._walkers = [Walker(p.route, p.speed, p.pause_seed, replan=replan, height=av.height)
+        def free(xy):
+            world = wself()
+            return world is None or world.occupancy(PEOPLE_CLEARANCE).is_free(float(xy[0]), float(xy[1]))
+
+        self._walkers = [Walker(p.route, p.speed, p.pause_seed, replan=replan, height=av.height,
+                                free=free if self.people_step_aside else None)
                          for p, av in zip(self.people_specs, self._avatars)]
         self._torso_z = np.array([av.torso_height for av in self._avatars])
 
@@ -292,8 +300,9 @@ class World:
         (a non-finite command is a stop)."""
         v, omega = robot_mod.clamp_command(v, omega)
         self._last_cmd = (v, omega)
-        for w in self._walkers:
-            w.step(DT)
+        robot_xy = self.robot_pose()[:2]
+        for w in self._walkers:           # people step aside for the robot where it is now
+            w.step(DT, robot_xy)
         self._apply_people()
         m, d = self.model, self.data
         contacts: set[int] = set()
@@ -376,19 +385,20 @@ class World:
 
     def predict_people(self, steps: int) -> np.ndarray:
         """Privileged (for the expert): (steps, N, 2) where every person's root will be
-        after each of the next ``steps`` control steps.  Exact: copies of the walkers,
-        with their random state, walk on (pauses and the next routes included); the
-        world itself is not touched."""
+        after each of the next ``steps`` control steps: copies of the walkers, with
+        their random state, walk on (pauses and the next routes included) and step
+        aside for the robot where it is now, so the forecast is exact while the robot
+        stands still or stays out of their way; the world itself is not touched."""
         steps = int(steps)
         if steps < 0:
             raise ValueError(f"steps must be >= 0, got {steps}")
         out = np.empty((steps, len(self._walkers), 2))
+        robot_xy = self.robot_pose()[:2]
         for i, w in enumerate(self._walkers):
             ghost = copy.copy(w)                       # route arrays are replaced, never mutated
             ghost.rng = copy.deepcopy(w.rng)
-            ghost.xy = w.xy.copy()
             for k in range(steps):
-                ghost.step(DT)
+                ghost.step(DT, robot_xy)
                 out[k, i] = ghost.xy
         return out
 
