@@ -77,8 +77,8 @@ class HParams:
     min_lr_ratio: float = 0.1
     weight_decay: float = 0.0
     grad_clip: float = 1.0  # max global gradient norm (0 = off)
-    chunk_len: int = 11  # windows per chunk of one episode (2 chunks = one batch of 22)
-    stride: int = 2  # steps between windows of a chunk
+    chunk_len: int = 4  # windows per chunk of one episode (a batch of 22 mixes 6 moments of 6 episodes)
+    stride: int = 1  # steps between windows of a chunk
 
     def __post_init__(self):
         if not self.lr > 0:
@@ -99,10 +99,13 @@ class HParams:
 HPARAM_PRESETS: dict[str, HParams] = {
     "paper": HParams(lr=2e-5, batch=22, max_epochs=10, val_every=1000, patience=3, warmup=500,
                      min_lr_ratio=0.1, weight_decay=0.0, grad_clip=1.0),
-    # tiny: consecutive windows (stride 1) share the most frames: 2 chunks of 11 need ~110 frame
-    # encodings per batch of 22 windows instead of 704 (measured; the CPU's bottleneck).
+    # tiny: consecutive windows (stride 1) share the most frames, the CPU's bottleneck: chunks of 4
+    # need ~8.8 frame encodings per window instead of 22 for lone windows.  Longer chunks are
+    # cheaper still (3.8 per window at 11) but a batch of 2 chunks holds 2 moments of 2 episodes,
+    # nearly always of one stage: measured on 2 episodes (docs/training.md), chunks of 11 left the
+    # loss at the mean predictor's after 6 epochs, lone windows reached a 5x lower loss in 100 steps.
     "tiny": HParams(lr=5e-4, batch=22, max_epochs=10, val_every=200, patience=5, warmup=100,
-                    min_lr_ratio=0.1, weight_decay=0.01, grad_clip=1.0, chunk_len=11, stride=1),
+                    min_lr_ratio=0.1, weight_decay=0.01, grad_clip=1.0, chunk_len=4, stride=1),
 }
 # Model preset -> default hyper-parameter preset.
 DEFAULT_HPARAMS_FOR = {"tiny": "tiny", "open": "paper", "paper": "paper"}
