@@ -443,16 +443,15 @@ SWING_FADE = 4.0                # 1/s, how fast the swing starts and stops
 # their way, as people do, instead of walking into it): while the robot is within
 # AVOID_RANGE and in front of a walker (within AVOID_HALF_ANGLE of its heading), the
 # walker moves sideways, away from the robot, at SIDESTEP_SPEED, up to SIDESTEP_MAX
-# from its route, where the world says the spot is free; while the robot is beside or
-# behind it within HOLD_RANGE it keeps that offset; otherwise it drifts back onto its
-# route at RETURN_SPEED.  It never stops or turns back for the robot.
-AVOID_RANGE = 2.0               # m, robot centre to walker centre
+# from its route, where the world says the spot is free (a walker with no room on
+# that side does not step aside); while the robot is beside or behind it within
+# AVOID_RANGE it keeps that offset; otherwise it drifts back onto its route at
+# RETURN_SPEED.  It never stops or turns back for the robot.
+AVOID_RANGE = 1.5               # m, robot centre to walker centre
 AVOID_HALF_ANGLE = math.radians(75.0)
 SIDESTEP_SPEED = 0.5            # m/s
-SIDESTEP_MAX = 0.8              # m
+SIDESTEP_MAX = 0.6              # m
 RETURN_SPEED = 0.3              # m/s
-HOLD_RANGE = 1.0                # m: a robot this close beside or behind: the offset is held
-MIRROR_SIDE = 0.3               # m: a robot this near the walker's line may be passed on either side
 
 
 class Walker:
@@ -557,17 +556,9 @@ class Walker:
             if 1e-6 < dist < AVOID_RANGE:
                 if float(h @ rel) > dist * math.cos(AVOID_HALF_ANGLE):     # in the way: step aside
                     left = np.array([-h[1], h[0]])
-                    side = float(left @ rel)                               # > 0: robot on the left
-                    away = -left if side >= 0.0 else left                  # dead ahead: keep right
-                    n = float(np.hypot(*self.offset))
-                    if abs(side) < MIRROR_SIDE:
-                        if n > 1e-9:                       # nearly dead ahead: keep the side taken
-                            away = self.offset / n
-                        elif not self.free(self.base + away * MIRROR_SIDE) \
-                                and self.free(self.base - away * MIRROR_SIDE):
-                            away = -away                   # no room on that side (a wall): the other
+                    away = -left if float(left @ rel) >= 0.0 else left     # dead ahead: keep right
                     want = self._capped(self.offset + away * (SIDESTEP_SPEED * dt))
-                elif dist < HOLD_RANGE:                                    # passing it: hold
+                else:                                                      # passing it: hold
                     want = self.offset
         if want is None:
             n = float(np.hypot(*self.offset))
