@@ -122,3 +122,22 @@ def test_missing_or_foreign_data_is_refused(tmp_path, episode_dir):
     (bad / "x.npz").write_bytes(b"")
     with pytest.raises(ds.DatasetError, match="regenerate"):
         ds.ExpertDataset([tmp_path / "old"])
+
+
+def test_waypoint_baselines_match_a_direct_computation(episode_dir):
+    d = ds.ExpertDataset([episode_dir])
+    e = d.episodes[0]
+    scale = (1.5, 1.1, 2.5)
+    samples = [(0, t) for t in range(len(e))]
+    got = ds.waypoint_baselines(d, d, samples, scale)
+    w = e.waypoints / np.asarray(scale)                       # (T, M, 3), NaN where invalid
+    m = e.waypoint_mask.astype(bool)
+    mean = np.nanmean(np.where(m[..., None], w, np.nan), axis=0)        # (M, 3)
+    by_stage = {z: np.nanmean(np.where((m & (e.stages == z)[:, None])[..., None], w, np.nan), axis=0)
+                for z in (0, 1)}
+    ts = np.array([t for _, t in samples])
+    for name, pred in (("mean", mean[None].repeat(len(ts), 0)),
+                       ("stage_mean", np.stack([by_stage[int(e.stages[t])] for t in ts]))):
+        diff = np.where(m[ts][..., None], pred - np.nan_to_num(w[ts]), 0.0)
+        assert got[name] == pytest.approx(float((diff ** 2).sum() / (3 * m[ts].sum())), rel=1e-9)
+    assert got["stage_mean"] <= got["mean"] + 1e-12   # on its own training data the stage never hurts

@@ -46,6 +46,8 @@ def test_training_reduces_the_loss_and_writes_a_trained_checkpoint(data_dir, tmp
     assert float(tr[0]["unique_frames"]) < 8 * 32  # frames shared between windows, encoded once
     meta = json.loads((out / "training.json").read_text())
     assert meta["state"]["best_step"] == 10 and meta["hparams"]["lr"] == 1e-3 and meta["head"] == "dual-td"
+    base = meta["val_l_wp_baselines"]                # image-blind floors on the same val batches
+    assert 0.0 < base["stage_mean"] <= base["mean"]
     rt = PolicyRuntime.from_checkpoint(out)
     assert rt.config.trained and rt.config.head == "dual-td"
     from uesf_policy_node.dataset import ExpertDataset

@@ -362,6 +362,7 @@ class Trainer:
             # DINOv3's mask_token is unused without masked pre-training: find_unused_parameters.
             self.step_module = DDP(self.loss_module, device_ids=ids, find_unused_parameters=True)
         self.optimizer, self.param_names = make_optimizer(self.model, self.hp)
+        self._baselines: dict[str, float] | None = None
         if cfg.resume:
             self._load_last()
 
@@ -407,6 +408,9 @@ class Trainer:
                 "steps_per_epoch": self.steps_per_epoch, "world_size": self.dist.world_size,
                 "device": self.device, "amp_bf16": self.amp, "seed": self.cfg.seed,
                 "data": {"train": self.train_set.summary(), "val": self.val_set.summary() if self.val_set else None},
+                # val L_wp of predictors that ignore the images: a model that has learnt nothing but
+                # the mean motion sits at "mean" (or "stage_mean" if it knows the stage)
+                "val_l_wp_baselines": self.val_baselines(),
                 "state": dict(self.state),
                 "versions": {"torch": torch.__version__, "python": platform.python_version()},
                 "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
@@ -485,12 +489,25 @@ class Trainer:
                 "unique_frames": n_frames}
 
     @torch.no_grad()
+    def _val_batches(self) -> list[list[tuple[int, int]]]:
+        sampler = ds.ChunkBatchSampler(self.val_set.lengths, self.hp.batch, self.hp.chunk_len, self.hp.stride,
+                                       seed=12345, rank=0, world_size=1)
+        return sampler.epoch(0)[:self.cfg.val_batches]
+
+    def val_baselines(self) -> dict[str, float] | None:
+        """Val L_wp of image-blind predictors on the validation batches (dataset.waypoint_baselines)."""
+        if self.val_set is None:
+            return None
+        if self._baselines is None:
+            samples = [s for b in self._val_batches() for s in b]
+            self._baselines = ds.waypoint_baselines(self.train_set, self.val_set, samples,
+                                                    self.config.waypoint_scale)
+        return self._baselines
+
     def validate(self) -> dict:
         """Mean loss terms over the first val_batches batches of the val set (sharded over ranks)."""
         self.model.eval()
-        sampler = ds.ChunkBatchSampler(self.val_set.lengths, self.hp.batch, self.hp.chunk_len, self.hp.stride,
-                                       seed=12345, rank=0, world_size=1)
-        batches = sampler.epoch(0)[:self.cfg.val_batches][self.dist.rank::self.dist.world_size]
+        batches = self._val_batches()[self.dist.rank::self.dist.world_size]
         sums = torch.zeros(5, dtype=torch.float64)  # loss, l_wp, ce, correct router, windows
         for samples in batches:
             batch, _ = self.make_val(samples)
@@ -744,6 +761,10 @@ def main(argv=None) -> int:
         print(f"train: stopped ({state['stopped']}) at step {state['step']} / {trainer.total_steps}, epoch "
               f"{state['epoch']}, best val {state['best_val']} at step {state['best_step']}, "
               f"{state['train_seconds']:.0f} s; checkpoint {cfg.out}")
+        base = trainer.val_baselines()
+        if base is not None:
+            print(f"train: image-blind val L_wp baselines on the same batches: mean waypoints {base['mean']:.4g}, "
+                  f"per-stage mean {base['stage_mean']:.4g} (a model below these has learnt from the images)")
     return 0
 
 
