@@ -383,8 +383,10 @@ def waypoint_baselines(train: ExpertDataset, val: ExpertDataset, samples: Iterab
     """
     sc = np.asarray(scale, dtype=np.float64)
 
-    def means(mask_stage):
-        num, den = np.zeros((train.episodes[0].waypoints.shape[1], 3)), np.zeros((train.episodes[0].waypoints.shape[1], 1))
+    m_wp = train.episodes[0].waypoints.shape[1]
+
+    def means(mask_stage):                 # (M, 3) mean of the valid entries of the chosen windows
+        num, den = np.zeros((m_wp, 3)), np.zeros((m_wp, 1))
         for e in train.episodes:
             keep = e.waypoint_mask.astype(bool) & mask_stage(e.stages)[:, None]      # (T, M)
             num += np.where(keep[..., None], np.nan_to_num(e.waypoints / sc), 0.0).sum(0)

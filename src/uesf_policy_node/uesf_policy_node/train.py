@@ -77,7 +77,7 @@ class HParams:
     min_lr_ratio: float = 0.1
     weight_decay: float = 0.0
     grad_clip: float = 1.0  # max global gradient norm (0 = off)
-    chunk_len: int = 4  # windows per chunk of one episode (a batch of 22 mixes 6 moments of 6 episodes)
+    chunk_len: int = 4  # windows per chunk of one episode (a batch of 22 mixes 5-6 moments)
     stride: int = 1  # steps between windows of a chunk
 
     def __post_init__(self):
@@ -100,7 +100,7 @@ HPARAM_PRESETS: dict[str, HParams] = {
     "paper": HParams(lr=2e-5, batch=22, max_epochs=10, val_every=1000, patience=3, warmup=500,
                      min_lr_ratio=0.1, weight_decay=0.0, grad_clip=1.0),
     # tiny: consecutive windows (stride 1) share the most frames, the CPU's bottleneck: chunks of 4
-    # need ~8.8 frame encodings per window instead of 22 for lone windows.  Longer chunks are
+    # need ~9.3 frame encodings per window (measured) instead of 22 for lone windows.  Longer chunks are
     # cheaper still (3.8 per window at 11) but a batch of 2 chunks holds 2 moments of 2 episodes,
     # nearly always of one stage: measured on 2 episodes (docs/training.md), chunks of 11 left the
     # loss at the mean predictor's after 6 epochs, lone windows reached a 5x lower loss in 100 steps.
@@ -488,7 +488,6 @@ class Trainer:
         return {**loss_dict, "router_acc": router_accuracy(logits, batch["stage"]), "lr": lr,
                 "unique_frames": n_frames}
 
-    @torch.no_grad()
     def _val_batches(self) -> list[list[tuple[int, int]]]:
         sampler = ds.ChunkBatchSampler(self.val_set.lengths, self.hp.batch, self.hp.chunk_len, self.hp.stride,
                                        seed=12345, rank=0, world_size=1)
@@ -504,6 +503,7 @@ class Trainer:
                                                     self.config.waypoint_scale)
         return self._baselines
 
+    @torch.no_grad()
     def validate(self) -> dict:
         """Mean loss terms over the first val_batches batches of the val set (sharded over ranks)."""
         self.model.eval()
