@@ -124,6 +124,7 @@ def test_missing_or_foreign_data_is_refused(tmp_path, episode_dir):
         ds.ExpertDataset([tmp_path / "old"])
 
 
+@pytest.mark.filterwarnings("ignore:Mean of empty slice:RuntimeWarning")  # entries no window of a stage has
 def test_waypoint_baselines_match_a_direct_computation(episode_dir):
     d = ds.ExpertDataset([episode_dir])
     e = d.episodes[0]
