@@ -130,7 +130,8 @@ def test_waypoint_baselines_match_a_direct_computation(episode_dir):
     e = d.episodes[0]
     scale = (1.5, 1.1, 2.5)
     samples = [(0, t) for t in range(len(e))]
-    got = ds.waypoint_baselines(d, d, samples, scale)
+    from uesf_policy_node.train import waypoint_baselines
+    got = waypoint_baselines(d, d, samples, scale)
     w = e.waypoints / np.asarray(scale)                       # (T, M, 3), NaN where invalid
     m = e.waypoint_mask.astype(bool)
     mean = np.nanmean(np.where(m[..., None], w, np.nan), axis=0)        # (M, 3)

@@ -373,40 +373,19 @@ def batch_frames(dataset: ExpertDataset, samples: Sequence[tuple[int, int]]):
     return np.stack(frames), index
 
 
-def waypoint_baselines(train: ExpertDataset, val: ExpertDataset, samples: Iterable[tuple[int, int]],
-                       scale: Sequence[float]) -> dict[str, float]:
-    """L_wp on the val ``samples`` of two predictors that see no image (the floor a model must beat).
-
-    "mean": the mean training waypoints (in tanh units: waypoints / ``scale``) for every window;
-    "stage_mean": the mean training waypoints of the window's true stage (an oracle stage).
-    Masked MSE over the valid entries, as the training loss.
-    """
+def mean_waypoints(dataset: ExpertDataset, scale: Sequence[float], stage: int | None = None) -> np.ndarray:
+    """(M, 3) mean of the valid waypoint entries (in tanh units: waypoints / ``scale``) over
+    every window of ``dataset``, or over its windows of one ``stage``; 0 where none is valid."""
     sc = np.asarray(scale, dtype=np.float64)
-
-    m_wp = train.episodes[0].waypoints.shape[1]
-
-    def means(mask_stage):                 # (M, 3) mean of the valid entries of the chosen windows
-        num, den = np.zeros((m_wp, 3)), np.zeros((m_wp, 1))
-        for e in train.episodes:
-            keep = e.waypoint_mask.astype(bool) & mask_stage(e.stages)[:, None]      # (T, M)
-            num += np.where(keep[..., None], np.nan_to_num(e.waypoints / sc), 0.0).sum(0)
-            den += keep.sum(0)[:, None]
-        return num / np.maximum(den, 1)
-
-    pred = {"mean": {0: means(lambda z: np.ones_like(z, dtype=bool))}}
-    pred["mean"][1] = pred["mean"][0]
-    pred["stage_mean"] = {z: means(lambda s, z=z: s == z) for z in (0, 1)}
-    out = {}
-    for name, by_stage in pred.items():
-        num = den = 0.0
-        for ep, t in samples:
-            e = val.episodes[ep]
-            m = e.waypoint_mask[t].astype(bool)
-            d = np.where(m[:, None], by_stage[int(e.stages[t])] - np.nan_to_num(e.waypoints[t] / sc), 0.0)
-            num += float((d * d).sum())
-            den += 3.0 * int(m.sum())
-        out[name] = num / den if den else 0.0
-    return out
+    m_wp = dataset.episodes[0].waypoints.shape[1]
+    num, den = np.zeros((m_wp, 3)), np.zeros((m_wp, 1))
+    for e in dataset.episodes:
+        keep = e.waypoint_mask.astype(bool)                                   # (T, M)
+        if stage is not None:
+            keep = keep & (e.stages == stage)[:, None]
+        num += np.where(keep[..., None], np.nan_to_num(e.waypoints / sc), 0.0).sum(0)
+        den += keep.sum(0)[:, None]
+    return num / np.maximum(den, 1)
 
 
 def encoding_saving(n_unique: int, n_windows: int, window: int = 32) -> float:

@@ -48,7 +48,7 @@ from torch import nn
 from . import dataset as ds
 from .checkpoint import CheckpointError, build_random_model, load_checkpoint, save_checkpoint
 from .configuration_seekfollow import HEADS
-from .modeling_seekfollow import SeekFollowVLA
+from .modeling_seekfollow import SeekFollowVLA, masked_waypoint_mse
 from .preprocessing import FramePreprocessor
 from .presets import preset_names
 from .tokenization import encode_instruction
@@ -210,6 +210,23 @@ class BatchMaker:
                  "waypoints": torch.from_numpy(wp).to(dev), "waypoint_mask": torch.from_numpy(mask).to(dev),
                  "stage": torch.from_numpy(stage).to(dev)}
         return batch, len(frames)
+
+
+def waypoint_baselines(train: ds.ExpertDataset, val: ds.ExpertDataset, samples, scale) -> dict[str, float]:
+    """L_wp (the training loss, `masked_waypoint_mse`) on the val ``samples`` of two predictors
+    that see no image, the floor a model must beat: "mean" = the mean training waypoints for
+    every window; "stage_mean" = the mean training waypoints of the window's true stage."""
+    samples = list(samples)
+    eps = val.episodes
+    target = torch.from_numpy(np.stack([eps[ep].waypoints[t] for ep, t in samples]).astype(np.float64))
+    target = target / torch.tensor(scale, dtype=torch.float64)                                # (N, M, 3)
+    mask = torch.from_numpy(np.stack([eps[ep].waypoint_mask[t] for ep, t in samples]))       # (N, M)
+    stage = np.array([int(eps[ep].stages[t]) for ep, t in samples])
+    by_stage = np.stack([ds.mean_waypoints(train, scale, z) for z in (0, 1)])               # (2, M, 3)
+    preds = {"mean": np.broadcast_to(ds.mean_waypoints(train, scale), target.shape),
+             "stage_mean": by_stage[stage]}
+    return {name: float(masked_waypoint_mse(torch.from_numpy(np.ascontiguousarray(p)), target, mask))
+            for name, p in preds.items()}
 
 
 def router_accuracy(logits: torch.Tensor, stage: torch.Tensor) -> float:
@@ -494,13 +511,13 @@ class Trainer:
         return sampler.epoch(0)[:self.cfg.val_batches]
 
     def val_baselines(self) -> dict[str, float] | None:
-        """Val L_wp of image-blind predictors on the validation batches (dataset.waypoint_baselines)."""
+        """Val L_wp of image-blind predictors on the validation batches (`waypoint_baselines`)."""
         if self.val_set is None:
             return None
         if self._baselines is None:
             samples = [s for b in self._val_batches() for s in b]
-            self._baselines = ds.waypoint_baselines(self.train_set, self.val_set, samples,
-                                                    self.config.waypoint_scale)
+            self._baselines = waypoint_baselines(self.train_set, self.val_set, samples,
+                                                 self.config.waypoint_scale)
         return self._baselines
 
     @torch.no_grad()
