@@ -224,6 +224,33 @@ def test_people_forecast_is_exact_and_leaves_the_world_untouched(step_aside, com
         w.predict_people(-1)
 
 
+def test_people_forecast_for_a_moving_robot_is_exact():
+    # The robot drives north into a walker coming south down x = 8: the walker steps aside
+    # for the robot as it moves.  The forecast given the robot's own track (its positions
+    # after each step) matches the world exactly; the standing-robot forecast does not.
+    specs = [PersonSpec(_person(), [(8.0, 6.5), (8.0, 1.0)], 0.9, pause_seed=3),
+             PersonSpec(_person(top="blue"), [(1.0, 6.5), (5.0, 6.5)], 0.7, pause_seed=11)]
+    w = World(_box_apartment(), specs, robot_start=(8.3, 1.5, math.pi / 2))
+    w.step(0.0, 0.0)
+    fc = w.people_forecast(60)
+    standing = fc.positions()
+    robot, actual = [], []
+    for k in range(60):
+        w.step(0.3, 0.15 if k > 30 else 0.0)
+        robot.append(w.robot_pose()[:2])
+        actual.append(w.people_poses()[:, :2].copy())
+    actual = np.array(actual)
+    predicted = fc.positions(np.array(robot)[None])
+    assert predicted.shape == (1, 60, 2, 2)
+    np.testing.assert_allclose(predicted[0], actual, atol=1e-9)
+    assert np.abs(standing - actual).max() > 0.1                 # the robot's motion mattered
+    route_gap = np.abs(actual[:, 0, 0] - 8.0).max()
+    assert route_gap > 0.3                                        # the walker did step aside
+    with pytest.raises(ValueError, match="robot_tracks"):
+        fc.positions(np.zeros((1, 61, 2)))
+    np.testing.assert_array_equal(fc.positions(np.array(robot)[None, :10])[0], actual[:10])
+
+
 def _pass_a_standing_robot(step_aside: bool, robot_xy=(4.0, 4.0)):
     """A person walks east along y = 4 through where the robot stands: closest centre distance
     and whether they touched."""

@@ -130,9 +130,9 @@ class Expert:
         self.found_at = None             # world step count at which found first held
         self._last_target = None
         self._last_people = None
-        self._forecast = None            # (step_count at t, (T, N, 2) people after t+1..t+T)
+        self._forecast = None            # (step_count at t, PeopleForecast, (T, N, 2) standing-robot positions)
         self.planner = None
-        if hasattr(world, "predict_people"):
+        if hasattr(world, "people_forecast"):
             from . import robot as robot_mod
             from .follow_planner import FollowPlanner, view_grid
             seed = int(getattr(spec, "seed", 0) or 0)
@@ -177,21 +177,27 @@ class Expert:
         v = V_MAX * turn * self._wall_scale(pose[:2])
         return v, omega
 
-    def _exact_people(self, steps: int) -> np.ndarray | None:
-        """(steps, N, 2) people positions after each of the next ``steps`` steps
-        (World.predict_people, at least FORECAST_STEPS, made once per step: people
-        step aside for the robot where it is, so a forecast holds for one step only);
-        None without it."""
-        if not hasattr(self.world, "predict_people"):
+    def _people_forecast(self, steps: int):
+        """World.people_forecast for at least ``steps`` (and FORECAST_STEPS) steps, made
+        once per step (people step aside for the robot, so a forecast made at one step
+        does not hold at the next) with its standing-robot positions (T, N, 2); None
+        without it."""
+        if not hasattr(self.world, "people_forecast"):
             return None
         now = int(self.world.step_count)
         if self._forecast is not None:
-            t0, block = self._forecast
+            t0, fc, block = self._forecast
             if now == t0 and steps <= len(block):
-                return block[:steps]
-        block = np.asarray(self.world.predict_people(max(steps, FORECAST_STEPS)), dtype=float)
-        self._forecast = (now, block)
-        return block[:steps]
+                return fc, block
+        fc = self.world.people_forecast(max(steps, FORECAST_STEPS))
+        self._forecast = (now, fc, fc.positions())
+        return self._forecast[1:]
+
+    def _exact_people(self, steps: int) -> np.ndarray | None:
+        """(steps, N, 2) people positions after each of the next ``steps`` steps while the
+        robot stands still (see _people_forecast); None without a forecast."""
+        got = self._people_forecast(steps)
+        return None if got is None else got[1][:steps]
 
     def _predict_people(self, steps: int) -> np.ndarray:
         """(T, N, 2) predicted positions of every person at t = 1..T steps.
@@ -403,9 +409,9 @@ class Expert:
             v, omega = self._seek(pose, target_xy, obs.line_of_sight)
         else:
             if self.planner is not None:
-                people = self._exact_people(self.planner.cfg.horizon_steps)
+                fc, people = self._people_forecast(self.planner.cfg.horizon_steps)
                 final = self.found_at + self.follow_steps - int(self.world.step_count) - 1
-                v, omega, hopeful = self.planner.act(pose, people, final)
+                v, omega, hopeful = self.planner.act(pose, people[:self.planner.cfg.horizon_steps], final, fc)
                 if hopeful:
                     return float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
                 self.planner.reset()

@@ -301,15 +301,22 @@ class FollowPlanner:
         return cands
 
     def cost(self, pose, controls: np.ndarray, people: np.ndarray,
-             field: np.ndarray | None = None, final: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+             field: np.ndarray | None = None, final: int | None = None,
+             forecast=None) -> tuple[np.ndarray, np.ndarray]:
         """(K,) total cost and (K, H) predicted following-step success of controls
-        (K, H, 2) against people tracks (H, N, 2), the target first."""
+        (K, H, 2) against people tracks (H, N, 2), the target first; with ``forecast``
+        (people.PeopleForecast) the tracks are instead those the people walk while the
+        robot drives each rollout (they step aside for it)."""
         cfg = self.cfg
         k, h = controls.shape[:2]
         poses = self._rollout(pose, controls)                           # (K, H, 3)
         xy, th = poses[..., :2], poses[..., 2]
-        target = people[:, 0]                                           # (H, 2)
-        rel = target[None] - xy                                         # (K, H, 2)
+        if forecast is not None:
+            people = forecast.positions(xy)                             # (K, H, N, 2)
+        else:
+            people = np.broadcast_to(people[None], (k,) + people.shape)
+        target = people[:, :, 0]                                        # (K, H, 2)
+        rel = target - xy                                               # (K, H, 2)
         d = np.linalg.norm(rel, axis=-1)
         bear = np.abs((np.arctan2(rel[..., 1], rel[..., 0]) - th + np.pi) % (2 * np.pi) - np.pi)
         cam = xy + self.cam_fwd * np.stack([np.cos(th), np.sin(th)], axis=-1)
@@ -318,7 +325,7 @@ class FollowPlanner:
         vis = np.ones((k, h), dtype=bool)
         need = (d <= FOLLOW_MAX_M + 0.3) & (bear <= FACING_HALF_ANGLE_RAD + 0.2)
         if need.any():
-            vis[need] = segments_visible(self.view, cam[need], np.broadcast_to(target[None], (k, h, 2))[need],
+            vis[need] = segments_visible(self.view, cam[need], target[need],
                                          samples=cfg.los_samples)
         ok = (d >= FOLLOW_MIN_M) & (d <= FOLLOW_MAX_M) & (bear <= FACING_HALF_ANGLE_RAD) & vis
         band = np.clip(cfg.d_low - d, 0, None) / 0.25 + np.clip(d - cfg.d_high, 0, None) / 0.4
@@ -327,7 +334,7 @@ class FollowPlanner:
         shaped = np.minimum(cfg.band_weight * np.minimum(band, 3.0) + cfg.bearing_weight * np.minimum(cone, 3.0),
                             cfg.shaping_cap) + cfg.fail_weight * ~ok + 0.1 * np.minimum((d - cfg.d_pref) ** 2, 1.0)
         step = np.where(vis, shaped, cfg.shaping_cap + cfg.fail_weight + 0.1 + cfg.los_weight)
-        dp = np.linalg.norm(xy[:, :, None, :] - people[None], axis=-1)          # (K, H, N)
+        dp = np.linalg.norm(xy[:, :, None, :] - people, axis=-1)                # (K, H, N)
         soft = np.clip(cfg.person_soft - dp, 0, None) / (cfg.person_soft - cfg.person_hard)
         step = step + cfg.person_weight * (soft ** 2).sum(-1) \
             + cfg.collision_weight * (dp < cfg.person_hard).sum(-1)
@@ -348,11 +355,14 @@ class FollowPlanner:
         return total, ok
 
     # ------------------------------------------------------------------ API
-    def act(self, pose, people: np.ndarray, final: int | None = None) -> tuple[float, float, bool]:
+    def act(self, pose, people: np.ndarray, final: int | None = None,
+            forecast=None) -> tuple[float, float, bool]:
         """(v, omega, hopeful) for the next step.  people: (H, N, 2) predicted tracks
-        for the next H steps (target first); final: index into them of the episode's
-        last following step, if known.  hopeful is False when no sampled sequence sees
-        the target in the horizon (the caller may use another strategy)."""
+        for the next H steps (target first) while the robot stands still; final: index
+        into them of the episode's last following step, if known; forecast: the
+        people.PeopleForecast they came from, to score every sampled sequence against
+        the people's answer to it (see ``cost``).  hopeful is False when no sampled
+        sequence sees the target in the horizon (the caller may use another strategy)."""
         h = min(self.cfg.horizon_steps, len(people))
         people = people[:h]
         pose = np.asarray(pose, dtype=float)
@@ -366,7 +376,7 @@ class FollowPlanner:
             if len(vpath) >= 2:
                 pursue.append(self._pursue(pose, vpath, h, face=people[:, 0]))
         cands = self._candidates(law, pursue, self._switch_law(pose, people[:, 0]))
-        total, ok = self.cost(pose, cands, people, field, final)
+        total, ok = self.cost(pose, cands, people, field, final, forecast)
         best = int(np.argmin(total))
         self.plan = cands[best].copy()
         return float(cands[best, 0, 0]), float(cands[best, 0, 1]), bool(ok.any())

@@ -454,6 +454,96 @@ SIDESTEP_MAX = 0.6              # m
 RETURN_SPEED = 0.3              # m/s
 
 
+
+def sidestep_offsets(offset: np.ndarray, prev_xy: np.ndarray, base: np.ndarray, yaw: np.ndarray,
+                     robot_xy: np.ndarray | None, dt: float, free_at=None) -> np.ndarray:
+    """One step of the keeping-clear rule (AVOID_RANGE ...) for many walkers at once.
+
+    offset, prev_xy (where each walker stood before this step), base (its route point
+    after this step's walking): (..., 2); yaw (after this step's turning): (...);
+    robot_xy: (..., 2) or None (no robot: drift back); ``free_at(points (P, 2)) -> (P,)
+    bool`` says where a person may stand (None: anywhere, and no stepping aside).
+    Returns the new offsets (..., 2).  ``Walker`` steps with it, and the world's
+    forecast applies it to whole batches of planned robot tracks, so both agree."""
+    offset = np.asarray(offset, dtype=np.float64)
+    prev_xy = np.broadcast_to(prev_xy, offset.shape)
+    base = np.broadcast_to(base, offset.shape)
+    yaw = np.broadcast_to(yaw, offset.shape[:-1])
+    n = np.hypot(offset[..., 0], offset[..., 1])
+    back = RETURN_SPEED * dt
+    scale = np.where(n <= back, 0.0, 1.0 - back / np.maximum(n, 1e-12))
+    want = offset * scale[..., None]                                     # drift back onto the route
+    if robot_xy is not None and free_at is not None:
+        rel = np.asarray(robot_xy, dtype=np.float64) - prev_xy
+        dist = np.hypot(rel[..., 0], rel[..., 1])
+        h = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
+        near = (dist > 1e-6) & (dist < AVOID_RANGE)
+        ahead = near & ((h * rel).sum(-1) > dist * math.cos(AVOID_HALF_ANGLE))   # in the way: step aside
+        left = np.stack([-h[..., 1], h[..., 0]], axis=-1)
+        side = np.where(((left * rel).sum(-1) >= 0.0)[..., None], -left, left)  # dead ahead: keep right
+        step = offset + side * (SIDESTEP_SPEED * dt)
+        sn = np.hypot(step[..., 0], step[..., 1])
+        step = step * np.minimum(1.0, SIDESTEP_MAX / np.maximum(sn, 1e-12))[..., None]
+        want = np.where(ahead[..., None], step, np.where(near[..., None], offset, want))   # beside: hold
+    if free_at is None:
+        return want
+    # the first free choice: the wanted offset, the current one, half of it, none
+    out = np.zeros_like(offset)
+    todo = np.ones(offset.shape[:-1], dtype=bool)
+    for cand in (want, offset, 0.5 * offset):
+        zero = ~cand.any(axis=-1)
+        ok = zero.copy()
+        ask = todo & ~zero
+        if ask.any():
+            ok[ask] = free_at(base[ask] + cand[ask])
+        take = todo & ok
+        out[take] = cand[take]
+        todo &= ~take
+    return out
+
+
+
+@dataclass
+class PeopleForecast:
+    """Where people will be over the next T steps, for any planned robot track.
+
+    The robot never changes how a walker walks its route (``Walker.walk``), only its
+    sidestep, so the route part is forecast once (``base``, ``yaw``: copies of the
+    walkers walk on) and the sidestep rule is applied per robot track afterwards."""
+    base: np.ndarray          # (T, N, 2) route point of every walker after steps 1..T
+    yaw: np.ndarray           # (T, N)
+    offset: np.ndarray        # (N, 2) sidestep offsets now
+    xy: np.ndarray            # (N, 2) positions now
+    robot_xy: np.ndarray      # (2,) the robot now
+    dt: float
+    free_at: object = None    # free_at(points (P, 2)) -> (P,) bool, or None: nobody steps aside
+
+    @property
+    def steps(self) -> int:
+        return len(self.base)
+
+    def positions(self, robot_tracks=None) -> np.ndarray:
+        """(K, T', N, 2) people after steps 1..T' while the robot drives robot_tracks
+        (K, T', 2), T' <= T (its position after each step; the last one is not needed);
+        None: the robot stands where it is, and the result is (T, N, 2)."""
+        t, n = self.base.shape[:2]
+        if robot_tracks is None:
+            tracks = np.broadcast_to(self.robot_xy, (1, t, 2))
+        else:
+            tracks = np.asarray(robot_tracks, dtype=np.float64)
+            if tracks.ndim != 3 or tracks.shape[1] > t or tracks.shape[2] != 2:
+                raise ValueError(f"robot_tracks must be (K, <={t}, 2), got {tracks.shape}")
+            t = tracks.shape[1]
+        k = len(tracks)
+        out = np.empty((k, t, n, 2))
+        offset = np.broadcast_to(self.offset, (k, n, 2))
+        prev = np.broadcast_to(self.xy, (k, n, 2))
+        for i in range(t):
+            robot = np.broadcast_to(self.robot_xy if i == 0 else tracks[:, i - 1, None, :], (k, n, 2))
+            offset = sidestep_offsets(offset, prev, self.base[i], self.yaw[i], robot, self.dt, self.free_at)
+            prev = out[:, i] = self.base[i] + offset
+        return out[0] if robot_tracks is None else out
+
 class Walker:
     """Kinematic walker: constant speed along a polyline, seeded pauses, then a new route.
 
@@ -503,6 +593,17 @@ class Walker:
 
     def step(self, dt: float, robot_xy=None) -> None:
         """Advance ``dt`` seconds; ``robot_xy`` (x, y) or None: the robot to keep clear of."""
+        self.walk(dt)
+        self._sidestep(dt, robot_xy)
+        if self.moving:
+            self.gait = (self.gait + 2 * math.pi * self.speed * dt / self.stride) % (2 * math.pi)
+        # the swing fades in when walking starts and out when the walker stands still
+        target = 1.0 if self.moving else 0.0
+        self.swing_gain += max(-SWING_FADE * dt, min(SWING_FADE * dt, target - self.swing_gain))
+
+    def walk(self, dt: float) -> None:
+        """Advance ``base`` and ``yaw`` along the route by ``dt`` seconds (pauses and new
+        routes included); the robot never changes this part, only ``offset``."""
         self.moving = False
         if self.pause_left > 0.0:
             self.pause_left = max(0.0, self.pause_left - dt)
@@ -534,43 +635,13 @@ class Walker:
                 err = (heading - self.yaw + math.pi) % (2 * math.pi) - math.pi
                 self.yaw += max(-TURN_RATE * dt, min(TURN_RATE * dt, err))
                 self.yaw = (self.yaw + math.pi) % (2 * math.pi) - math.pi
-        self._sidestep(dt, robot_xy)
-        if self.moving:
-            self.gait = (self.gait + 2 * math.pi * self.speed * dt / self.stride) % (2 * math.pi)
-        # the swing fades in when walking starts and out when the walker stands still
-        target = 1.0 if self.moving else 0.0
-        self.swing_gain += max(-SWING_FADE * dt, min(SWING_FADE * dt, target - self.swing_gain))
-
-    @staticmethod
-    def _capped(offset: np.ndarray) -> np.ndarray:
-        n = float(np.hypot(*offset))
-        return offset * (SIDESTEP_MAX / n) if n > SIDESTEP_MAX else offset
 
     def _sidestep(self, dt: float, robot_xy) -> None:
         """Update ``offset`` (see AVOID_RANGE) and ``xy``; a spot that is not free is never taken."""
-        want = None                            # None: drift back onto the route
-        if robot_xy is not None and self.free is not None:
-            rel = np.asarray(robot_xy, dtype=np.float64)[:2] - self.xy
-            dist = float(math.hypot(rel[0], rel[1]))
-            h = np.array([math.cos(self.yaw), math.sin(self.yaw)])
-            if 1e-6 < dist < AVOID_RANGE:
-                if float(h @ rel) > dist * math.cos(AVOID_HALF_ANGLE):     # in the way: step aside
-                    left = np.array([-h[1], h[0]])
-                    away = -left if float(left @ rel) >= 0.0 else left     # dead ahead: keep right
-                    want = self._capped(self.offset + away * (SIDESTEP_SPEED * dt))
-                else:                                                      # passing it: hold
-                    want = self.offset
-        if want is None:
-            n = float(np.hypot(*self.offset))
-            back = RETURN_SPEED * dt
-            want = np.zeros(2) if n <= back else self.offset * (1.0 - back / n)
-        # the first free choice: the wanted offset, the current one, half of it, none
-        for cand in (want, self.offset, 0.5 * self.offset):
-            if self.free is None or not np.any(cand) or self.free(self.base + cand):
-                self.offset = np.asarray(cand, dtype=np.float64)
-                break
-        else:
-            self.offset = np.zeros(2)
+        free_at = None if self.free is None else (lambda pts: np.array([bool(self.free(p)) for p in pts]))
+        robot = None if robot_xy is None else np.asarray(robot_xy, dtype=np.float64)[None, :2]
+        self.offset = sidestep_offsets(self.offset[None], self.xy[None], self.base[None], np.array([self.yaw]),
+                                       robot, dt, free_at)[0]
         self.xy = self.base + self.offset
 
     def swing(self, kind: str) -> float:

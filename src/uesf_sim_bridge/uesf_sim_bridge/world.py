@@ -34,7 +34,7 @@ import numpy as np
 
 from . import robot as robot_mod
 from .layout import Apartment, WALL_HEIGHT
-from .people import SPEED_RANGE, Avatar, PersonAttributes, Walker, build_avatar
+from .people import SPEED_RANGE, Avatar, PeopleForecast, PersonAttributes, Walker, build_avatar
 
 DT = 0.1                    # s, control step (task-and-metrics.md: 10 Hz)
 PHYSICS_TIMESTEP = 0.01     # s; 10 substeps per control step keep contacts stable
@@ -385,22 +385,33 @@ class World:
 
     def predict_people(self, steps: int) -> np.ndarray:
         """Privileged (for the expert): (steps, N, 2) where every person's root will be
-        after each of the next ``steps`` control steps: copies of the walkers, with
-        their random state, walk on (pauses and the next routes included) and step
-        aside for the robot where it is now, so the forecast is exact while the robot
-        stands still or stays out of their way; the world itself is not touched."""
+        after each of the next ``steps`` control steps while the robot stands where it
+        is (``people_forecast(steps).positions()``); the world itself is not touched."""
+        return self.people_forecast(steps).positions()
+
+    def people_forecast(self, steps: int) -> PeopleForecast:
+        """Privileged (for the expert): the next ``steps`` control steps of every person
+        for any robot track (``PeopleForecast.positions``): copies of the walkers, with
+        their random state, walk on (pauses and the next routes included), and step
+        aside for the robot as it will be, so the forecast of a robot that drives the
+        track it is given is exact; the world itself is not touched."""
         steps = int(steps)
         if steps < 0:
             raise ValueError(f"steps must be >= 0, got {steps}")
-        out = np.empty((steps, len(self._walkers), 2))
-        robot_xy = self.robot_pose()[:2]
+        n = len(self._walkers)
+        base = np.empty((steps, n, 2))
+        yaw = np.empty((steps, n))
         for i, w in enumerate(self._walkers):
             ghost = copy.copy(w)                       # route arrays are replaced, never mutated
             ghost.rng = copy.deepcopy(w.rng)
+            ghost.base = w.base.copy()
             for k in range(steps):
-                ghost.step(DT, robot_xy)
-                out[k, i] = ghost.xy
-        return out
+                ghost.walk(DT)
+                base[k, i], yaw[k, i] = ghost.base, ghost.yaw
+        free_at = self.occupancy(PEOPLE_CLEARANCE).free_at if self.people_step_aside else None
+        return PeopleForecast(base, yaw, np.array([w.offset for w in self._walkers]).reshape(n, 2),
+                              np.array([w.xy for w in self._walkers]).reshape(n, 2),
+                              np.asarray(self.robot_pose()[:2], dtype=np.float64), DT, free_at)
 
     def people_speeds(self) -> np.ndarray:
         """(N,) walking speed of every person, m/s (0 while pausing is not reflected here)."""
