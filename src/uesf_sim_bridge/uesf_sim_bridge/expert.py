@@ -5,8 +5,9 @@ Seek: the shortest path to the target's CURRENT position, replanned every step
 goal cell), followed by pure pursuit; it slows down near walls and in turns,
 and turns to face the target once close.  People are kept out of
 COLLISION_DISTANCE_M by checking candidate commands against the people's exact
-forecast (``World.predict_people``).  Follow: sampling model-predictive control
-against the forecast target track with the spec's own following test
+forecast for a standing robot (``World.predict_people``).  Follow: sampling
+model-predictive control, every plan scored against the people's forecast answer
+to it (``World.people_forecast``) with the spec's own following test
 (``follow_planner.FollowPlanner``); when no sampled plan sees the target within
 its horizon, a reactive follower drives to a viewpoint or along the path.
 
@@ -202,7 +203,7 @@ class Expert:
     def _predict_people(self, steps: int) -> np.ndarray:
         """(T, N, 2) predicted positions of every person at t = 1..T steps.
 
-        Exact with World.predict_people.  Otherwise, with World.remaining_routes /
+        Exact with World.people_forecast (for a robot that stands still).  Otherwise, with World.remaining_routes /
         people_speeds / people_pause_left: each person walks the rest of its current
         route at its speed after the pause it is in (future pauses and the next route
         unknown: it stands at the end of its route).  Without those: constant velocity.

@@ -1,11 +1,13 @@
 """Sampling model-predictive control for the expert's following phase.
 
-The privileged expert knows where every person will be (``World.predict_people``
-is exact: copies of the walkers walk on, pauses and next routes included), so
-following is planned, not reacted to: every control step, a few hundred
-command sequences over the next ``horizon`` seconds are rolled out with the
-unicycle model and scored against the spec's own following-step test, step by
-step along the predicted target track:
+The privileged expert knows where every person will be for any track the robot
+drives (``World.people_forecast``: copies of the walkers walk on, pauses and next
+routes included, and step aside for the robot as it will be), so following is
+planned, not reacted to: every control step, a few hundred command sequences
+over the next ``horizon`` seconds are rolled out with the unicycle model, the
+people's answer to each is forecast, and each is scored against its own
+forecast with the spec's own following-step test, step by step along the
+predicted target track:
 
 - distance within the 1-3 m band (with margins), bearing within the +-30 deg
   cone, and an unblocked line of sight from the camera to the target on a
