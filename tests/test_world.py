@@ -292,3 +292,27 @@ def test_people_step_aside_only_into_free_space():
         assert grid.is_free(x, y)
         ys.append(y)
     assert min(ys) > 0.4 - SIDESTEP_MAX + 0.2       # the wall stopped the sidestep short
+
+
+def test_planner_rollouts_with_the_servo_lag_track_the_simulated_base():
+    # The follow planner rolls commands out with the base's first-order velocity lag
+    # (robot.SERVO_TAU_*): in open floor its positions stay within a few cm of the
+    # world's over 1.2 s of swerving at speed; the instant unicycle is further off.
+    from uesf_sim_bridge.follow_planner import FollowPlanner
+    w = World(_box_apartment(inner_wall=False), [], robot_start=(2.0, 4.0, 0.0))
+    lag = FollowPlanner(None, None, None, None, DT, robot_mod.CAMERA_FORWARD,
+                        servo_tau=(robot_mod.SERVO_TAU_LINEAR, robot_mod.SERVO_TAU_YAW))
+    instant = FollowPlanner(None, None, None, None, DT, robot_mod.CAMERA_FORWARD)
+    cmds = np.array([(0.6, 0.0)] * 3 + [(1.2, 1.8)] * 3 + [(1.2, -1.8)] * 3 + [(0.3, 0.5)] * 3)
+    for _ in range(3):
+        w.step(0.0, 0.0)
+    pose, vel = np.array(w.robot_pose()), w.robot_velocity()
+    actual = []
+    for c in cmds:
+        w.step(*c)
+        actual.append(w.robot_pose()[:2])
+    actual = np.array(actual)
+    err_lag = np.linalg.norm(lag._rollout(pose, cmds[None], vel)[0, :, :2] - actual, axis=1)
+    err_instant = np.linalg.norm(instant._rollout(pose, cmds[None])[0, :, :2] - actual, axis=1)
+    assert err_lag.max() < 0.04
+    assert err_instant.max() > 2 * err_lag.max()

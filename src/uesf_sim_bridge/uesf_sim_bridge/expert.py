@@ -140,7 +140,8 @@ class Expert:
             fine = apt.occupancy(resolution=0.05, inflate=0.0)
             clearance = cv2.distanceTransform(fine.free.astype(np.uint8), cv2.DIST_L2, 5) * fine.resolution
             self.planner = FollowPlanner(view_grid(apt), self.fallback_grid, clearance, fine,
-                                         world.dt, robot_mod.CAMERA_FORWARD, seed=seed)
+                                         world.dt, robot_mod.CAMERA_FORWARD, seed=seed,
+                                         servo_tau=(robot_mod.SERVO_TAU_LINEAR, robot_mod.SERVO_TAU_YAW))
 
     # ------------------------------------------------------------------ helpers
     def _update_stage(self, pose) -> None:
@@ -412,7 +413,9 @@ class Expert:
             if self.planner is not None:
                 fc, people = self._people_forecast(self.planner.cfg.horizon_steps)
                 final = self.found_at + self.follow_steps - int(self.world.step_count) - 1
-                v, omega, hopeful = self.planner.act(pose, people[:self.planner.cfg.horizon_steps], final, fc)
+                velocity = self.world.robot_velocity() if hasattr(self.world, "robot_velocity") else None
+                v, omega, hopeful = self.planner.act(pose, people[:self.planner.cfg.horizon_steps], final, fc,
+                                                     velocity)
                 if hopeful:
                     return float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
                 self.planner.reset()

@@ -76,6 +76,22 @@ class PlannerConfig:
     k_omega: float = 3.0
 
 
+def _lagged(cmd: np.ndarray, now: float, tau: float, dt: float) -> np.ndarray:
+    """(K, H) mean rate over each step of a first-order servo (time constant tau) that
+    starts at ``now`` and is commanded cmd (K, H), one value per step of dt."""
+    if tau <= 0.0:
+        return cmd
+    decay = math.exp(-dt / tau)
+    gain = tau / dt * (1.0 - decay)              # share of the start-of-step error left in the mean
+    out = np.empty_like(cmd)
+    u = np.full(cmd.shape[0], now)
+    for k in range(cmd.shape[1]):
+        c = cmd[:, k]
+        out[:, k] = c + (u - c) * gain
+        u = c + (u - c) * decay
+    return out
+
+
 def view_grid(apt, resolution: float = VIEW_GRID_RESOLUTION_M, block_height: float = VIEW_BLOCK_HEIGHT_M):
     """OccupancyGrid where walls, outside the rooms and furniture taller than
     ``block_height`` block the view (the planner's line-of-sight model)."""
@@ -133,13 +149,14 @@ class FollowPlanner:
     """Receding-horizon sampling planner (see module doc) for one episode."""
 
     def __init__(self, view, robot_grid, clearance, clearance_grid, dt: float, camera_forward: float,
-                 seed: int = 0, config: PlannerConfig | None = None):
+                 seed: int = 0, config: PlannerConfig | None = None, servo_tau=(0.0, 0.0)):
         self.view = view
         self.robot_grid = robot_grid          # robot-radius inflated: geodesics, paths
         self.clearance = clearance            # (H, W) m from each cell to the nearest obstacle
         self.clearance_grid = clearance_grid  # the grid ``clearance`` is laid on
         self.dt = float(dt)
         self.cam_fwd = float(camera_forward)
+        self.tau = (float(servo_tau[0]), float(servo_tau[1]))   # s: speed and yaw-rate lag (see _rollout)
         self.cfg = config or PlannerConfig()
         self.rng = np.random.default_rng(seed)
         self.plan: np.ndarray | None = None      # (H, 2) best sequence of the last step
@@ -148,10 +165,15 @@ class FollowPlanner:
         self.plan = None
 
     # ------------------------------------------------------------------ pieces
-    def _rollout(self, pose, controls: np.ndarray):
-        """(K, H, 3) poses after each step for controls (K, H, 2)."""
+    def _rollout(self, pose, controls: np.ndarray, velocity=None):
+        """(K, H, 3) poses after each step for controls (K, H, 2).  With ``velocity``
+        (v, omega) now, the base's speed and yaw rate follow each command with the
+        first-order lag of its velocity servos (robot.SERVO_TAU_*), as in the world;
+        without, they take each command at once."""
         dt = self.dt
         v, om = controls[..., 0], controls[..., 1]
+        if velocity is not None:
+            v, om = _lagged(v, float(velocity[0]), self.tau[0], dt), _lagged(om, float(velocity[1]), self.tau[1], dt)
         th = pose[2] + np.cumsum(om * dt, axis=1)
         th_mid = th - 0.5 * om * dt
         x = pose[0] + np.cumsum(v * np.cos(th_mid) * dt, axis=1)
@@ -183,13 +205,14 @@ class FollowPlanner:
         y += v * math.sin(th) * self.dt
         return x, y, th, (v, om)
 
-    def _viewpoints(self, pose, target: np.ndarray) -> list[np.ndarray]:
-        """For each future step in ``view_steps``: the free point nearest to the robot,
-        on rings of ``view_radii`` round the predicted target, that sees it."""
+    def _viewpoints(self, pose, target: np.ndarray, steps=None) -> list[np.ndarray]:
+        """For each future step in ``steps`` (default ``view_steps``): the free point
+        nearest to the robot, on rings of ``view_radii`` round the predicted target,
+        that sees it."""
         cfg = self.cfg
         ang = np.linspace(-math.pi, math.pi, 24, endpoint=False)
         out = []
-        for j in cfg.view_steps:
+        for j in cfg.view_steps if steps is None else steps:
             t = target[min(j, len(target) - 1)]
             pts = np.concatenate([np.column_stack([t[0] + r * np.cos(ang), t[1] + r * np.sin(ang)])
                                   for r in cfg.view_radii])
@@ -304,14 +327,15 @@ class FollowPlanner:
 
     def cost(self, pose, controls: np.ndarray, people: np.ndarray,
              field: np.ndarray | None = None, final: int | None = None,
-             forecast=None) -> tuple[np.ndarray, np.ndarray]:
+             forecast=None, velocity=None) -> tuple[np.ndarray, np.ndarray]:
         """(K,) total cost and (K, H) predicted following-step success of controls
         (K, H, 2) against people tracks (H, N, 2), the target first; with ``forecast``
         (people.PeopleForecast) the tracks are instead those the people walk while the
-        robot drives each rollout (they step aside for it)."""
+        robot drives each rollout (they step aside for it); velocity: (v, omega) of the
+        base now (see _rollout)."""
         cfg = self.cfg
         k, h = controls.shape[:2]
-        poses = self._rollout(pose, controls)                           # (K, H, 3)
+        poses = self._rollout(pose, controls, velocity)                 # (K, H, 3)
         xy, th = poses[..., :2], poses[..., 2]
         if forecast is not None:
             people = forecast.positions(xy)                             # (K, H, N, 2)
@@ -358,12 +382,13 @@ class FollowPlanner:
 
     # ------------------------------------------------------------------ API
     def act(self, pose, people: np.ndarray, final: int | None = None,
-            forecast=None) -> tuple[float, float, bool]:
+            forecast=None, velocity=None) -> tuple[float, float, bool]:
         """(v, omega, hopeful) for the next step.  people: (H, N, 2) predicted tracks
         for the next H steps (target first) while the robot stands still; final: index
         into them of the episode's last following step, if known; forecast: the
         people.PeopleForecast they came from, to score every sampled sequence against
-        the people's answer to it (see ``cost``).  hopeful is False when no sampled
+        the people's answer to it (see ``cost``); velocity: (v, omega) of the base now,
+        to roll commands out with the servo lag.  hopeful is False when no sampled
         sequence sees the target in the horizon (the caller may use another strategy)."""
         h = min(self.cfg.horizon_steps, len(people))
         people = people[:h]
@@ -373,12 +398,14 @@ class FollowPlanner:
         field = self.robot_grid.distance_field(goal)
         path = self.robot_grid.shortest_path(pose[:2], goal)
         pursue = [self._pursue(pose, path, h)] if len(path) >= 2 else []
-        for vp in self._viewpoints(pose, people[:, 0]):
+        # the episode's last following step decides success: a viewpoint for it too
+        steps = tuple(self.cfg.view_steps) + ((final,) if final is not None and 0 <= final < h else ())
+        for vp in self._viewpoints(pose, people[:, 0], steps):
             vpath = self.robot_grid.shortest_path(pose[:2], vp, method="astar")
             if len(vpath) >= 2:
                 pursue.append(self._pursue(pose, vpath, h, face=people[:, 0]))
         cands = self._candidates(law, pursue, self._switch_law(pose, people[:, 0]))
-        total, ok = self.cost(pose, cands, people, field, final, forecast)
+        total, ok = self.cost(pose, cands, people, field, final, forecast, velocity)
         best = int(np.argmin(total))
         self.plan = cands[best].copy()
         return float(cands[best, 0, 0]), float(cands[best, 0, 1]), bool(ok.any())

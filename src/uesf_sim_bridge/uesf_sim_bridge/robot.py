@@ -36,6 +36,11 @@ FORCE_LINEAR = 400.0     # N
 YAW_INERTIA = 0.5 * MASS * RADIUS ** 2
 KV_YAW = YAW_INERTIA * 20.0
 TORQUE_YAW = 60.0        # N m
+JOINT_ARMATURE = 0.1
+# time constants of the velocity response (mass or inertia with the armature over kv):
+# a planner that rolls commands out should lag them by these (follow_planner)
+SERVO_TAU_LINEAR = (MASS + JOINT_ARMATURE) / KV_LINEAR    # s
+SERVO_TAU_YAW = (YAW_INERTIA + JOINT_ARMATURE) / KV_YAW   # s
 GEOM_GROUP = 4           # not rendered (the camera never sees its own base) and not in rays
 CONTYPE = 1              # collides with static geoms (contype 1) and people (contype 2)
 CONAFFINITY = 3
@@ -74,7 +79,7 @@ def build_robot(rgba=(0.15, 0.15, 0.18, 1.0)) -> mujoco.MjSpec:
     for name, jtype, axis in (("x", mujoco.mjtJoint.mjJNT_SLIDE, (1, 0, 0)),
                               ("y", mujoco.mjtJoint.mjJNT_SLIDE, (0, 1, 0)),
                               ("yaw", mujoco.mjtJoint.mjJNT_HINGE, (0, 0, 1))):
-        base.add_joint(name=name, type=jtype, axis=axis, armature=0.1, damping=0.0)
+        base.add_joint(name=name, type=jtype, axis=axis, armature=JOINT_ARMATURE, damping=0.0)
     base.add_geom(name="body", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[RADIUS, HEIGHT / 2, 0],
                   pos=[0, 0, CLEARANCE + HEIGHT / 2], rgba=list(rgba), group=GEOM_GROUP,
                   contype=CONTYPE, conaffinity=CONAFFINITY, condim=1)
