@@ -268,7 +268,9 @@ def _pass_a_standing_robot(step_aside: bool, robot_xy=(4.0, 4.0)):
 
 def test_people_step_aside_for_the_robot_and_walk_on():
     closest, touched, poses, w = _pass_a_standing_robot(True)
-    assert not touched and closest > 0.55          # passed clear of it (collision: 0.5 m)
+    # passed clear of it: collision is 0.5 m, avatars' geoms touch the base from 0.53-0.64 m,
+    # and the expert's planner keeps 0.62 m from anyone
+    assert not touched and closest > 0.7
     assert np.all(poses[:, 1] <= 4.0 + 1e-9)       # dead ahead: to the person's right (south)
     assert 4.0 - poses[:, 1].min() <= SIDESTEP_MAX + 1e-9   # at most SIDESTEP_MAX off the route
     after = poses[poses[:, 0] > 8.0]               # walked on and drifted back onto the route

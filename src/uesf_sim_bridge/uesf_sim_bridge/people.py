@@ -449,8 +449,8 @@ SWING_FADE = 4.0                # 1/s, how fast the swing starts and stops
 # RETURN_SPEED.  It never stops or turns back for the robot.
 AVOID_RANGE = 1.5               # m, robot centre to walker centre
 AVOID_HALF_ANGLE = math.radians(75.0)
-SIDESTEP_SPEED = 0.5            # m/s
-SIDESTEP_MAX = 0.6              # m
+SIDESTEP_SPEED = 0.6            # m/s
+SIDESTEP_MAX = 0.75             # m
 RETURN_SPEED = 0.3              # m/s
 
 
