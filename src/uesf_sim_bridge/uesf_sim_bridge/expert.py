@@ -204,10 +204,11 @@ class Expert:
     def _predict_people(self, steps: int) -> np.ndarray:
         """(T, N, 2) predicted positions of every person at t = 1..T steps.
 
-        Exact with World.people_forecast (for a robot that stands still).  Otherwise, with World.remaining_routes /
-        people_speeds / people_pause_left: each person walks the rest of its current
-        route at its speed after the pause it is in (future pauses and the next route
-        unknown: it stands at the end of its route).  Without those: constant velocity.
+        Exact with World.people_forecast (for a robot that stands still).  Otherwise,
+        with World.remaining_routes / people_speeds / people_pause_left: each person
+        walks the rest of its current route at its speed after the pause it is in
+        (future pauses and the next route unknown: it stands at the end of its route).
+        Without those: constant velocity.
         """
         exact = self._exact_people(steps)
         if exact is not None:

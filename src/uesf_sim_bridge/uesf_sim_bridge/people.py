@@ -454,7 +454,6 @@ SIDESTEP_MAX = 0.75             # m
 RETURN_SPEED = 0.3              # m/s
 
 
-
 def sidestep_offsets(offset: np.ndarray, prev_xy: np.ndarray, base: np.ndarray, yaw: np.ndarray,
                      robot_xy: np.ndarray | None, dt: float, free_at=None) -> np.ndarray:
     """One step of the keeping-clear rule (AVOID_RANGE ...) for many walkers at once.
@@ -502,7 +501,6 @@ def sidestep_offsets(offset: np.ndarray, prev_xy: np.ndarray, base: np.ndarray, 
     return out
 
 
-
 @dataclass
 class PeopleForecast:
     """Where people will be over the next T steps, for any planned robot track.
@@ -543,6 +541,7 @@ class PeopleForecast:
             offset = sidestep_offsets(offset, prev, self.base[i], self.yaw[i], robot, self.dt, self.free_at)
             prev = out[:, i] = self.base[i] + offset
         return out[0] if robot_tracks is None else out
+
 
 class Walker:
     """Kinematic walker: constant speed along a polyline, seeded pauses, then a new route.
