@@ -415,8 +415,7 @@ class Expert:
                 fc, people = self._people_forecast(self.planner.cfg.horizon_steps)
                 final = self.found_at + self.follow_steps - int(self.world.step_count) - 1
                 velocity = self.world.robot_velocity() if hasattr(self.world, "robot_velocity") else None
-                v, omega, hopeful = self.planner.act(pose, people[:self.planner.cfg.horizon_steps], final, fc,
-                                                     velocity)
+                v, omega, hopeful = self.planner.act(pose, people, final, fc, velocity)
                 if hopeful:
                     return float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
                 self.planner.reset()

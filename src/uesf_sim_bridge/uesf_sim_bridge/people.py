@@ -547,13 +547,13 @@ class Walker:
     """Kinematic walker: constant speed along a polyline, seeded pauses, then a new route.
 
     ``replan(rng, xy) -> (N, 2) waypoints`` supplies the next route when one is done
-    (the world plans along shortest paths to a random room).  ``free(xy) -> bool``
-    says where a person may stand; with it, ``step(dt, robot_xy)`` steps aside for a
+    (the world plans along shortest paths to a random room).  ``free_at(points (P, 2))
+    -> (P,) bool`` says where a person may stand; with it, ``step(dt, robot_xy)`` steps aside for a
     robot in the walker's way (AVOID_RANGE ...).  ``xy`` = ``base`` (the point on
     the route) + ``offset`` (the sidestep)."""
 
     def __init__(self, route, speed: float, pause_seed: int, replan=None, height: float = _REF_HEIGHT,
-                 free=None):
+                 free_at=None):
         pts = np.asarray(route, dtype=np.float64).reshape(-1, 2)
         if len(pts) == 0:
             raise ValueError("Walker needs a route with at least one waypoint")
@@ -565,7 +565,7 @@ class Walker:
         self.rng = np.random.default_rng(int(pause_seed))
         self.speed = float(speed)
         self.replan = replan
-        self.free = free
+        self.free_at = free_at
         self.stride = STRIDE * height / _REF_HEIGHT
         self.base = pts[0].copy()
         self.offset = np.zeros(2)
@@ -637,10 +637,9 @@ class Walker:
 
     def _sidestep(self, dt: float, robot_xy) -> None:
         """Update ``offset`` (see AVOID_RANGE) and ``xy``; a spot that is not free is never taken."""
-        free_at = None if self.free is None else (lambda pts: np.array([bool(self.free(p)) for p in pts]))
         robot = None if robot_xy is None else np.asarray(robot_xy, dtype=np.float64)[None, :2]
         self.offset = sidestep_offsets(self.offset[None], self.xy[None], self.base[None], np.array([self.yaw]),
-                                       robot, dt, free_at)[0]
+                                       robot, dt, self.free_at)[0]
         self.xy = self.base + self.offset
 
     def swing(self, kind: str) -> float:

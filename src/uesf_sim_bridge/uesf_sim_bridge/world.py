@@ -236,12 +236,13 @@ class World:
             world = wself()
             return world._replan(rng, xy) if world is not None else np.array([xy, xy])
 
-        def free(xy):
+        def free_at(points):
             world = wself()
-            return world is None or world.occupancy(PEOPLE_CLEARANCE).is_free(float(xy[0]), float(xy[1]))
+            return np.ones(len(points), dtype=bool) if world is None else \
+                world.occupancy(PEOPLE_CLEARANCE).free_at(points)
 
         self._walkers = [Walker(p.route, p.speed, p.pause_seed, replan=replan, height=av.height,
-                                free=free if self.people_step_aside else None)
+                                free_at=free_at if self.people_step_aside else None)
                          for p, av in zip(self.people_specs, self._avatars)]
         self._torso_z = np.array([av.torso_height for av in self._avatars])
 
@@ -404,11 +405,10 @@ class World:
         for i, w in enumerate(self._walkers):
             ghost = copy.copy(w)                       # route arrays are replaced, never mutated
             ghost.rng = copy.deepcopy(w.rng)
-            ghost.base = w.base.copy()
             for k in range(steps):
                 ghost.walk(DT)
                 base[k, i], yaw[k, i] = ghost.base, ghost.yaw
-        free_at = self.occupancy(PEOPLE_CLEARANCE).free_at if self.people_step_aside else None
+        free_at = self._walkers[0].free_at if self._walkers else None   # the rule the walkers step with
         return PeopleForecast(base, yaw, np.array([w.offset for w in self._walkers]).reshape(n, 2),
                               np.array([w.xy for w in self._walkers]).reshape(n, 2),
                               np.asarray(self.robot_pose()[:2], dtype=np.float64), DT, free_at)
