@@ -516,10 +516,6 @@ class PeopleForecast:
     dt: float
     free_at: object = None    # free_at(points (P, 2)) -> (P,) bool, or None: nobody steps aside
 
-    @property
-    def steps(self) -> int:
-        return len(self.base)
-
     def positions(self, robot_tracks=None) -> np.ndarray:
         """(K, T', N, 2) people after steps 1..T' while the robot drives robot_tracks
         (K, T', 2), T' <= T (its position after each step; the last one is not needed);
