@@ -43,12 +43,22 @@ fi
 source "$VENV/bin/activate"
 cd "$root/ros2_ws"
 src_hash=$(cd "$root/src" && find . \( -name setup.py -o -name setup.cfg -o -name package.xml \
+  -o -name CMakeLists.txt -o -name '*.msg' \
   -o -path './*/config/*' -o -path './*/launch/*' -o -path './*/bin/*' -o -path './*/resource/*' \
   -o -path './*/default_checkpoint/*' \) -type f -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -d' ' -f1)
 build_stamp=$root/ros2_ws/install/.uesf-build.sha256
 if [ ! -f "$build_stamp" ] || [ "$(cat "$build_stamp")" != "$src_hash" ]; then
+  # src/tf2_msgs builds tf2_msgs' messages (not on PyPI) with the rosidl generators and
+  # ament_cmake from the venv; where an underlay already provides tf2_msgs it is skipped.
+  skip=()
+  if python -c "import tf2_msgs.msg" 2>/dev/null && \
+      ! python -c "import tf2_msgs, sys; sys.exit('ros2_ws/install' not in tf2_msgs.__path__[0])" 2>/dev/null; then
+    skip=(--packages-skip tf2_msgs)
+  fi
   log "colcon build"
-  colcon --log-base log build --base-paths ../src --symlink-install \
+  CMAKE_PREFIX_PATH=$VENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH} \
+  AMENT_PREFIX_PATH=$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH} \
+  colcon --log-base log build --base-paths ../src --symlink-install "${skip[@]}" \
     --event-handlers console_cohesion- summary+ >/dev/null
   echo "$src_hash" > "$build_stamp"
 else
