@@ -29,8 +29,8 @@ def _make_bag(path, camera=True, extra_type=None):
             m.header.stamp.sec = i
             w.write("/camera/image_raw", (i + 1) * PERIOD_NS, serialize_message(m))
     if extra_type:
-        w.add_topic("/tf", extra_type, [QosSpec()])
-        w.write("/tf", PERIOD_NS, bytes([0, 1, 0, 0, 0, 0, 0, 0]))
+        w.add_topic("/markers", extra_type, [QosSpec()])
+        w.write("/markers", PERIOD_NS, bytes([0, 1, 0, 0, 0, 0, 0, 0]))
     w.close()
     return path
 
@@ -51,10 +51,10 @@ def test_bad_inputs_give_one_clear_line(tmp_path, ros2_cmd):
     _one_error_line(_run(ros2_cmd, tmp_path / "nope"), "does not exist")
     nocam = _make_bag(tmp_path / "nocam", camera=False)
     _one_error_line(_run(ros2_cmd, nocam), "has no camera topic /camera/image_raw")
-    # tf2_msgs is a Jazzy type, but its Python package is not installed here.
-    tf = _make_bag(tmp_path / "tf", extra_type="tf2_msgs/msg/TFMessage")
-    _one_error_line(_run(ros2_cmd, tf, "--topics", "/camera/image_raw", "/tf", "--delay", "0"),
-                    "cannot decode type 'tf2_msgs/msg/TFMessage'")
+    # visualization_msgs is a Jazzy type, but its Python package is not installed here.
+    markers = _make_bag(tmp_path / "markers", extra_type="visualization_msgs/msg/MarkerArray")
+    _one_error_line(_run(ros2_cmd, markers, "--topics", "/camera/image_raw", "/markers", "--delay", "0"),
+                    "cannot decode type 'visualization_msgs/msg/MarkerArray'")
     # A bag cut in half (summary and footer gone): corrupt, with the recovery hint.
     good = _make_bag(tmp_path / "cut")
     f = good / "cut.mcap"
@@ -74,7 +74,7 @@ def test_replay_timing_clock_and_qos(tmp_path, rclpy_node, ros2_cmd, rate):
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Image
     from std_msgs.msg import String
-    bag = _make_bag(tmp_path / "bag", extra_type="tf2_msgs/msg/TFMessage")
+    bag = _make_bag(tmp_path / "bag", extra_type="visualization_msgs/msg/MarkerArray")
     frames, clocks, instructions = [], [], []
     node = rclpy_node
     node.create_subscription(Image, "/camera/image_raw",
@@ -110,8 +110,8 @@ def test_replay_timing_clock_and_qos(tmp_path, rclpy_node, ros2_cmd, rate):
         th.join(5)
         ex.shutdown()
     assert proc.returncode == 0, proc.stderr
-    # The tf topic cannot be decoded here: skipped with a warning, the rest plays.
-    assert "skipping /tf" in proc.stderr
+    # The marker topic cannot be decoded here: skipped with a warning, the rest plays.
+    assert "skipping /markers" in proc.stderr
     assert [s for _, s in frames] == list(range(FRAMES)), proc.stderr
     span = frames[-1][0] - frames[0][0]
     expected = (FRAMES - 1) * PERIOD_NS / 1e9 / rate
