@@ -47,6 +47,9 @@ PNG_COMPRESSION = 3  # cv2.IMWRITE_PNG_COMPRESSION 0..9: 3 is ~as small as 9 on 
 EPISODE_ARRAYS = {"frame_data": np.uint8, "frame_offsets": np.int64, "poses": np.float64,
                   "actions": np.float32, "stages": np.uint8, "waypoints": np.float32,
                   "waypoint_mask": np.bool_}
+# Optional per-frame simulator labels (uesf_sim_bridge.labels), stored as "label_<name>"
+# arrays with T rows; an episode without them is still a complete episode.
+LABEL_PREFIX = "label_"
 
 
 class DatasetError(ValueError):
@@ -116,9 +119,13 @@ class EpisodeRecord:
     waypoints: np.ndarray
     waypoint_mask: np.ndarray
     meta: dict = field(default_factory=dict)
+    labels: dict = field(default_factory=dict)   # name -> (T, ...) simulator labels (optional)
 
     def __post_init__(self):
         t = len(self.frames)
+        for name, arr in self.labels.items():
+            if len(np.shape(arr)) == 0 or np.shape(arr)[0] != t:
+                raise ValueError(f"label {name!r} must have {t} rows (one per frame), got {np.shape(arr)}")
         shapes = {"poses": (t + 1, 3), "actions": (t, 2), "stages": (t,)}
         for name, shape in shapes.items():
             if tuple(np.shape(getattr(self, name))) != shape:
@@ -165,6 +172,7 @@ def save_episode(directory: str | Path, record: EpisodeRecord, codec: str = DEFA
     arrays = {"frame_data": data, "frame_offsets": offsets, "poses": record.poses, "actions": record.actions,
               "stages": record.stages, "waypoints": record.waypoints, "waypoint_mask": record.waypoint_mask}
     arrays = {k: np.asarray(v, dtype=EPISODE_ARRAYS[k]) for k, v in arrays.items()}
+    arrays.update({LABEL_PREFIX + k: np.asarray(v) for k, v in record.labels.items()})
     # Frames are already compressed; savez (not savez_compressed) avoids deflating them again.
     _atomic_write_bytes(npz_path, lambda fh: np.savez(fh, **arrays))
     h, w = record.frames.shape[1:3]
@@ -173,7 +181,8 @@ def save_episode(directory: str | Path, record: EpisodeRecord, codec: str = DEFA
              "num_waypoints": int(record.waypoints.shape[1]), "image_size": [int(h), int(w)],
              "codec": codec, "jpeg_quality": int(quality) if codec == "jpeg" else None,
              "bytes": int(npz_path.stat().st_size),
-             "follow_samples": int(np.count_nonzero(record.stages))}
+             "follow_samples": int(np.count_nonzero(record.stages)),
+             "labels": sorted(record.labels)}
     _atomic_write_bytes(meta_path, lambda fh: fh.write((json.dumps(entry, indent=1) + "\n").encode()))
     return entry
 
@@ -211,6 +220,7 @@ class EpisodeData:
         try:
             with np.load(self.path, allow_pickle=False) as z:  # never unpickle anything
                 arrays = {k: z[k] for k in EPISODE_ARRAYS}
+                labels = {k[len(LABEL_PREFIX):]: z[k] for k in z.files if k.startswith(LABEL_PREFIX)}
         except (OSError, ValueError, KeyError) as e:
             raise DatasetError(f"{self.path} cannot be read ({e}): delete it (and its .json) and re-run "
                                "gen_data") from None
@@ -221,7 +231,9 @@ class EpisodeData:
         self.stages = arrays["stages"]  # (T,)
         self.waypoints = arrays["waypoints"]  # (T, M, 3) metric
         self.waypoint_mask = arrays["waypoint_mask"]  # (T, M)
-        if len(self.frame_offsets) != len(self.stages) + 1 or len(self.waypoints) != len(self.stages):
+        self.labels = labels  # name -> (T, ...) simulator labels; {} for data made without them
+        if len(self.frame_offsets) != len(self.stages) + 1 or len(self.waypoints) != len(self.stages) \
+                or any(len(v) != len(self.stages) for v in labels.values()):
             raise DatasetError(f"{self.path}: array lengths disagree (corrupt file): delete it and re-run "
                                "gen_data")
 

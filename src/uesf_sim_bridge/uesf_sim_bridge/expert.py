@@ -111,7 +111,10 @@ def _path_length(path: np.ndarray) -> float:
 class Expert:
     """Privileged seek-and-follow controller for one episode (see module doc)."""
 
-    def __init__(self, world, spec=None, config: ExpertConfig | None = None, follow_steps: int = FOLLOW_STEPS):
+    def __init__(self, world, spec=None, config: ExpertConfig | None = None, follow_steps: int = FOLLOW_STEPS,
+                 found_at: int | None = None):
+        """``found_at``: the step at which found(t) already held (follow-only mode: 0); None =
+        seek first."""
         self.world = world
         self.follow_steps = int(follow_steps)   # F of the episode (its last following step decides success)
         self.spec = spec
@@ -127,8 +130,8 @@ class Expert:
         self._clear_grid = free0
         from .episodes import walls_grid
         self._walls = walls_grid(apt)        # line of sight past walls (viewpoints)
-        self.stage = 0
-        self.found_at = None             # world step count at which found first held
+        self.stage = 0 if found_at is None else 1
+        self.found_at = found_at         # world step count at which found first held
         self._last_target = None
         self._last_people = None
         self._forecast = None            # (step_count at t, PeopleForecast, (T, N, 2) standing-robot positions)

@@ -38,16 +38,25 @@ import numpy as np
 from uesf_policy_node import dataset as ds
 
 from . import episodes as ep
+from . import modes
 from .expert import NUM_WAYPOINTS, Expert, future_waypoints
+from .labels import CLASS_NAMES, FrameLabeler, stack_labels
 from .metrics import EpisodeEvaluator, EpisodeLimits
+from .people import ATTRIBUTE_SPACE
+from .teacher import Teacher
 
 DEFAULT_IMAGE_SIZE = 128  # px, square: the tiny preset's input size (render at the checkpoint's size)
 CARD_VERSION = 1
 # Source files whose code decides what an episode's data is.  EPISODE_VERSION only
 # versions the specs; the expert and the world change the rollouts too, so every
 # entry records a digest of these files and a resumed run refuses to mix digests.
-SIM_SOURCES = ("episodes.py", "expert.py", "world.py", "robot.py", "layout.py", "grid.py", "people.py",
-               "metrics.py", "instructions.py", "gen_data.py")
+SIM_SOURCES = ("episodes.py", "expert.py", "teacher.py", "world.py", "robot.py", "layout.py", "grid.py",
+               "people.py", "metrics.py", "instructions.py", "modes.py", "labels.py", "follow_planner.py",
+               "gen_data.py")
+# Who drives the data: the camera-imitable teacher (the default: what the policy learns) or the
+# privileged expert (the benchmark's ceiling; its seek uses the hidden target's position).
+TEACHERS = {"teacher": Teacher, "expert": Expert}
+DEFAULT_TEACHER = "teacher"
 
 
 def code_digest() -> str:
@@ -86,8 +95,14 @@ class GenOptions:
     quality: int = ds.DEFAULT_JPEG_QUALITY
     seek_budget: int | None = None  # None = the spec's S_max (tests shorten it)
     follow_steps: int | None = None  # None = the spec's F
+    teacher: str = DEFAULT_TEACHER
+    mode: str = modes.DEFAULT_MODE
+    labels: bool = True  # store the simulator's per-frame labels (uesf_sim_bridge.labels)
 
     def __post_init__(self):
+        if self.teacher not in TEACHERS:
+            raise ValueError(f"--teacher {self.teacher!r} unknown: use one of {tuple(TEACHERS)}")
+        modes.check_mode(self.mode)
         if self.image_size < 16:
             raise ValueError(f"--image-size {self.image_size} too small: use the checkpoint's size (tiny: 128)")
         if self.codec not in ds.CODECS:
@@ -98,22 +113,32 @@ class GenOptions:
     def limits(self) -> EpisodeLimits:
         kw = {k: v for k, v in (("seek_budget", self.seek_budget), ("follow_steps", self.follow_steps))
               if v is not None}
-        return EpisodeLimits(**kw)
+        return modes.limits_for(self.mode, EpisodeLimits(**kw))
+
+
+def dataset_episode_id(spec, mode: str) -> str:
+    """The file name of an episode in a dataset: follow-only twins get a '-follow' suffix, so
+    both modes of one episode can share a directory."""
+    return spec.episode_id if mode == modes.DEFAULT_MODE else f"{spec.episode_id}-follow"
 
 
 # --------------------------------------------------------------------------- one episode
 def rollout(spec, opts: GenOptions) -> ds.EpisodeRecord:
-    """Run the expert on one episode and turn the trajectory into an EpisodeRecord."""
+    """Run the teacher (or expert) on one episode and turn the trajectory into an EpisodeRecord."""
     t0 = time.perf_counter()
     world = ep.build_world(spec, image_size=(opts.image_size, opts.image_size))
     limits = opts.limits()
-    expert = Expert(world, spec, follow_steps=limits.follow_steps)
+    expert = TEACHERS[opts.teacher](world, spec, follow_steps=limits.follow_steps,
+                                    found_at=0 if limits.follow_only else None)
     evaluator = EpisodeEvaluator(spec, world, limits=limits)
-    frames, actions, stages = [], [], []
+    labeler = FrameLabeler(world) if opts.labels else None
+    frames, actions, stages, frame_labels = [], [], [], []
     poses = [tuple(float(x) for x in world.robot_pose())]
     done = False
     while not done:
         frames.append(world.render())  # (S, S, 3) uint8 RGB, the state at step t
+        if labeler is not None:
+            frame_labels.append(labeler())
         v, omega = expert.act()
         stages.append(expert.stage)  # z_t: found(t) already held at this state (or earlier)
         actions.append((v, omega))
@@ -123,25 +148,30 @@ def rollout(spec, opts: GenOptions) -> ds.EpisodeRecord:
     poses_arr = np.asarray(poses, dtype=np.float64)  # (T + 1, 3)
     labels = [future_waypoints(poses_arr, t, NUM_WAYPOINTS) for t in range(len(frames))]
     result = evaluator.result()
-    meta = {"episode_id": spec.episode_id, "split": spec.split, "setting": spec.setting, "index": spec.index,
+    meta = {"episode_id": dataset_episode_id(spec, opts.mode), "spec_episode_id": spec.episode_id,
+            "mode": opts.mode, "teacher": opts.teacher, "split": spec.split, "setting": spec.setting, "index": spec.index,
             "instruction": spec.instruction, "scene_seed": spec.scene_seed, "seed": spec.seed,
             "episode_version": spec.version, "spec_digest": spec.digest(),
             "n_distractors": spec.n_distractors, "outcome": result["outcome"], "success": result["success"],
             "found_step": result["found_step"], "dt": float(world.dt), "seconds": 0.0,
             "code_digest": loaded_code_digest(),
             "spec": spec.to_dict()}
+    if opts.labels:   # the label vocabularies, so a reader needs no simulator import
+        meta["label_classes"] = list(CLASS_NAMES)
+        meta["attribute_space"] = {k: [str(v) for v in vals] for k, vals in ATTRIBUTE_SPACE.items()}
     record = ds.EpisodeRecord(frames=np.stack(frames), poses=poses_arr,
                               actions=np.asarray(actions, dtype=np.float32),
                               stages=np.asarray(stages, dtype=np.uint8),
                               waypoints=np.stack([w for w, _ in labels]).astype(np.float32),
-                              waypoint_mask=np.stack([m for _, m in labels]), meta=meta)
+                              waypoint_mask=np.stack([m for _, m in labels]), meta=meta,
+                              labels=stack_labels(frame_labels))
     record.meta["seconds"] = round(time.perf_counter() - t0, 3)
     return record
 
 
 def generate_one(split: str, setting: str, index: int, opts: GenOptions) -> dict:
     """Generate, roll out and save one episode; returns its index entry."""
-    spec = ep.generate_episode(split, setting, index)
+    spec = modes.specs_for(opts.mode, [ep.generate_episode(split, setting, index)])[0]
     record = rollout(spec, opts)
     return ds.save_episode(opts.out, record, opts.codec, opts.quality)
 
@@ -243,6 +273,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--jpeg-quality", type=int, default=ds.DEFAULT_JPEG_QUALITY)
     p.add_argument("--seek-budget", type=int, default=None, help=argparse.SUPPRESS)  # short test runs
     p.add_argument("--follow-steps", type=int, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--teacher", choices=tuple(TEACHERS), default=DEFAULT_TEACHER,
+                   help="who drives: the camera-imitable teacher (default) or the privileged expert")
+    p.add_argument("--mode", choices=modes.MODES, default=modes.DEFAULT_MODE,
+                   help="seek-follow (the task) or follow (target in view at 1.5-3 m from the start)")
+    p.add_argument("--no-labels", action="store_true", help="do not store the per-frame simulator labels")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--allow-mixed-code", action="store_true",
                    help="resume into DIR even if its episodes were made by other simulator code")
@@ -259,7 +294,8 @@ def main(argv=None) -> int:
     try:
         opts = GenOptions(out=str(Path(args.out)), image_size=args.image_size, codec=args.codec,
                           quality=args.jpeg_quality, seek_budget=args.seek_budget,
-                          follow_steps=args.follow_steps)
+                          follow_steps=args.follow_steps, teacher=args.teacher, mode=args.mode,
+                          labels=not args.no_labels)
     except ValueError as e:
         print(f"gen_data: {e}", file=sys.stderr)
         return 2
@@ -272,8 +308,9 @@ def main(argv=None) -> int:
               "use a new --out (or --allow-mixed-code to add to it anyway)", file=sys.stderr)
         return 2
     indices = range(args.start, args.start + args.episodes)
+    suffix = "" if args.mode == modes.DEFAULT_MODE else "-follow"
     todo = [i for i in indices
-            if not ds.episode_complete(out, ep.episode_id(args.split, args.setting, i))]
+            if not ds.episode_complete(out, ep.episode_id(args.split, args.setting, i) + suffix)]
     skipped = args.episodes - len(todo)
     tasks = [(args.split, args.setting, i, opts) for i in todo]
     t0 = time.time()
@@ -307,6 +344,8 @@ def main(argv=None) -> int:
     run = {"split": args.split, "setting": args.setting, "start": args.start, "episodes": args.episodes,
            "generated": len(tasks), "skipped": skipped, "samples": steps, "workers": args.workers,
            "wall_seconds": round(time.time() - t0, 1), "image_size": args.image_size, "codec": args.codec,
+           "teacher": args.teacher, "mode": args.mode, "labels": not args.no_labels,
+           "command": " ".join(sys.argv),
            "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     card = write_index_and_card(out, run)
     print(f"gen_data: {len(tasks)} generated, {skipped} skipped in {run['wall_seconds']} s; {out} now holds "

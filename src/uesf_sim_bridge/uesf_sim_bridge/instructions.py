@@ -140,6 +140,21 @@ TRAIN_PHRASINGS = PhrasingSet(tuple(_expand(_TEMPLATES_TRAIN_ROOM, _SYNONYMS_TRA
 TEST_ONLY_PHRASINGS = PhrasingSet(tuple(_expand(_TEMPLATES_TEST_ROOM, _SYNONYMS_TEST)),
                                   tuple(_expand(_TEMPLATES_TEST_NOROOM, _SYNONYMS_TEST)))
 
+# Follow-only mode (task-and-metrics.md): the following part of the phrasing only,
+# "Follow the man in the grey hoodie."; the follow synonyms capitalised.
+FOLLOW_TRAIN_PHRASINGS = tuple(f"{v[0].upper()}{v[1:]} {{description}}." for v in _SYNONYMS_TRAIN["follow"])
+FOLLOW_TEST_PHRASINGS = tuple(f"{v[0].upper()}{v[1:]} {{description}}." for v in _SYNONYMS_TEST["follow"])
+
+
+def make_follow_instruction(rng: random.Random, split: str, description: str) -> str:
+    """The follow-only instruction of an episode of ``split`` (test: never-trained verbs
+    with probability TEST_ONLY_FRACTION, as for the seek-and-follow phrasings)."""
+    if split not in ("train", "val", "test"):
+        raise ValueError(f"split must be train, val or test, got {split!r}")
+    use_test = split == "test" and rng.random() < TEST_ONLY_FRACTION
+    pool = FOLLOW_TEST_PHRASINGS if use_test else FOLLOW_TRAIN_PHRASINGS
+    return render(pool[rng.randrange(len(pool))], description, None, DEFAULT_PRONOUN)
+
 
 def load_phrasings(path: str | Path) -> PhrasingSet:
     """Read a user file: one phrasing per line; '#' comments and blank lines skipped."""

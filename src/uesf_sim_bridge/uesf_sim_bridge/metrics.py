@@ -121,6 +121,9 @@ class EpisodeLimits:
     seek_budget: int = SEEK_BUDGET
     follow_steps: int = FOLLOW_STEPS
     lost_steps: int = LOST_STEPS
+    # Follow-only mode (task-and-metrics.md): the following phase counts from the first
+    # step (found step = 0), with the same lost, collision and success rules.
+    follow_only: bool = False
 
     def __post_init__(self):
         for name in ("seek_budget", "follow_steps", "lost_steps"):
@@ -163,6 +166,9 @@ class TrajectoryEvaluator:
         self.outcome = OUTCOME_RUNNING
         self._last_xy = self.start_pose[:2]
         self._was_colliding = False
+        if self.limits.follow_only:       # found at step 0: l_i = p_i = 0, so SPL term 1
+            self.stage = 1
+            self.found_step = 0
 
     @property
     def done(self) -> bool:

@@ -471,6 +471,29 @@ class World:
         r.update_scene(self.data, camera=self._cam, scene_option=self._vopt)
         return r.render().copy()
 
+    def render_labels(self, width: int | None = None, height: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The camera's free dense labels, with the same view as ``render``: (geom id (H, W) int32,
+        -1 where no geom is seen; depth (H, W) float32, metres along the optical axis)."""
+        h = self.image_size[0] if height is None else int(height)
+        w = self.image_size[1] if width is None else int(width)
+        self.model.cam_fovy[self._cam] = robot_mod.hfov_to_fovy(robot_mod.HFOV_DEG, w, h)
+        key = ("labels", h, w)
+        r = self._renderers.get(key)
+        if r is None:
+            r = mujoco.Renderer(self.model, height=h, width=w)
+            self._renderers[key] = r
+            _LIVE_RENDERING_WORLDS.add(self)
+            _register_exit_close()
+        r.update_scene(self.data, camera=self._cam, scene_option=self._vopt)
+        r.enable_segmentation_rendering()
+        seg = r.render()                                    # (H, W, 2): object id, object type
+        r.disable_segmentation_rendering()
+        geom = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1).astype(np.int32)
+        r.enable_depth_rendering()
+        depth = r.render().astype(np.float32)
+        r.disable_depth_rendering()
+        return geom, depth
+
     def close(self) -> None:
         """Free the GL contexts (also done at garbage collection)."""
         for r in getattr(self, "_renderers", {}).values():

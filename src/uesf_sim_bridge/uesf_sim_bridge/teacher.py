@@ -1,0 +1,201 @@
+"""The data teacher: a seek-and-follow controller that a camera policy can imitate.
+
+The privileged ``Expert`` drives the shortest path to the target from the first
+step, while the target is hidden: behaviour cloning of that learns the mean
+motion over every place the target could be (the imitation gap).  The teacher's
+seek actions depend only on what the robot has observed and on the instruction
+(task-and-metrics.md, "Expert, teacher and samples"):
+
+* Before the target has been in the camera's view, it explores the home the way
+  a person who knows the house looks for someone: it first looks around where
+  it stands, then visits the room kind the instruction names (nearest first),
+  then every other room, nearest next, turning on the spot in each to sweep it.
+  It uses the map (the house is known) but never the target's position.
+* "In view" = the target's torso centre inside the camera's horizontal field of
+  view (+-45 deg), a ray from the camera to it unblocked by walls and furniture,
+  and at most ``see_range`` (6 m: at 128 px a person there is still ~20 px tall).
+* Once seen, it approaches the target while it stays in view, and drives to the
+  last position where it saw it when it drops out of view; there it sweeps, and
+  with no sight of it resumes the tour.
+* From the found step on (found(t) of the spec), it follows exactly as the
+  Expert does (the follow planner), whose commands keep the target in the
+  camera's cone and at ~1.7-2 m: what the frames show.
+
+The Expert's people-safety filter (``_safe_command``) stays on in both phases.
+
+    teacher = Teacher(world, spec, follow_steps=limits.follow_steps)
+    v, omega = teacher.act()         # before each world.step
+    teacher.stage, teacher.seen      # z_t, and whether the target has been in view
+
+Plain Python + numpy; no rclpy.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import robot as robot_mod
+from .expert import OMEGA_MAX, V_MAX, V_MIN, Expert, ExpertConfig
+from .metrics import FOLLOW_STEPS, bearing, observe
+
+HALF_HFOV_RAD = math.radians(robot_mod.HFOV_DEG / 2.0)
+
+
+@dataclass
+class TeacherConfig:
+    """Exploration constants (metres, seconds, radians)."""
+
+    see_range: float = 6.0            # m: the target counts as seen within this planar distance
+    sweep_omega: float = 1.8          # rad/s while sweeping a room on the spot
+    sweep_angle: float = 1.5 * math.pi  # rad turned per sweep (the arrival view covers the rest)
+    arrive_radius: float = 0.6        # m: a room goal (or the last seen point) is reached within this
+    goal_snap: float = 1.5            # m: a room goal is the free cell nearest its centre within this
+    stuck_steps: int = 60             # steps without 0.3 m progress towards a goal: skip the goal
+
+    def __post_init__(self):
+        if not 0.5 <= self.see_range <= 12.0:
+            raise ValueError(f"see_range {self.see_range} m outside [0.5, 12]: the camera resolves people "
+                             "only within a few metres")
+        if not 0.0 < self.sweep_omega <= OMEGA_MAX:
+            raise ValueError(f"sweep_omega must be in (0, {OMEGA_MAX}] rad/s (the spec's limit)")
+        if not 0.0 <= self.sweep_angle <= 2 * math.pi:
+            raise ValueError("sweep_angle must be in [0, 2 pi] rad")
+        if self.arrive_radius <= 0 or self.goal_snap <= 0 or self.stuck_steps < 1:
+            raise ValueError("arrive_radius and goal_snap must be > 0 m and stuck_steps >= 1")
+
+
+def in_camera_view(world, pose, torso, line_of_sight: bool, see_range: float) -> bool:
+    """The target's torso centre inside the HFOV, unblocked, and within ``see_range`` m."""
+    cam = world.camera_pose()[0]
+    cam_pose = (float(cam[0]), float(cam[1]), float(pose[2]))
+    d = math.hypot(float(torso[0]) - cam_pose[0], float(torso[1]) - cam_pose[1])
+    return bool(line_of_sight) and d <= see_range and abs(bearing(cam_pose, torso[:2])) <= HALF_HFOV_RAD
+
+
+class Teacher(Expert):
+    """The learnable data teacher (module doc).  Follow phase = the Expert's."""
+
+    def __init__(self, world, spec=None, config: ExpertConfig | None = None, follow_steps: int = FOLLOW_STEPS,
+                 found_at: int | None = None, teacher_config: TeacherConfig | None = None):
+        super().__init__(world, spec, config, follow_steps=follow_steps, found_at=found_at)
+        self.tcfg = teacher_config or TeacherConfig()
+        self.seen = found_at is not None       # the target has been in the camera's view
+        self.last_seen: tuple[float, float] | None = None
+        self.visible = False                   # in view at the last act()
+        self._tour: list[tuple[float, float]] = []
+        self._tour_built = False
+        self._sweep_left = 0.0                 # rad still to turn in the current sweep
+        self._goal_best = math.inf             # closest path length to the current goal so far
+        self._goal_since = 0                   # steps since that improved by 0.3 m
+        self._start_sweep(self.tcfg.sweep_angle)   # look around first
+
+    # ------------------------------------------------------------------ tour
+    def _room_goal(self, room) -> tuple[float, float] | None:
+        cx, cy = room.center
+        cell = self.grid.nearest_free_cell(cx, cy, radius=self.tcfg.goal_snap)
+        if cell is None:
+            return None
+        x, y = self.grid.cell_to_world(*cell)
+        return (x, y) if room.contains(x, y) else None
+
+    def _build_tour(self, pose) -> None:
+        """Room goals: the named room kind first (nearest first), then the others nearest-next."""
+        apt = self.world.apartment
+        named = getattr(self.spec, "target_room", None)
+        here = apt.room_at(pose[0], pose[1])
+        goals = []
+        for room in apt.rooms:
+            goal = self._room_goal(room)
+            if goal is not None:
+                goals.append((room.kind == named, room is here, goal))
+        tour: list[tuple[float, float]] = []
+        at = (pose[0], pose[1])
+        for first in (True, False):
+            pool = [g for f, h, g in goals if f == first and not (h and not first)]
+            while pool:
+                field = self.grid.distance_field(at)
+                dist = [self._field_at(field, g) for g in pool]
+                k = int(np.argmin(dist))
+                at = pool.pop(k)
+                tour.append(at)
+        self._tour = tour
+        self._tour_built = True
+
+    def _field_at(self, field: np.ndarray, xy) -> float:
+        r, c = self.grid.world_to_cell(float(xy[0]), float(xy[1]))
+        if not self.grid.in_bounds(r, c):
+            return math.inf
+        return float(field[r, c])
+
+    def _start_sweep(self, angle: float) -> None:
+        self._sweep_left = float(angle)
+
+    def _next_goal(self, pose) -> tuple[float, float] | None:
+        if not self._tour_built or not self._tour:
+            self._build_tour(pose)          # a finished tour starts again from here
+            self._goal_best, self._goal_since = math.inf, 0
+        return self._tour[0] if self._tour else None
+
+    def _reach(self, pose, goal) -> tuple[float, float] | None:
+        """Pursuit towards ``goal``; None once it is reached (or unreachable for too long)."""
+        path = self._path(pose, goal)
+        left = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if len(path) > 1 else 0.0
+        if left <= self.tcfg.arrive_radius:
+            return None
+        if left < self._goal_best - 0.3:
+            self._goal_best, self._goal_since = left, 0
+        else:
+            self._goal_since += 1
+            if self._goal_since > self.tcfg.stuck_steps:
+                return None
+        return self._pursuit(pose, path)
+
+    def _explore(self, pose) -> tuple[float, float]:
+        if self._sweep_left > 0.0:
+            self._sweep_left -= self.tcfg.sweep_omega * self.world.dt
+            return 0.0, self.tcfg.sweep_omega
+        if self.last_seen is not None:      # drive to where the target was last seen
+            cmd = self._reach(pose, self.last_seen)
+            if cmd is not None:
+                return cmd
+            self.last_seen = None           # there, and not in view: look around, then tour on
+            self._goal_best, self._goal_since = math.inf, 0
+            self._start_sweep(2 * math.pi)
+            return self._explore(pose)
+        goal = self._next_goal(pose)
+        if goal is None:                    # no reachable room: sweep where we are
+            self._start_sweep(self.tcfg.sweep_angle)
+            return self._explore(pose)
+        cmd = self._reach(pose, goal)
+        if cmd is not None:
+            return cmd
+        self._tour.pop(0)                   # arrived: sweep this room
+        self._goal_best, self._goal_since = math.inf, 0
+        self._start_sweep(self.tcfg.sweep_angle)
+        return self._explore(pose)
+
+    # ------------------------------------------------------------------ API
+    def act(self) -> tuple[float, float]:
+        """(v, omega) for the next control step, within the spec's limits."""
+        pose = tuple(float(x) for x in self.world.robot_pose())
+        self._update_stage(pose)
+        obs = observe(self.world)
+        self.visible = in_camera_view(self.world, pose, obs.target_torso, obs.line_of_sight, self.tcfg.see_range)
+        if self.stage == 1:
+            self.seen = True
+            return super().act()
+        target_pose = np.asarray(self.world.people_poses(), dtype=float)[0]
+        self._target_speed(target_pose, pose)   # keeps the follow phase's speed estimate current
+        if self.visible:
+            self.seen = True
+            self._sweep_left = 0.0
+            self.last_seen = (float(obs.target_torso[0]), float(obs.target_torso[1]))
+            self._goal_best, self._goal_since = math.inf, 0
+            v, omega = self._seek(pose, self.last_seen, True)
+        else:
+            v, omega = self._explore(pose)
+        v, omega = float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
+        v, omega = self._safe_command(pose, v, omega, self.visible)
+        return float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
