@@ -108,3 +108,26 @@ def spawn(tmp_path):
 
 
 PYTHON = sys.executable
+
+
+@pytest.fixture
+def full_disk(tmp_path):
+    """factory(size) -> a fresh tmpfs of `size` (e.g. '2m'): a disk that really fills up (ENOSPC).
+
+    Needs root (mount); elsewhere the test is skipped with the reason.
+    """
+    mounts: list[Path] = []
+
+    def _make(size: str = "2m") -> Path:
+        mnt = tmp_path / f"tmpfs{len(mounts)}"
+        mnt.mkdir()
+        res = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)],
+                             capture_output=True, text=True)
+        if res.returncode != 0:
+            pytest.skip(f"cannot mount a {size} tmpfs here ({res.stderr.strip()}): needs root")
+        mounts.append(mnt)
+        return mnt
+
+    yield _make
+    for mnt in mounts:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)

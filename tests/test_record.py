@@ -176,6 +176,82 @@ def test_sink_splits_on_episode_end_and_counts_drops(tmp_path):
     assert BagReader(tmp_path / "tiny").counts["/x"] == accepted
 
 
+def _noise_image(i: int, side: int = 128) -> bytes:
+    """A serialised rgb8 frame of incompressible bytes (fills a disk even with zstd)."""
+    import os as _os
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Image
+    m = Image(height=side, width=side, encoding="rgb8", step=3 * side,
+              data=_os.urandom(side * side * 3))
+    m.header.stamp.sec = i
+    return serialize_message(m)
+
+
+def _open_with_mcap(mcap_file: Path) -> list[int]:
+    """Header seconds of every camera message, read through the mcap library's summary."""
+    from mcap.reader import make_reader
+    with open(mcap_file, "rb") as fh:
+        reader = make_reader(fh)
+        assert reader.get_summary() is not None      # closed: summary and footer
+        return [int.from_bytes(msg.data[4:8], "little")
+                for _, _, msg in reader.iter_messages(topics=["/camera/image_raw"])]
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_sink_on_a_full_disk_fails_at_once_and_keeps_the_bag(tmp_path, full_disk, compression):
+    disk = full_disk("2m")
+    errors: list[str] = []
+    sink = BagSink(disk / "bag", flush_interval_s=0.05, compression=compression,
+                   on_error=errors.append)
+    sink.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", [QosSpec.for_class("sensor")])
+    accepted = 0
+    for i in range(120):                 # 120 x 49 KB = 5.9 MB into 2 MB
+        if not sink.put("/camera/image_raw", i, _noise_image(i)):
+            break
+        accepted += 1
+        time.sleep(0.01)
+    deadline = time.monotonic() + 10
+    while not errors and time.monotonic() < deadline:
+        time.sleep(0.05)
+    # Reported when it happened, not at close; put() says so from then on.
+    assert sink.failed and len(errors) == 1 and "No space left" in errors[0], errors
+    assert not sink.put("/camera/image_raw", 999, _noise_image(999))
+    stats = sink.close()
+    assert "No space left" in stats.error
+    assert stats.received == stats.written + stats.dropped + stats.lost
+    assert stats.dropped >= 1 and 0 < stats.written < accepted
+    # The bag holds the first `written` frames in order and opens with any reader.
+    stamps = _open_with_mcap(disk / "bag" / "bag.mcap")
+    assert stamps == list(range(stats.written))
+    r = BagReader(disk / "bag")
+    assert r.counts["/camera/image_raw"] == stats.written
+    assert "No space left" in r.custom_data["recorder_error"]
+
+
+def test_sink_close_is_bounded_and_says_what_it_did(tmp_path):
+    """A backlog that cannot drain in time is dropped and counted; the bag still closes."""
+    sink = BagSink(tmp_path / "bag", compression="zstd", max_queue_bytes=64 * 2**20)
+    sink.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", [QosSpec.for_class("sensor")])
+    blob = _noise_image(0, side=256)     # 196 KB
+    assert sink.put("/camera/image_raw", 0, blob)
+    deadline = time.monotonic() + 10
+    while not (tmp_path / "bag").exists() and time.monotonic() < deadline:
+        time.sleep(0.01)                 # the bag is open
+    n = 1 + sum(sink.put("/camera/image_raw", i, blob) for i in range(1, 300))
+    t0 = time.monotonic()
+    stats = sink.close(drain_s=0.0, finish_s=10)   # no time to drain 59 MB
+    assert time.monotonic() - t0 < 10.5
+    assert "dropped" in stats.close_note and stats.error == ""
+    assert stats.dropped > 0 and stats.written + stats.dropped == n
+    assert BagReader(tmp_path / "bag").counts["/camera/image_raw"] == stats.written
+    # Unhurried, the same backlog drains completely.
+    sink2 = BagSink(tmp_path / "bag2", max_queue_bytes=64 * 2**20)
+    sink2.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", [QosSpec.for_class("sensor")])
+    n2 = sum(sink2.put("/camera/image_raw", i, blob) for i in range(100))
+    s2 = sink2.close()
+    assert s2.written == n2 and s2.dropped == 0 and "drained" in s2.close_note
+
+
 # ------------------------------------------------------------- record over DDS
 def _publishers(node):
     from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy,
@@ -245,6 +321,45 @@ def test_record_node_matches_qos_and_closes_on_signal(rclpy_node, spawn, ros2_cm
     for topic in ("/camera/image_raw", "/cmd_vel", "/uesf/instruction"):
         live = rclpy_node.get_publishers_info_by_topic(topic)[0].topic_type_hash
         assert hashes[topic] == str(live), topic
+
+
+@pytest.mark.ros
+def test_record_on_a_full_disk_logs_at_once_and_exits_nonzero(rclpy_node, spawn, ros2_cmd,
+                                                              full_disk):
+    """ENOSPC mid-run: logged when it happens, later frames counted as dropped, exit 1,
+    and the bag up to the failure opens with the mcap library."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Image
+    disk = full_disk("2m")
+    pub = rclpy_node.create_publisher(
+        Image, "/camera/image_raw", QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+    rec = spawn([ros2_cmd, "run", "uesf_bringup", "record", "--out", str(disk / "rec"),
+                 "--topics", "/camera/image_raw", "--ros-args", "-p", "flush_interval_s:=0.1"],
+                "record")
+    assert _wait_subscribed({"cam": pub}, ["cam"]), rec.output()
+    assert rec.wait_for("subscribed /camera/image_raw", 10), rec.output()
+    from rclpy.serialization import deserialize_message
+    sent, failed_at = 0, None
+    for i in range(200):                 # 200 x 49 KB = 9.8 MB into 2 MB
+        pub.publish(deserialize_message(_noise_image(i), Image))
+        sent += 1
+        time.sleep(0.02)
+        if failed_at is None and "bag writer failed" in rec.output():
+            failed_at = sent
+        if failed_at is not None and sent >= failed_at + 20:
+            break
+    assert failed_at is not None, rec.output()
+    assert "No space left on device" in rec.output()
+    time.sleep(0.5)
+    code = rec.stop(signal.SIGINT)
+    log = rec.log_path.read_text()
+    assert code == 1, log
+    import re
+    m = re.search(r"(\d+) messages written, (\d+) dropped, (\d+) lost", log)
+    assert m, log
+    written, dropped, lost = map(int, m.groups())
+    assert written > 0 and dropped >= 20 and written + dropped + lost == sent, log
+    assert _open_with_mcap(disk / "rec" / "rec.mcap") == list(range(written))
 
 
 @pytest.mark.ros

@@ -6,7 +6,9 @@ to each with raw (undecoded) subscriptions whose QoS matches what the
 publishers offer (as rosbag2 does: reliable only if every publisher is
 reliable, transient local only if every publisher is), and hands the CDR bytes
 to the sink's background writer.  SIGINT and SIGTERM close the bag(s)
-properly; after SIGKILL see bag_recover.
+properly; after SIGKILL see bag_recover.  A failed write (disk full, I/O
+error) is logged when it happens; the recorder keeps running, counts every
+later message as dropped, and exits with code 1 (2: bad arguments).
 
 Bag timestamps are receive times on the node's clock (wall time, or /clock
 with use_sim_time:=true).
@@ -31,6 +33,9 @@ DISCOVERY_PERIOD_S = 0.1
 # Subscriber history depth: deep enough that a 30 Hz camera survives a short
 # executor stall without DDS dropping samples before our callback runs.
 SUBSCRIBER_DEPTH = 30
+# Exit codes: bad arguments or output; the bag writer failed (messages missing from the bags).
+EXIT_BAD_INPUT = 2
+EXIT_WRITE_FAILED = 1
 
 
 class Recorder(Node):
@@ -70,7 +75,8 @@ class Recorder(Node):
         self.sink = BagSink(self.out, split_on_episode=self.split, episode_topic=EPISODE_TOPIC,
                             instruction_topic=INSTRUCTION_TOPIC,
                             custom_data=meta or {}, max_queue_bytes=int(queue_mb) * 2**20,
-                            flush_interval_s=float(flush_s), compression=str(compression))
+                            flush_interval_s=float(flush_s), compression=str(compression),
+                            on_error=self._on_writer_error)
         self._subs: dict[str, object] = {}
         self._warned: set[str] = set()
         self._timer = self.create_timer(DISCOVERY_PERIOD_S, self._discover)
@@ -132,11 +138,18 @@ class Recorder(Node):
             put(topic, clock.now().nanoseconds, data)
         return _on_message
 
-    def finish(self) -> None:
-        """Close the bag(s) and print one summary line (works after rclpy shutdown)."""
+    def _on_writer_error(self, line: str) -> None:
+        # Called from the writer thread the moment a write fails.
+        print(f"[record] error: {line}", file=sys.stderr, flush=True)
+
+    def finish(self) -> bool:
+        """Close the bag(s) and print one summary line (works after rclpy shutdown).
+
+        False when the writer failed: some messages are not in the bags.
+        """
         stats = self.sink.close()
-        print(f"[record] closed {len(stats.bags)} bag(s) {stats.bags}: {stats.written} messages "
-              f"written, {stats.dropped} dropped", file=sys.stderr, flush=True)
+        print(f"[record] closed {stats.line()}", file=sys.stderr, flush=True)
+        return not stats.error
 
 
 def _parse_meta(items: list[str]) -> dict[str, str]:
@@ -167,6 +180,7 @@ def main(args: list[str] | None = None) -> int:
     opts = ap.parse_args(cli)
     rclpy.init(args=argv)
     node = None
+    code = 0
     try:
         node = Recorder(opts.out, opts.topics, opts.split_on_episode, _parse_meta(opts.meta),
                         opts.compression)
@@ -175,16 +189,14 @@ def main(args: list[str] | None = None) -> int:
         pass
     except BagError as exc:
         print(f"record: error: {exc}", file=sys.stderr)
-        return 2
+        code = EXIT_BAD_INPUT
     finally:
         if node is not None:
-            try:
-                node.finish()
-            except BagError as exc:
-                print(f"record: error: {exc}", file=sys.stderr)
+            if not node.finish():
+                code = code or EXIT_WRITE_FAILED
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code
 
 
 if __name__ == "__main__":

@@ -52,6 +52,8 @@ RELAY_CLOCK_TOPIC = "/uesf/sim/clock"
 LOG_TAIL_LINES = 12
 # What the bridge publishes that a bag must hold from the episode's first
 # message on (the recorder subscribes to each once its publisher appears).
+# What the recorder logs the moment its bag writer fails (bagio.BagSink.on_error).
+RECORDER_FAILED = "[record] error: bag writer failed"
 BRIDGE_TOPICS = ("/camera/image_raw", "/clock", "/uesf/instruction", "/uesf/episode",
                  "/odom", "/uesf/ground_truth/robot", "/uesf/ground_truth/people")
 
@@ -328,6 +330,8 @@ def run(opts: SimOptions, out=print) -> list[dict]:
             for name in ("policy", "record"):
                 if name in children and children[name].poll() is not None:
                     failure = f"the {name} process exited (code {children[name].poll()})"
+            if "record" in children and not failure:
+                failure = _recorder_failure(children["record"])
             if failure:
                 break
             if children["bridge"].poll() is not None:
@@ -356,7 +360,9 @@ def run(opts: SimOptions, out=print) -> list[dict]:
     if relay is not None and not opts.quiet:
         out(f"[sim] camera dropout: {relay.dropped} frames dropped")
     if opts.record is not None and "record" in children:
-        _name_bags(Path(opts.record), out)
+        bag_problems = _name_bags(Path(opts.record), out)
+        if bag_problems and not failure:
+            failure = "; ".join(bag_problems)
     if failure:
         logs = "\n".join(f"  {c.name} ({c.log}):\n{c.tail()}" for c in children.values())
         raise SimError(f"sim failed: {failure}\n{logs}")
@@ -364,6 +370,14 @@ def run(opts: SimOptions, out=print) -> list[dict]:
         raise SimError(f"the recorder exited with code {codes['record']}:\n"
                        f"{children['record'].tail()}")
     return events
+
+
+def _recorder_failure(child: Child) -> str | None:
+    """The recorder's write-failure line, once it logged one: the episode is not fully recorded."""
+    for line in child.text().splitlines():
+        if RECORDER_FAILED in line:
+            return f"the recorder failed, episodes from here on are not recorded: {line.strip()}"
+    return None
 
 
 def _wait_text(child: Child, text: str, timeout: float, also: Child | None = None) -> None:
@@ -393,24 +407,41 @@ def _record_meta(opts: SimOptions) -> dict:
     return meta
 
 
-def _name_bags(folder: Path, out) -> None:
-    """episode_000 ... -> <episode_id> (the bag's custom_data says which)."""
+def _name_bags(folder: Path, out) -> list[str]:
+    """episode_000 ... -> <episode_id> (the bag's custom_data says which).
+
+    The id comes from whoever published /uesf/episode: only an id of the
+    episode grammar (episodes.EPISODE_ID_RE, a plain file name) renames a bag;
+    any other keeps its episode_NNN name.  Returns the problems found (bags
+    that do not open, or that the recorder closed after a write failure).
+    """
+    from uesf_sim_bridge.episodes import is_episode_id
     from .bagio import BagError, BagReader
+    problems = []
     if not folder.is_dir():
-        return
+        return problems
     for bag in sorted(folder.glob("episode_*")):
         try:
             with BagReader(bag) as r:
                 eid = r.custom_data.get("episode_id")
+                error = r.custom_data.get("recorder_error", "")
                 size = sum(f.stat().st_size for f in bag.iterdir()) / 2**20
                 n = r.message_count
         except BagError as exc:
             out(f"[sim] {bag}: {exc}")
+            problems.append(f"{bag}: {exc}")
             continue
+        if eid and not is_episode_id(eid):
+            out(f"[sim] {bag}: episode id {eid!r} is not SPLIT-SETTING-INDEX: name kept")
+            eid = None
         target = folder / eid if eid else bag
         if eid and not target.exists():
             bag.rename(target)
-        out(f"[sim] bag {target} ({n} messages, {size:.1f} MB)")
+        if error:
+            problems.append(f"bag {target} is incomplete: the recorder failed ({error})")
+        out(f"[sim] bag {target} ({n} messages, {size:.1f} MB)"
+            + (f" INCOMPLETE: recorder failed ({error})" if error else ""))
+    return problems
 
 
 # --------------------------------------------------------------------- demo

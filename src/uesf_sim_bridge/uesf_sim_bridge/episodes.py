@@ -27,6 +27,7 @@ import hashlib
 import json
 import math
 import random
+import re
 import sys
 import zlib
 from dataclasses import asdict, dataclass, field
@@ -72,13 +73,22 @@ def episode_id(split: str, setting: str, index: int) -> str:
     return f"{split}-{setting}-{index:04d}"
 
 
+# The id grammar: SPLIT-SETTING-INDEX with an ASCII index of at least 4 digits.
+# An id matching it is also a safe file name (no separator, no dot, no space).
+EPISODE_ID_RE = re.compile(rf"({'|'.join(SPLITS)})-({'|'.join(SETTINGS)})-([0-9]{{4,}})")
+
+
+def is_episode_id(eid) -> bool:
+    return isinstance(eid, str) and EPISODE_ID_RE.fullmatch(eid) is not None
+
+
 def parse_episode_id(eid: str) -> tuple[str, str, int]:
     """'test-single-0042' -> ('test', 'single', 42); EpisodeError otherwise."""
-    parts = eid.split("-")
-    if len(parts) != 3 or parts[0] not in SPLITS or parts[1] not in SETTINGS or not parts[2].isdigit():
+    m = EPISODE_ID_RE.fullmatch(eid) if isinstance(eid, str) else None
+    if m is None:
         raise EpisodeError(f"bad episode id {eid!r}: expected SPLIT-SETTING-INDEX, e.g. test-single-0042 "
                            f"(splits {', '.join(SPLITS)}; settings {', '.join(SETTINGS)})")
-    return parts[0], parts[1], int(parts[2])
+    return m.group(1), m.group(2), int(m.group(3))
 
 
 def _check_split_setting(split: str, setting: str) -> None:
