@@ -280,6 +280,7 @@ class SimEpisode:
     follow_steps: int = FOLLOW_STEPS
     number: int = 0                          # position in the bridge's list (0-based)
     total: int = 1                           # length of the bridge's list
+    scan_config: Any = None                  # scan.LaserScanConfig; None = the default lidar
     world: Any = field(init=False)
     evaluator: Any = field(init=False)
 
@@ -290,6 +291,8 @@ class SimEpisode:
         self.evaluator = EpisodeEvaluator(
             self.spec, self.world,
             limits=EpisodeLimits(seek_budget=self.seek_budget, follow_steps=self.follow_steps))
+        from .scan import LaserScanner
+        self.scanner = LaserScanner(self.world, self.scan_config)
         self.start_pose = tuple(float(v) for v in self.world.robot_pose())
         self.steps = 0
         self.done = False
@@ -305,6 +308,10 @@ class SimEpisode:
     def frame(self):
         """(H, W, 3) uint8 RGB from the robot camera."""
         return self.world.render()
+
+    def scan(self):
+        """(N,) float32 ranges of the simulated lidar in the current state (scan.py)."""
+        return self.scanner.scan()
 
     def step(self, v: float, omega: float) -> bool:
         """Apply one command for one control period; returns done."""

@@ -25,7 +25,7 @@ from rclpy.parameter import Parameter
 from rclpy.exceptions import ParameterException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import String
 
 from . import conversions as conv
@@ -34,10 +34,11 @@ from .bridge_core import (DEFAULT_CMD_TIMEOUT_S, DEFAULT_IMAGE_HEIGHT, DEFAULT_I
                           BridgeConfig, BridgeConfigError, CommandWatchdog, EpisodeSelectionError,
                           LockstepGate, SimEpisode, select_episodes)
 from .metrics import FOLLOW_STEPS, SEEK_BUDGET
-from .robot import HFOV_DEG
+from .robot import CAMERA_FORWARD, CAMERA_HEIGHT, HFOV_DEG
+from .scan import SCAN_PERIOD_S, LaserScanConfig
 from .world import MAX_RENDER_SIZE
 
-try:  # tf2_msgs is not on PyPI here; on a full ROS 2 install it is.
+try:  # a ROS 2 install's, or the workspace's src/tf2_msgs (built by scripts/setup.sh)
     from geometry_msgs.msg import TransformStamped
     from tf2_msgs.msg import TFMessage
 except ImportError:  # pragma: no cover - depends on the install
@@ -103,6 +104,10 @@ QOS_INSTRUCTION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 QOS_EPISODE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# /tf_static: latched, as tf2_ros's static broadcaster offers it.
+QOS_TF_STATIC = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 QOS_CMD = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
@@ -119,6 +124,7 @@ TOPIC_DEFAULTS = {
     "gt_people_topic": "/uesf/ground_truth/people",
     "episode_topic": "/uesf/episode",
     "cmd_vel_topic": "/cmd_vel",
+    "scan_topic": "/scan",
 }
 
 
@@ -156,9 +162,13 @@ class BridgeNode(Node):
         self.pub_gt_robot = self.create_publisher(PoseStamped, t["gt_robot_topic"], QOS_STATE)
         self.pub_gt_people = self.create_publisher(PoseArray, t["gt_people_topic"], QOS_STATE)
         self.pub_episode = self.create_publisher(String, t["episode_topic"], QOS_EPISODE)
+        # Reliable like the camera: both a sensor-data subscriber and a recorder match.
+        self.pub_scan = self.create_publisher(LaserScan, t["scan_topic"], QOS_CAMERA)
         self.pub_tf = None
         if TFMessage is not None:
             self.pub_tf = self.create_publisher(TFMessage, "/tf", QOS_STATE)
+            self.pub_tf_static = self.create_publisher(TFMessage, "/tf_static", QOS_TF_STATIC)
+            self.pub_tf_static.publish(TFMessage(transforms=self._static_mounts()))
         else:
             self.get_logger().info(
                 "tf2_msgs is not importable: /tf is skipped; /odom carries the same "
@@ -228,6 +238,19 @@ class BridgeNode(Node):
         self.odom_frame = d("odom_frame", "odom", "odometry frame (robot pose at episode start)")
         self.base_frame = d("base_frame", "base_link", "robot base frame (child of odom)")
         self.world_frame = d("world_frame", "world", "frame of the ground-truth poses")
+        self.scan_frame = d("scan_frame", "base_scan", "frame_id of /scan (the lidar mount)")
+        try:
+            self.scan_config = LaserScanConfig(
+                range_noise_std=d("scan_range_noise_std", 0.0,
+                                  "Gaussian noise added to every /scan return [m]",
+                                  floating_point_range=_float_range(0.0, 1.0)),
+                dropout_prob=d("scan_dropout_prob", 0.0,
+                               "probability that a /scan beam is dropped (NaN)",
+                               floating_point_range=_float_range(0.0, 0.99)),
+                seed=d("scan_seed", 0, "seed of the /scan noise and dropouts",
+                       integer_range=_int_range(0, 2**31 - 1)))
+        except ValueError as exc:
+            raise StartupError(f"bad parameter: {exc}") from None
         episode_ids = self.declare_parameter(
             "episode_ids", "", ParameterDescriptor(
                 description="episode ids to run, in order (as EpisodeSpec.episode_id prints "
@@ -309,7 +332,8 @@ class BridgeNode(Node):
         self.episode = SimEpisode(spec, (self.cfg.image_height, self.cfg.image_width),
                                   seek_budget=self.cfg.seek_budget,
                                   follow_steps=self.cfg.follow_steps,
-                                  number=self.next_index, total=len(self.specs))
+                                  number=self.next_index, total=len(self.specs),
+                                  scan_config=self.scan_config)
         self.next_index += 1
         if self.sim_time_ns == 0:
             # Start the clock one control period after zero: a use_sim_time node reads
@@ -352,8 +376,23 @@ class BridgeNode(Node):
         if with_clock:
             self.pub_clock.publish(conv.clock_msg(self.sim_time_ns))
 
+    def _static_mounts(self) -> list:
+        """base_link -> camera optical frame and base_link -> base_scan (for /tf_static)."""
+        sc = self.scan_config
+        return [conv.static_transform_msg(self.base_frame, self.camera_frame,
+                                          (CAMERA_FORWARD, 0.0, CAMERA_HEIGHT),
+                                          conv.OPTICAL_FROM_BASE_QUAT),
+                conv.static_transform_msg(self.base_frame, self.scan_frame,
+                                          (sc.mount_x, 0.0, sc.mount_height), (0.0, 0.0, 0.0, 1.0))]
+
+    def _publish_scan(self) -> None:
+        sc = self.scan_config
+        self.pub_scan.publish(conv.laser_scan_msg(
+            self.episode.scan(), sc.angle_min, sc.angle_increment, sc.range_min, sc.range_max,
+            SCAN_PERIOD_S, self.sim_time_ns, self.scan_frame))
+
     def _publish_state(self) -> None:
-        """Odometry, /tf and ground truth of the current state."""
+        """Odometry, /tf, /scan and ground truth of the current state."""
         ep, t = self.episode, self.sim_time_ns
         pose = tuple(float(v) for v in ep.world.robot_pose())
         twist = conv.body_twist(self._prev_pose, pose, ep.dt) if self._prev_pose != pose \
@@ -370,6 +409,7 @@ class BridgeNode(Node):
             tf.transform.translation.x, tf.transform.translation.y = odom_pose[0], odom_pose[1]
             tf.transform.rotation = conv.yaw_to_quaternion(odom_pose[2])
             self.pub_tf.publish(TFMessage(transforms=[tf]))
+        self._publish_scan()
         self.pub_gt_robot.publish(conv.pose_stamped_msg(pose, t, self.world_frame))
         self.pub_gt_people.publish(conv.pose_array_msg(ep.world.people_poses(), t,
                                                        self.world_frame))

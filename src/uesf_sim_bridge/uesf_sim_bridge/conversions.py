@@ -29,10 +29,11 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped, Quaternion, Twist, TwistStamped
+from geometry_msgs.msg import (Pose, PoseArray, PoseStamped, Quaternion, TransformStamped, Twist,
+                               TwistStamped)
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import String
 
 NS_PER_S = 1_000_000_000
@@ -204,6 +205,42 @@ def odometry_msg(odom_pose: Iterable[float], twist_body: Iterable[float], sim_ti
     msg.twist.twist.linear.y = vy
     msg.twist.twist.angular.z = wz
     # Simulated odometry is exact: zero covariance (ROS: 0 = known exactly).
+    return msg
+
+
+def laser_scan_msg(ranges: np.ndarray, angle_min: float, angle_increment: float,
+                   range_min: float, range_max: float, scan_time: float, sim_time_ns: int,
+                   frame_id: str) -> LaserScan:
+    """(N,) ranges (REP 117: +inf no return, -inf too close, NaN invalid) -> LaserScan.
+
+    All beams of a simulated scan are cast at the same instant: time_increment 0.
+    """
+    r = np.asarray(ranges, dtype=np.float32).reshape(-1)
+    msg = LaserScan()
+    msg.header.stamp = stamp_from_ns(sim_time_ns)
+    msg.header.frame_id = frame_id
+    msg.angle_min = float(angle_min)
+    msg.angle_increment = float(angle_increment)
+    msg.angle_max = float(angle_min + (len(r) - 1) * angle_increment)
+    msg.time_increment = 0.0
+    msg.scan_time = float(scan_time)
+    msg.range_min = float(range_min)
+    msg.range_max = float(range_max)
+    msg.ranges = r.tolist()
+    return msg
+
+
+def static_transform_msg(parent: str, child: str, xyz: Iterable[float],
+                         quat_xyzw: Iterable[float], sim_time_ns: int = 0) -> TransformStamped:
+    """A fixed mount (for /tf_static): ``child`` at ``xyz`` in ``parent``, rotation (x, y, z, w)."""
+    msg = TransformStamped()
+    msg.header.stamp = stamp_from_ns(sim_time_ns)
+    msg.header.frame_id = parent
+    msg.child_frame_id = child
+    t = msg.transform.translation
+    t.x, t.y, t.z = (float(v) for v in xyz)
+    q = msg.transform.rotation
+    q.x, q.y, q.z, q.w = (float(v) for v in quat_xyzw)
     return msg
 
 
