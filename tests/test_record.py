@@ -3,6 +3,7 @@ the `record` node over real DDS (QoS matching, SIGINT/SIGTERM, split per episode
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -139,6 +140,128 @@ def test_sigkilled_writer_leaves_a_recoverable_bag(tmp_path, ros2_cmd):
     bad = subprocess.run([ros2_cmd, "run", "uesf_bringup", "bag_recover", str(tmp_path / "nope")],
                          capture_output=True, text=True)
     assert bad.returncode != 0 and len(bad.stderr.strip().splitlines()) == 1
+
+
+
+def _chunked_bag(path: Path, compression: str, n_chunks: int = 6, per_chunk: int = 5) -> Path:
+    """A closed bag of n_chunks chunks, frames numbered 0.. in order (header seconds)."""
+    from rclpy.serialization import serialize_message
+    w = BagWriter(path, {"checkpoint_sha256": "feed"}, compression=compression)
+    w.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", [QosSpec.for_class("sensor")])
+    for c in range(n_chunks):
+        for k in range(per_chunk):
+            i = c * per_chunk + k
+            w.write("/camera/image_raw", 1_000 + i, serialize_message(_image(i, 32, 32)))
+        w.flush()
+    w.close()
+    return path / f"{path.name}.mcap"
+
+
+def _chunk_spans(mcap_file: Path) -> list[tuple[int, int]]:
+    from mcap.reader import make_reader
+    with open(mcap_file, "rb") as fh:
+        idx = make_reader(fh).get_summary().chunk_indexes
+    return sorted((c.chunk_start_offset, c.chunk_length) for c in idx)
+
+
+def test_recover_skips_a_chunk_damaged_mid_file_and_keeps_the_rest(tmp_path, ros2_cmd):
+    # zstd chunks: damage is detected by decompression (rosbags writes no chunk CRC, so
+    # damaged bytes inside an uncompressed chunk are indistinguishable from data).
+    bag = tmp_path / "bag"
+    mcap_file = _chunked_bag(bag, "zstd")
+    start, length = _chunk_spans(mcap_file)[2]
+    raw = bytearray(mcap_file.read_bytes())
+    # Damage the compressed payload of chunk 2 (of 0..5), leave its record framing.
+    mid = start + length // 2
+    raw[mid:mid + 64] = bytes(range(64))
+    mcap_file.write_bytes(bytes(raw))
+    for args, where in (([str(bag), "--out", str(tmp_path / "copy")], tmp_path / "copy"),
+                        ([str(bag)], bag)):
+        res = subprocess.run([ros2_cmd, "run", "uesf_bringup", "bag_recover", *args],
+                             capture_output=True, text=True, timeout=60)
+        assert res.returncode == 0, res.stderr
+        assert "1 of 6 chunks damaged and skipped" in res.stdout, res.stdout
+        r = BagReader(where)
+        stamps = [m.decode().header.stamp.sec for m in r.messages()]
+        assert stamps == [i for i in range(30) if not 10 <= i < 15], stamps
+        assert r.custom_data["checkpoint_sha256"] == "feed"
+    # In place: the damaged original is kept, byte for byte.
+    assert (bag / "bag.mcap.damaged").read_bytes() == bytes(raw)
+
+
+def test_interrupted_in_place_recovery_can_be_rerun(tmp_path, monkeypatch):
+    """The process dies at each rename, write and delete of an in-place recovery in turn;
+    every rerun finishes with all messages, and the original is kept byte for byte."""
+    import uesf_bringup.bagio as bagio
+    reference = tmp_path / "reference"
+    _chunked_bag(reference, "zstd")
+    original = (reference / "reference.mcap").read_bytes()
+    cut = original[: len(original) * 2 // 3]           # a killed recorder's file
+    real = {"replace": Path.replace, "write_text": Path.write_text, "rmtree": shutil.rmtree}
+    calls: dict[str, int] = {}
+    die_at: dict[str, int] = {}
+
+    def patched(name):
+        def f(*a, **kw):
+            calls[name] = calls.get(name, 0) + 1
+            if die_at.get(name) == calls[name]:
+                raise KeyboardInterrupt(f"killed at {name} #{calls[name]}")
+            return real[name](*a, **kw)
+        return f
+    monkeypatch.setattr(Path, "replace", patched("replace"))
+    monkeypatch.setattr(Path, "write_text", patched("write_text"))
+    monkeypatch.setattr(shutil, "rmtree", patched("rmtree"))
+
+    def fresh(name: str) -> Path:
+        bag = tmp_path / name
+        bag.mkdir()
+        real["write_text"](bag / f"{name}.mcap", "")
+        (bag / f"{name}.mcap").write_bytes(cut)
+        real["write_text"](bag / "custom_data.json", '{"checkpoint_sha256": "feed"}')
+        return bag
+
+    clean = fresh("clean")
+    calls.clear()
+    expected = bagio.recover_bag(clean).messages
+    total = dict(calls)
+    assert expected > 0 and total["replace"] >= 3, total
+    points = 0
+    for name, n in total.items():
+        for nth in range(1, n + 1):
+            bag = fresh(f"{name}{nth}")
+            calls.clear()
+            die_at.clear()
+            die_at[name] = nth
+            with pytest.raises(KeyboardInterrupt):
+                bagio.recover_bag(bag)
+            die_at.clear()
+            assert bagio.recover_bag(bag).messages == expected, (name, nth)   # the rerun
+            r = BagReader(bag)
+            assert r.message_count == expected and r.custom_data["checkpoint_sha256"] == "feed"
+            assert (bag / f"{bag.name}.mcap.damaged").read_bytes() == cut, (name, nth)
+            assert not bag.with_name(bag.name + ".recovering").exists()
+            points += 1
+    assert points == sum(total.values())
+
+
+def test_recover_never_deletes_a_partial_output(tmp_path, full_disk):
+    """Output on a disk that fills up: the error names it, and what was recovered is a bag."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Image
+    from rclpy.serialization import deserialize_message
+    src = tmp_path / "big"
+    w = BagWriter(src, compression="none")
+    w.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", [QosSpec.for_class("sensor")])
+    for i in range(80):                  # 80 x 49 KB = 3.9 MB
+        w.write("/camera/image_raw", i, _noise_image(i))
+    w.close()
+    disk = full_disk("2m")
+    with pytest.raises(BagError, match="No space left") as exc:
+        recover_bag(src, disk / "out")
+    assert "input is untouched" in str(exc.value) and "\n" not in str(exc.value)
+    assert BagReader(src).message_count == 80
+    stamps = _open_with_mcap(disk / "out" / "out.mcap")
+    assert len(stamps) > 0 and stamps == list(range(len(stamps)))
 
 
 def test_sink_splits_on_episode_end_and_counts_drops(tmp_path):

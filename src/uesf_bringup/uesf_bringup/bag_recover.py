@@ -1,11 +1,16 @@
-"""`ros2 run uesf_bringup bag_recover BAG [--out DIR]`: make a killed bag readable again.
+"""`ros2 run uesf_bringup bag_recover BAG [--out DIR]`: make a killed or damaged bag readable again.
 
 A recorder that was killed (SIGKILL, power loss) leaves a bag directory with an
 MCAP file that has no summary section or footer and no metadata.yaml.  This tool
 reads the file sequentially with the mcap library (it never seeks to the
-missing summary), keeps every complete chunk, stops at the first truncated
-record and writes a valid, closed bag: in place by default (the damaged file is
-kept as <name>.mcap.damaged), or into --out.  Plain Python, no rclpy.
+missing summary), opens each chunk on its own (a chunk that does not
+decompress, e.g. damaged zstd data, is skipped and reported; reading goes on
+with the next one), stops at the first record that cannot be framed (a
+truncated end) and writes a valid, closed bag: in place by default (the
+original is kept as <name>.mcap.damaged; an interrupted run can simply be
+rerun), or into --out.  It never deletes its input or a partial output.
+Exit 0 on success, 2 when nothing could be recovered (one line says why).
+Plain Python, no rclpy.
 """
 from __future__ import annotations
 
