@@ -85,6 +85,13 @@ class SeekFollowConfig:
     dt: float = 0.1  # time between waypoints [s] (= the control period)
     waypoint_scale: tuple[float, float, float] = DEFAULT_WAYPOINT_SCALE
     beta_nav: float = 10.0  # dual-td: L = beta_nav * L_wp + CE(g, z)
+    # Auxiliary heads on E_T (model.md "Training on a CPU"; TrackVLA++'s polar target token):
+    # target visible now, its bearing bin and distance bin, each with an "invalid" class when
+    # it is not visible.  Added to the loss with their own weight; never used at run time.
+    aux_heads: bool = False
+    aux_weight: float = 0.2
+    aux_bearing_bins: int = 5  # equal bins over the camera's +-45 deg field of view
+    aux_distance_edges: tuple[float, ...] = (1.0, 2.0, 3.0, 4.5)  # m: bins below, between and above
 
     # --- controller (controller.py) -----------------------------------------
     ctrl_lookahead: int = 5  # 1-based waypoint index the controller steers to
@@ -140,6 +147,10 @@ class SeekFollowConfig:
                                  f"grid_size is {self.grid_size}: raise image_size or lower {name}")
         if self.num_waypoints < 1 or self.action_dim != 3:
             raise ValueError("num_waypoints must be >= 1 and action_dim must be 3 (x, y, theta)")
+        self.aux_distance_edges = tuple(float(v) for v in self.aux_distance_edges)
+        if self.aux_bearing_bins < 1 or not self.aux_weight >= 0 or \
+                list(self.aux_distance_edges) != sorted(self.aux_distance_edges):
+            raise ValueError("aux_bearing_bins must be >= 1, aux_weight >= 0 and aux_distance_edges increasing")
         if any(s <= 0 for s in self.waypoint_scale):
             raise ValueError(f"waypoint_scale {self.waypoint_scale} must be positive")
         if not (self.dt > 0):

@@ -195,6 +195,19 @@ class SeekFollowVLA(nn.Module):
             self.head = ActionHead(d, config.head_hidden, m)
         self.register_buffer("waypoint_scale", torch.tensor(config.waypoint_scale, dtype=torch.float32),
                              persistent=False)
+        if config.aux_heads:
+            self.enable_aux_heads()
+
+    def aux_sizes(self) -> list[int]:
+        """Logit counts of the auxiliary heads: visible (2), bearing (bins + invalid), distance (bins + invalid)."""
+        c = self.config
+        return [2, c.aux_bearing_bins + 1, len(c.aux_distance_edges) + 2]
+
+    def enable_aux_heads(self) -> None:
+        """Add the auxiliary target heads (a linear map from E_T) if the model has none yet."""
+        self.config.aux_heads = True
+        if not hasattr(self, "aux_head"):
+            self.aux_head = nn.Linear(self.hidden_size, sum(self.aux_sizes()))
 
     # ------------------------------------------------------------------ vision
     def encode_frames(self, dino_pixels: torch.Tensor,
@@ -362,8 +375,20 @@ class SeekFollowVLA(nn.Module):
             loss_dict["ce"] = float(ce.detach())
         else:
             loss = l_wp
+        if self.config.aux_heads and "target_visible" in batch:
+            aux = self.aux_loss(out["e_t"], batch)
+            loss = loss + self.config.aux_weight * aux
+            loss_dict["aux"] = float(aux.detach())
         loss_dict["loss"] = float(loss.detach())
         return loss, loss_dict
+
+    def aux_loss(self, e_t: torch.Tensor, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Mean CE of the three auxiliary heads; labels "target_visible" (B,) and the bins
+        "target_bearing_bin", "target_distance_bin" (B,) long, invalid = the last class."""
+        parts = self.aux_head(e_t).split(self.aux_sizes(), dim=-1)
+        labels = (batch["target_visible"].long(), batch["target_bearing_bin"].long(),
+                  batch["target_distance_bin"].long())
+        return sum(F.cross_entropy(p, y) for p, y in zip(parts, labels)) / len(parts)
 
     def materialize(self, device: str | torch.device = "cpu") -> "SeekFollowVLA":
         """A model built on the meta device -> uninitialised storage on `device` (no random init, no copy).

@@ -164,16 +164,16 @@ class WindowBatchLoss(nn.Module):
     def _keep_logits(self, module, inputs, output) -> None:
         self._logits = output
 
-    def forward(self, dino: torch.Tensor, siglip: torch.Tensor, frame_index: torch.Tensor,
-                input_ids: torch.Tensor, attention_mask: torch.Tensor, waypoints: torch.Tensor,
-                waypoint_mask: torch.Tensor, stage: torch.Tensor):
-        # dino, siglip (N, 3, S, S): the N unique frames of the batch; frame_index (B, T) into them.
-        fine, coarse = self.model.encode_frames(dino, siglip)  # (N, 64, C), (N, 4, C): each frame once
-        fine_b, coarse_b = self.model.window_tokens(fine, coarse, frame_index)  # (B, 64, C), (B, T-1, 4, C)
+    def forward(self, batch: dict[str, torch.Tensor]):
+        if "fine" not in batch:
+            # dino, siglip (N, 3, S, S): the N unique frames of the batch; frame_index (B, T) into them.
+            fine, coarse = self.model.encode_frames(batch["dino"], batch["siglip"])  # (N, 64, C), (N, 4, C)
+            fine_b, coarse_b = self.model.window_tokens(fine, coarse, batch["frame_index"])  # (B, 64, C), ...
+            batch = {**{k: v for k, v in batch.items() if k not in ("dino", "siglip", "frame_index")},
+                     "fine": fine_b, "coarse": coarse_b}
+        # else: cached tokens of frozen towers (FeatureBatchMaker), fine (B, 64, C), coarse (B, T-1, 4, C)
         self._logits = None
-        loss, loss_dict = self.model({"fine": fine_b, "coarse": coarse_b, "input_ids": input_ids,
-                                      "attention_mask": attention_mask, "waypoints": waypoints,
-                                      "waypoint_mask": waypoint_mask, "stage": stage})
+        loss, loss_dict = self.model(batch)
         logits = self._logits if self._logits is not None else torch.zeros(0, device=loss.device)
         return loss, logits.detach(), loss_dict
 
@@ -186,6 +186,7 @@ class BatchMaker:
         self.pre = FramePreprocessor(config, device)
         self.device = device
         self.pad_id = int(config.pad_token_id)
+        self.config = config
         # One token list per episode: the instruction exactly as PolicyRuntime.reset encodes it.
         self.ids = [encode_instruction(tokenizer, e.instruction, config.max_instruction_tokens,
                                        config.eos_token)[0].tolist() for e in dataset.episodes]
@@ -193,6 +194,12 @@ class BatchMaker:
     def __call__(self, samples) -> tuple[dict, int]:
         frames, index = ds.batch_frames(self.dataset, samples)  # (N, S, S, 3) uint8, (B, T)
         dino, siglip = self.pre(frames)  # (N, 3, S, S) each
+        batch = {"dino": dino, "siglip": siglip, "frame_index": torch.from_numpy(index).to(self.device),
+                 **self.targets(samples)}
+        return batch, len(frames)
+
+    def text(self, samples) -> dict[str, torch.Tensor]:
+        """input_ids and attention_mask (B, L), right-padded."""
         ids = [self.ids[ep] for ep, _ in samples]
         width = max(len(x) for x in ids)
         input_ids = torch.full((len(ids), width), self.pad_id, dtype=torch.long)
@@ -200,16 +207,60 @@ class BatchMaker:
         for b, x in enumerate(ids):  # right padding: E_T is read at the last real token (EOS)
             input_ids[b, :len(x)] = torch.tensor(x)
             attn[b, :len(x)] = 1
+        return {"input_ids": input_ids.to(self.device), "attention_mask": attn.to(self.device)}
+
+    def targets(self, samples) -> dict[str, torch.Tensor]:
+        """The instruction tokens, waypoints (B, M, 3) metric, mask (B, M), stage (B,) and, where the
+        episodes hold simulator labels and the model has auxiliary heads, the target labels."""
         eps = self.dataset.episodes
         wp = np.stack([eps[ep].waypoints[t] for ep, t in samples])  # (B, M, 3) metric
         mask = np.stack([eps[ep].waypoint_mask[t] for ep, t in samples])  # (B, M)
         stage = np.asarray([eps[ep].stages[t] for ep, t in samples], dtype=np.int64)  # (B,)
         dev = self.device
-        batch = {"dino": dino, "siglip": siglip, "frame_index": torch.from_numpy(index).to(dev),
-                 "input_ids": input_ids.to(dev), "attention_mask": attn.to(dev),
-                 "waypoints": torch.from_numpy(wp).to(dev), "waypoint_mask": torch.from_numpy(mask).to(dev),
-                 "stage": torch.from_numpy(stage).to(dev)}
-        return batch, len(frames)
+        out = {**self.text(samples), "waypoints": torch.from_numpy(wp).to(dev),
+               "waypoint_mask": torch.from_numpy(mask).to(dev), "stage": torch.from_numpy(stage).to(dev)}
+        if self.config.aux_heads and all("target_visible" in eps[ep].labels for ep, _ in samples):
+            out.update({k: torch.from_numpy(v).to(dev) for k, v in aux_targets(eps, samples, self.config).items()})
+        return out
+
+
+def aux_targets(episodes, samples, config) -> dict[str, np.ndarray]:
+    """Labels of the auxiliary heads (B,) int64: visible, bearing bin, distance bin; the bins are
+    the last ("invalid") class when the target is not visible."""
+    vis = np.array([bool(episodes[e].labels["target_visible"][t]) for e, t in samples])
+    bear = np.array([float(episodes[e].labels["target_bearing"][t]) for e, t in samples])
+    dist = np.array([float(episodes[e].labels["target_distance"][t]) for e, t in samples])
+    nb = config.aux_bearing_bins
+    half = math.radians(45.0)   # the camera's half field of view (task-and-metrics.md: 90 deg HFOV)
+    b_bin = np.clip(((bear + half) / (2 * half) * nb).astype(np.int64), 0, nb - 1)
+    d_bin = np.digitize(dist, config.aux_distance_edges).astype(np.int64)
+    invalid_d = len(config.aux_distance_edges) + 1
+    return {"target_visible": vis.astype(np.int64), "target_bearing_bin": np.where(vis, b_bin, nb),
+            "target_distance_bin": np.where(vis, d_bin, invalid_d)}
+
+
+class FeatureBatchMaker(BatchMaker):
+    """Samples -> model inputs from the frozen towers' cached tokens (feature_cache.py): the towers
+    never run.  Every episode's cache is loaded once (float16 in memory)."""
+
+    def __init__(self, dataset: ds.ExpertDataset, tokenizer, config, device: str, encoder: str):
+        super().__init__(dataset, tokenizer, config, device)
+        from .feature_cache import features_path, load_features
+        self.fine, self.coarse = [], []
+        for ep in dataset.episodes:
+            directory = ep.path.parent.parent
+            f, c = load_features(features_path(directory, ep.episode_id), encoder, len(ep))
+            self.fine.append(f)
+            self.coarse.append(c)
+
+    def __call__(self, samples) -> tuple[dict, int]:
+        w = self.dataset.window
+        fine = np.stack([self.fine[ep][t] for ep, t in samples])                              # (B, 64, C)
+        coarse = np.stack([self.coarse[ep][ds.window_indices(t, w)[:-1]] for ep, t in samples])  # (B, T-1, 4, C)
+        dev = self.device
+        batch = {"fine": torch.from_numpy(fine.astype(np.float32)).to(dev),
+                 "coarse": torch.from_numpy(coarse.astype(np.float32)).to(dev), **self.targets(samples)}
+        return batch, 0
 
 
 def waypoint_baselines(train: ds.ExpertDataset, val: ds.ExpertDataset, samples, scale) -> dict[str, float]:
@@ -305,6 +356,9 @@ class TrainConfig:
     threads: int | None = None
     resume: bool = False
     init: str | None = None
+    freeze_vision: bool = False  # towers frozen; windows read the feature caches (feature_cache.py)
+    aux_heads: bool = False  # add the auxiliary target heads on E_T (needs data with simulator labels)
+    aux_weight: float | None = None  # None: the checkpoint config's (0.2)
     dino_path: str | None = None
     siglip_path: str | None = None
     qwen3_path: str | None = None
@@ -367,8 +421,17 @@ class Trainer:
                                             self.hp.stride, cfg.seed, self.dist.rank, self.dist.world_size)
         self.steps_per_epoch = len(self.sampler)
         self.total_steps = cfg.steps or self.hp.max_epochs * self.steps_per_epoch
-        self.make_train = BatchMaker(self.train_set, self.tokenizer, self.config, self.device)
-        self.make_val = BatchMaker(self.val_set, self.tokenizer, self.config, self.device) if self.val_set \
+        if cfg.freeze_vision:
+            from .feature_cache import encoder_hash
+            for p in self.model.vision.parameters():
+                p.requires_grad_(False)
+            self.encoder = encoder_hash(self.model)
+            maker = lambda d: FeatureBatchMaker(d, self.tokenizer, self.config, self.device, self.encoder)  # noqa: E731
+        else:
+            self.encoder = None
+            maker = lambda d: BatchMaker(d, self.tokenizer, self.config, self.device)  # noqa: E731
+        self.make_train = maker(self.train_set)
+        self.make_val = maker(self.val_set) if self.val_set \
             else None
 
         self.loss_module = WindowBatchLoss(self.model)
@@ -398,10 +461,18 @@ class Trainer:
             model, tok, config = load_checkpoint(cfg.init, "cpu")
             if config.head != cfg.head:
                 raise CheckpointError(f"--init {cfg.init} has head {config.head}, not {cfg.head}")
-            return model, tok
+            return self._with_aux(model, tok)
         paths = {k: v for k, v in (("dino_path", cfg.dino_path), ("siglip_path", cfg.siglip_path),
                                    ("qwen3_path", cfg.qwen3_path)) if v}
-        return build_random_model(cfg.preset, cfg.head, seed=cfg.seed, **paths)
+        return self._with_aux(*build_random_model(cfg.preset, cfg.head, seed=cfg.seed, **paths))
+
+    def _with_aux(self, model, tok):
+        if self.cfg.aux_heads:
+            torch.manual_seed(self.cfg.seed)
+            model.enable_aux_heads()
+            if self.cfg.aux_weight is not None:
+                model.config.aux_weight = float(self.cfg.aux_weight)
+        return model, tok
 
     def _load_last(self) -> None:
         path = self.last / STATE_FILE
@@ -424,6 +495,8 @@ class Trainer:
                 "hparams_preset": self.cfg.hparams, "hparams": hp, "steps_total": self.total_steps,
                 "steps_per_epoch": self.steps_per_epoch, "world_size": self.dist.world_size,
                 "device": self.device, "amp_bf16": self.amp, "seed": self.cfg.seed,
+                "freeze_vision": self.cfg.freeze_vision, "encoder_hash": self.encoder,
+                "aux_heads": bool(self.config.aux_heads), "aux_weight": float(self.config.aux_weight),
                 "data": {"train": self.train_set.summary(), "val": self.val_set.summary() if self.val_set else None},
                 # val L_wp of predictors that ignore the images: a model that has learnt nothing but
                 # the mean motion sits at "mean" (or "stage_mean" if it knows the stage)
@@ -485,8 +558,7 @@ class Trainer:
 
     def _forward(self, module, batch):
         with self._autocast():
-            return module(batch["dino"], batch["siglip"], batch["frame_index"], batch["input_ids"],
-                          batch["attention_mask"], batch["waypoints"], batch["waypoint_mask"], batch["stage"])
+            return module(batch)
 
     def train_step(self, samples) -> dict:
         lr = lr_at(self.state["step"], self.total_steps, self.hp)
@@ -739,6 +811,11 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--time-limit", type=float, default=None, help="stop this run after S seconds (resume later)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last")
     p.add_argument("--init", default=None, help="start from this checkpoint's weights")
+    p.add_argument("--freeze-vision", action="store_true",
+                   help="freeze the towers and read the frames' cached tokens (run feature_cache first)")
+    p.add_argument("--aux-heads", action="store_true",
+                   help="auxiliary target heads on E_T (visible, bearing, distance; needs labelled data)")
+    p.add_argument("--aux-weight", type=float, default=None, help="weight of the auxiliary loss (default 0.2)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu | cuda (one GPU per rank under torchrun)")
     p.add_argument("--amp", choices=("auto", "bf16", "none"), default="auto")
@@ -759,6 +836,7 @@ def parse_args(argv=None) -> TrainConfig:
                            steps=a.steps, stop_after=a.stop_after, time_limit=a.time_limit,
                            val_batches=a.val_batches, log_every=a.log_every, save_every=a.save_every, seed=a.seed,
                            device=a.device, amp=a.amp, threads=a.threads, resume=a.resume, init=a.init,
+                           freeze_vision=a.freeze_vision, aux_heads=a.aux_heads, aux_weight=a.aux_weight,
                            dino_path=a.dino_path, siglip_path=a.siglip_path, qwen3_path=a.qwen3_path,
                            progress=not a.no_progress,
                            command="train " + " ".join(argv if argv is not None else sys.argv[1:]))

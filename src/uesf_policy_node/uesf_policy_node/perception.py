@@ -1,0 +1,366 @@
+"""Perception pretraining: the tiny towers learn single frames from the simulator's free labels.
+
+model.md ("Training on a CPU"): before the policy is cloned, the two towers
+(DINOv3 + SigLIP, random init) are trained on single frames, not windows,
+against the dense labels gen_data stores beside every frame
+(uesf_sim_bridge.labels): per patch of the aligned 8 x 8 grid, its class
+(floor, wall, each furniture kind, person, ...), its depth, and for person
+patches the person's attributes (gender, hair, top and bottom type and colour,
+hat, glasses, backpack: what the instructions name).  The heads are linear on
+each patch token, so the tokens themselves must carry the information; they
+are dropped afterwards, and the towers are frozen and cached
+(feature_cache.py) for policy training.
+
+    python -m uesf_policy_node.perception --data data/train --val data/val --out runs/perception \
+        --head dual-td --time-limit 1800          # + --resume after an interruption
+
+OUT is a full SeekFollow checkpoint (trained towers, random backbone and heads:
+``train --init OUT --freeze-vision`` starts from it) plus
+perception_heads.safetensors, perception.json (command, metrics, wall time,
+encoder hash) and metrics.csv; OUT/last holds the optimizer state for --resume.
+
+Plain torch; no rclpy.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from . import dataset as ds
+from .checkpoint import CheckpointError, build_random_model, load_checkpoint, save_checkpoint
+from .modeling_seekfollow import grid_pool
+from .preprocessing import FramePreprocessor
+
+HEADS_FILE = "perception_heads.safetensors"
+REPORT_FILE = "perception.json"
+METRICS_FILE = "metrics.csv"
+STATE_DIR = "last"
+# Attribute fields the heads predict on person patches (people.ATTRIBUTE_SPACE minus skin
+# tone, which no instruction names).
+ATTRIBUTE_FIELDS = ("gender", "body_size", "hair_color", "hair_style", "top_type", "top_color",
+                    "bottom_type", "bottom_color", "hat", "glasses", "backpack")
+IGNORE = -100            # F.cross_entropy's ignore_index
+MAX_DEPTH_M = 12.0       # depth targets are clipped here (the far wall of the largest home)
+
+
+@dataclass
+class PerceptionConfig:
+    """Pretraining hyper-parameters (ours: the paper pretrains nothing of this kind)."""
+
+    lr: float = 1e-3
+    batch: int = 32            # frames per step
+    steps: int = 3000
+    warmup: int = 100
+    weight_decay: float = 0.01
+    depth_weight: float = 0.5
+    attribute_weight: float = 1.0
+    val_every: int = 250
+    val_frames: int = 512
+    seed: int = 0
+
+    def __post_init__(self):
+        if not self.lr > 0 or self.batch < 1 or self.steps < 1 or self.val_every < 1 or self.val_frames < 1:
+            raise ValueError("need lr > 0 and batch, steps, val_every, val_frames >= 1")
+
+
+class LabelSet:
+    """Every labelled frame of some gen_data directories, with per-patch targets."""
+
+    def __init__(self, directories):
+        self.data = ds.ExpertDataset(directories)
+        first = self.data.episodes[0].entry
+        if not self.data.episodes[0].labels or "label_classes" not in first:
+            raise ds.DatasetError(f"{self.data.directories[0]} has no simulator labels: regenerate it with "
+                                  "gen_data (without --no-labels)")
+        self.classes = list(first["label_classes"])
+        self.space = {f: list(first["attribute_space"][f]) for f in ATTRIBUTE_FIELDS}
+        self.frames = [(e, t) for e, ep in enumerate(self.data.episodes) for t in range(len(ep))]
+        # per episode: (n_people, n_fields) value index of every person's attributes
+        self.people = []
+        for ep in self.data.episodes:
+            if ep.entry.get("label_classes") != self.classes:
+                raise ds.DatasetError(f"{ep.path}: other label classes than {self.data.episodes[0].path}: "
+                                      "regenerate one of them")
+            people = ep.entry["spec"]["people"]
+            self.people.append(np.array([[self.space[f].index(str(p["attributes"][f])) for f in ATTRIBUTE_FIELDS]
+                                         for p in people], dtype=np.int64))
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def batch(self, items) -> dict[str, np.ndarray]:
+        """Frames (N, H, W, 3) uint8 and targets: class (N, G, G), depth (N, G, G), attrs (N, F, G, G)."""
+        frames, cls, depth, attrs = [], [], [], []
+        for e, t in items:
+            ep = self.data.episodes[e]
+            frames.append(ep.frame(t))
+            cls.append(ep.labels["patch_class"][t].astype(np.int64))
+            depth.append(ep.labels["patch_depth"][t].astype(np.float32))
+            who = ep.labels["patch_person"][t].astype(np.int64)                       # (G, G)
+            table = self.people[e]
+            a = np.where(who[None] >= 0, table[np.clip(who, 0, None)].transpose(2, 0, 1), IGNORE)
+            attrs.append(a)
+        return {"frames": np.stack(frames), "class": np.stack(cls), "depth": np.stack(depth),
+                "attrs": np.stack(attrs)}
+
+
+class PerceptionHeads(nn.Module):
+    """Linear heads on every patch token: class logits, log-depth, one logit set per attribute."""
+
+    def __init__(self, channels: int, n_classes: int, attribute_sizes: list[int]):
+        super().__init__()
+        self.norm = nn.LayerNorm(channels)
+        self.sizes = [n_classes, 1, *attribute_sizes]
+        self.out = nn.Linear(channels, sum(self.sizes))
+
+    def forward(self, tokens: torch.Tensor) -> list[torch.Tensor]:
+        # tokens (N, P, C) -> [class (N, P, K), depth (N, P, 1), attr_i (N, P, V_i) ...]
+        return list(self.out(self.norm(tokens)).split(self.sizes, dim=-1))
+
+
+def losses(parts: list[torch.Tensor], batch: dict[str, torch.Tensor], cfg: PerceptionConfig) -> dict:
+    cls_logits, depth, *attr_logits = parts
+    n, p, _ = cls_logits.shape
+    ce_cls = F.cross_entropy(cls_logits.reshape(n * p, -1), batch["class"].reshape(-1))
+    target_depth = torch.log1p(batch["depth"].reshape(n, p).clamp(0, MAX_DEPTH_M))
+    l_depth = F.smooth_l1_loss(depth[..., 0], target_depth)
+    attrs = batch["attrs"].reshape(n, len(attr_logits), p)
+    ce_attr = torch.zeros((), device=cls_logits.device)
+    if (attrs[:, 0] != IGNORE).any():
+        ce_attr = sum(F.cross_entropy(lg.reshape(n * p, -1), attrs[:, i].reshape(-1), ignore_index=IGNORE)
+                      for i, lg in enumerate(attr_logits)) / len(attr_logits)
+    loss = ce_cls + cfg.depth_weight * l_depth + cfg.attribute_weight * ce_attr
+    return {"loss": loss, "ce_class": ce_cls.detach(), "l_depth": l_depth.detach(), "ce_attr": ce_attr.detach()}
+
+
+def patch_tokens(model, dino_px: torch.Tensor, siglip_px: torch.Tensor) -> torch.Tensor:
+    """(N, G*G, C): the aligned grid as tokens (the fine tokens when fine_tokens = G*G)."""
+    grid = model.vision(dino_px, siglip_px)                 # (N, C, G, G)
+    return grid_pool(grid, grid.shape[-1] * grid.shape[-2])
+
+
+class PerceptionTrainer:
+    def __init__(self, data, val, out, head: str = "dual-td", cfg: PerceptionConfig | None = None,
+                 resume: bool = False, threads: int | None = None, command: str = ""):
+        self.cfg = cfg or PerceptionConfig()
+        if threads:
+            torch.set_num_threads(threads)
+        self.out = Path(out)
+        self.command = command
+        self.train_set = LabelSet(data)
+        self.val_set = LabelSet(val) if val else None
+        torch.manual_seed(self.cfg.seed)
+        state_dir = self.out / STATE_DIR
+        if resume:
+            if not (state_dir / "model.safetensors").is_file():
+                raise CheckpointError(f"--resume but {state_dir} holds no state: drop --resume")
+            self.model, self.tokenizer, _ = load_checkpoint(state_dir, "cpu")
+        else:
+            self.model, self.tokenizer = build_random_model("tiny", head, seed=self.cfg.seed)
+        self.pre = FramePreprocessor(self.model.config, "cpu")
+        self.heads = PerceptionHeads(self.model.vision.channels, len(self.train_set.classes),
+                                     [len(self.train_set.space[f]) for f in ATTRIBUTE_FIELDS])
+        self.model.vision.train()
+        params = list(self.model.vision.parameters()) + list(self.heads.parameters())
+        self.optimizer = torch.optim.AdamW(params, lr=self.cfg.lr, weight_decay=self.cfg.weight_decay)
+        self.state = {"step": 0, "seconds": 0.0, "best": None}
+        if resume:
+            from safetensors.torch import load_file
+            self.heads.load_state_dict(load_file(str(state_dir / HEADS_FILE)))
+            opt = load_file(str(state_dir / "optimizer.safetensors"))
+            self._load_optimizer(opt)
+            self.state.update(json.loads((state_dir / "state.json").read_text()))
+
+    # -- optimizer state without pickle: moments by parameter position
+    def _params(self):
+        return list(self.model.vision.parameters()) + list(self.heads.parameters())
+
+    def _save_optimizer(self, path: Path) -> None:
+        from safetensors.torch import save_file
+        tensors = {}
+        for i, p in enumerate(self._params()):
+            st = self.optimizer.state.get(p, {})
+            for key, value in st.items():
+                tensors[f"{i}::{key}"] = (value if torch.is_tensor(value) else torch.tensor(float(value))).cpu()
+        save_file(tensors, str(path))
+
+    def _load_optimizer(self, tensors: dict) -> None:
+        params = self._params()
+        for key, value in tensors.items():
+            i, name = key.split("::")
+            self.optimizer.state[params[int(i)]][name] = value
+
+    def lr(self, step: int) -> float:
+        c = self.cfg
+        if step < c.warmup:
+            return c.lr * (step + 1) / c.warmup
+        frac = min((step - c.warmup) / max(c.steps - c.warmup, 1), 1.0)
+        return c.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * frac)))
+
+    def _tensors(self, b: dict) -> dict:
+        dino, siglip = self.pre(b["frames"])
+        return {"dino": dino, "siglip": siglip, "class": torch.from_numpy(b["class"]),
+                "depth": torch.from_numpy(b["depth"]), "attrs": torch.from_numpy(b["attrs"])}
+
+    def step(self, items) -> dict:
+        for g in self.optimizer.param_groups:
+            g["lr"] = self.lr(self.state["step"])
+        b = self._tensors(self.train_set.batch(items))
+        out = losses(self.heads(patch_tokens(self.model, b["dino"], b["siglip"])), b, self.cfg)
+        self.optimizer.zero_grad(set_to_none=True)
+        out["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(self._params(), 1.0)
+        self.optimizer.step()
+        return {k: float(v.detach()) for k, v in out.items()}
+
+    @torch.no_grad()
+    def validate(self) -> dict:
+        """Patch-class accuracy, person-patch recall and precision, depth error, attribute accuracy."""
+        self.model.vision.eval()
+        rng = np.random.default_rng(1234)
+        items = [self.val_set.frames[i] for i in
+                 rng.choice(len(self.val_set), min(self.cfg.val_frames, len(self.val_set)), replace=False)]
+        person = self.train_set.classes.index("person")
+        tot = {"patches": 0, "correct": 0, "person_true": 0, "person_hit": 0, "person_pred": 0,
+               "depth_abs": 0.0, "attr_n": 0, "attr_correct": np.zeros(len(ATTRIBUTE_FIELDS)), "loss": 0.0}
+        for i in range(0, len(items), 64):
+            b = self._tensors(self.val_set.batch(items[i:i + 64]))
+            parts = self.heads(patch_tokens(self.model, b["dino"], b["siglip"]))
+            tot["loss"] += float(losses(parts, b, self.cfg)["loss"]) * len(b["class"])
+            pred = parts[0].argmax(-1).reshape(b["class"].shape)
+            tot["patches"] += pred.numel()
+            tot["correct"] += int((pred == b["class"]).sum())
+            tot["person_true"] += int((b["class"] == person).sum())
+            tot["person_pred"] += int((pred == person).sum())
+            tot["person_hit"] += int(((pred == person) & (b["class"] == person)).sum())
+            depth = torch.expm1(parts[1][..., 0]).reshape(b["depth"].shape)
+            tot["depth_abs"] += float((depth - b["depth"].clamp(0, MAX_DEPTH_M)).abs().sum())
+            n, p = parts[0].shape[:2]
+            attrs = b["attrs"].reshape(n, len(ATTRIBUTE_FIELDS), p)
+            valid = attrs[:, 0] != IGNORE
+            tot["attr_n"] += int(valid.sum())
+            for k, lg in enumerate(parts[2:]):
+                tot["attr_correct"][k] += int(((lg.argmax(-1) == attrs[:, k]) & valid).sum())
+        self.model.vision.train()
+        n_frames = len(items)
+        return {"val_loss": tot["loss"] / n_frames, "class_acc": tot["correct"] / tot["patches"],
+                "person_recall": tot["person_hit"] / max(tot["person_true"], 1),
+                "person_precision": tot["person_hit"] / max(tot["person_pred"], 1),
+                "depth_mae_m": tot["depth_abs"] / tot["patches"],
+                **{f"acc_{f}": float(c) / max(tot["attr_n"], 1)
+                   for f, c in zip(ATTRIBUTE_FIELDS, tot["attr_correct"])}}
+
+    def save(self, directory: Path, metrics: dict | None = None) -> None:
+        from safetensors.torch import save_file
+        tmp = directory.with_name(directory.name + ".tmp")
+        tmp.mkdir(parents=True, exist_ok=True)
+        save_checkpoint(self.model, self.tokenizer, tmp)
+        save_file({k: v.contiguous() for k, v in self.heads.state_dict().items()}, str(tmp / HEADS_FILE))
+        if directory.name == STATE_DIR:
+            self._save_optimizer(tmp / "optimizer.safetensors")
+            (tmp / "state.json").write_text(json.dumps(self.state) + "\n")
+        if directory.exists():
+            old = directory.with_name(directory.name + ".old")
+            if old.exists():
+                _rmtree(old)
+            directory.rename(old)
+            tmp.rename(directory)
+            _rmtree(old)
+        else:
+            tmp.rename(directory)
+
+    def fit(self, time_limit: float | None = None, progress: bool = True) -> dict:
+        from tqdm import tqdm
+
+        from .feature_cache import encoder_hash
+        self.out.mkdir(parents=True, exist_ok=True)
+        rng = np.random.default_rng([self.cfg.seed, self.state["step"]])
+        log = open(self.out / METRICS_FILE, "a", newline="")
+        writer = None
+        t_start, sec0 = time.time(), self.state["seconds"]
+        last_val: dict = {}
+        bar = tqdm(total=self.cfg.steps, initial=self.state["step"], desc="perception", unit="step",
+                   disable=not progress)
+        try:
+            while self.state["step"] < self.cfg.steps:
+                idx = rng.choice(len(self.train_set), self.cfg.batch, replace=False)
+                m = self.step([self.train_set.frames[i] for i in idx])
+                self.state["step"] += 1
+                self.state["seconds"] = sec0 + time.time() - t_start
+                bar.update(1)
+                bar.set_postfix(loss=f"{m['loss']:.3f}", cls=f"{m['ce_class']:.3f}", attr=f"{m['ce_attr']:.3f}")
+                at_end = self.state["step"] >= self.cfg.steps or \
+                    (time_limit is not None and time.time() - t_start >= time_limit)
+                if self.val_set is not None and (self.state["step"] % self.cfg.val_every == 0 or at_end):
+                    last_val = self.validate()
+                    row = {"step": self.state["step"], "seconds": round(self.state["seconds"], 1), **m, **last_val}
+                    if writer is None:
+                        writer = csv.DictWriter(log, fieldnames=list(row))
+                        if log.tell() == 0:
+                            writer.writeheader()
+                    writer.writerow(row)
+                    log.flush()
+                    bar.write(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()}))
+                    self.save(self.out / STATE_DIR)
+                if at_end:
+                    break
+        finally:
+            bar.close()
+            log.close()
+            self.save(self.out / STATE_DIR)
+        self.save(self.out)
+        report = {"command": self.command, "config": asdict(self.cfg), "state": self.state,
+                  "train": self.train_set.data.summary(), "val": self.val_set.data.summary() if self.val_set else None,
+                  "classes": self.train_set.classes, "attribute_fields": list(ATTRIBUTE_FIELDS),
+                  "val_metrics": last_val, "encoder_hash": encoder_hash(self.model),
+                  "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+        (self.out / REPORT_FILE).write_text(json.dumps(report, indent=1) + "\n")
+        return report
+
+
+def _rmtree(path: Path) -> None:
+    import shutil
+    shutil.rmtree(path, ignore_errors=True)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="perception", description="Pretrain the tiny towers on single frames "
+                                "against the simulator's labels.")
+    p.add_argument("--data", nargs="+", required=True, help="gen_data directories with labels")
+    p.add_argument("--val", nargs="*", default=[], help="validation gen_data directories")
+    p.add_argument("--out", required=True)
+    p.add_argument("--head", default="dual-td", help="head of the checkpoint OUT becomes (single, dual-pa, dual-td)")
+    p.add_argument("--steps", type=int, default=PerceptionConfig.steps)
+    p.add_argument("--batch", type=int, default=PerceptionConfig.batch)
+    p.add_argument("--lr", type=float, default=PerceptionConfig.lr)
+    p.add_argument("--val-every", type=int, default=PerceptionConfig.val_every)
+    p.add_argument("--time-limit", type=float, default=None, help="seconds for this run (state saved)")
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    try:
+        cfg = PerceptionConfig(lr=args.lr, batch=args.batch, steps=args.steps, val_every=args.val_every)
+        trainer = PerceptionTrainer(args.data, args.val, args.out, args.head, cfg, args.resume, args.threads,
+                                    command=" ".join(sys.argv))
+        report = trainer.fit(args.time_limit, progress=not args.no_progress)
+    except (ValueError, CheckpointError, ds.DatasetError) as e:
+        print(f"perception: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({"step": report["state"]["step"], **report["val_metrics"]}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
