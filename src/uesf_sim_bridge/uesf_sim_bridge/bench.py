@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from . import episodes as ep
+from . import modes
 from .instructions import PhrasingSet, load_phrasings, make_instruction
 from .metrics import EpisodeEvaluator, EpisodeLimits, aggregate, format_row, table_header
 
@@ -38,16 +39,31 @@ BENCH_SEED = 0                # base seed of the random policy
 
 # --------------------------------------------------------------------------- policies
 class ExpertPolicy:
+    """The privileged expert (the benchmark's ceiling row)."""
+
     name = "expert"
     needs_frames = False
 
-    def reset(self, spec, world, limits: EpisodeLimits) -> None:
+    def _make(self, world, spec, limits: EpisodeLimits):
         from .expert import Expert
-        self.expert = Expert(world, spec, follow_steps=limits.follow_steps)
+        return Expert(world, spec, follow_steps=limits.follow_steps, found_at=0 if limits.follow_only else None)
+
+    def reset(self, spec, world, limits: EpisodeLimits) -> None:
+        self.expert = self._make(world, spec, limits)
 
     def act(self, world, frame) -> tuple[float, float, str]:
         v, omega = self.expert.act()
         return v, omega, "follow" if self.expert.stage else "seek"
+
+
+class TeacherPolicy(ExpertPolicy):
+    """The data teacher (teacher.py): seeks without the hidden target's position."""
+
+    name = "teacher"
+
+    def _make(self, world, spec, limits: EpisodeLimits):
+        from .teacher import Teacher
+        return Teacher(world, spec, follow_steps=limits.follow_steps, found_at=0 if limits.follow_only else None)
 
 
 class RandomPolicy:
@@ -90,12 +106,14 @@ class RuntimePolicy:
 def make_policy(name: str, device: str = "cpu", seed: int = BENCH_SEED):
     if name == "expert":
         return ExpertPolicy()
+    if name == "teacher":
+        return TeacherPolicy()
     if name == "random":
         return RandomPolicy(seed)
     if name == "default":
         return RuntimePolicy(None, device)
     if not Path(name).is_dir():
-        raise SystemExit(f"bench: --policy {name!r} is not expert, random, default or a checkpoint "
+        raise SystemExit(f"bench: --policy {name!r} is not expert, teacher, random, default or a checkpoint "
                          "directory")
     return RuntimePolicy(name, device)
 
@@ -169,7 +187,7 @@ def run_ros(specs, policy_name: str, opts: RunOptions, device: str = "cpu") -> l
     runner = getattr(ros_runner, "run_episodes_ros", None)
     if runner is None:
         raise SystemExit("bench --ros is not yet available: ros_runner has no run_episodes_ros")
-    if policy_name in ("expert", "random"):
+    if policy_name in ("expert", "teacher", "random"):
         raise SystemExit("bench --ros runs checkpoint policies only (default or a directory)")
     cfg = ros_runner.RosRunConfig(checkpoint=None if policy_name == "default" else policy_name,
                                   image_size=tuple(opts.image_size), device=device,
@@ -181,7 +199,7 @@ def run_ros(specs, policy_name: str, opts: RunOptions, device: str = "cpu") -> l
 # --------------------------------------------------------------------------- report
 def summary(results: list[dict], args, policy_name: str, checkpoint: str | None) -> dict:
     agg = aggregate(results)
-    return {**agg, "split": args.split, "setting": args.setting, "policy": policy_name,
+    return {**agg, "split": args.split, "setting": args.setting, "mode": args.mode, "policy": policy_name,
             "checkpoint": checkpoint, "episode_version": ep.EPISODE_VERSION,
             "episode_ids": [r["episode_id"] for r in results],
             "episode_list_digest": None, "per_episode": results}
@@ -193,7 +211,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--setting", choices=ep.SETTINGS, default="single")
     p.add_argument("--episodes", type=int, default=10, help="number of episodes")
     p.add_argument("--start", type=int, default=0, help="first episode index")
-    p.add_argument("--policy", default="default", help="expert | random | default | CHECKPOINT_DIR")
+    p.add_argument("--policy", default="default", help="expert | teacher | random | default | CHECKPOINT_DIR")
+    p.add_argument("--mode", choices=modes.MODES, default=modes.DEFAULT_MODE,
+                   help="seek-follow (the task) or follow (target in view at 1.5-3 m, found at step 0)")
     p.add_argument("--instructions", help="file of phrasings (one per line, {description} {room} {pronoun})")
     p.add_argument("--json", help="write the summary and per-episode results here")
     p.add_argument("--video", help="directory for one MP4 per episode (camera | top-down map)")
@@ -207,6 +227,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = p.parse_args(argv)
     if args.episodes < 1 or args.start < 0:
         p.error("--episodes must be >= 1 and --start >= 0")
+    if args.ros and args.mode != modes.DEFAULT_MODE:
+        p.error("--ros runs the seek-follow task only (the bridge starts episodes as the spec does); "
+                "run --mode follow in-process")
     return args
 
 
@@ -214,14 +237,15 @@ def _options(args, policy) -> RunOptions:
     size = args.image_size or getattr(policy, "image_size", DEFAULT_IMAGE_SIZE)
     kw = {k: v for k, v in (("seek_budget", args.seek_budget), ("follow_steps", args.follow_steps))
           if v is not None}
-    return RunOptions(image_size=(size, size), limits=EpisodeLimits(**kw),
+    return RunOptions(image_size=(size, size), limits=modes.limits_for(args.mode, EpisodeLimits(**kw)),
                       video_dir=Path(args.video) if args.video else None)
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
     phrasings = load_phrasings(args.instructions) if args.instructions else None
-    specs = select_specs(args.split, args.setting, args.episodes, args.start, phrasings)
+    specs = modes.specs_for(args.mode, select_specs(args.split, args.setting, args.episodes, args.start,
+                                                    phrasings))
     if args.ros:
         policy_name = args.policy
         opts = _options(args, None)
@@ -231,7 +255,7 @@ def main(argv=None) -> int:
         policy = make_policy(args.policy, args.device, args.seed)
         opts = _options(args, policy)
         results = run_in_process(specs, policy, opts, progress=not args.no_progress)
-        policy_name = args.policy if args.policy in ("expert", "random", "default") else policy.name
+        policy_name = args.policy if args.policy in ("expert", "teacher", "random", "default") else policy.name
         checkpoint = str(getattr(getattr(policy, "rt", None), "checkpoint_dir", None) or "") or None
     out = summary(results, args, policy_name, checkpoint)
     out["episode_list_digest"] = ep.list_digest(specs)
