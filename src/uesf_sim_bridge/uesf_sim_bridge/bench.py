@@ -110,12 +110,20 @@ def make_policy(name: str, device: str = "cpu", seed: int = BENCH_SEED):
         return TeacherPolicy()
     if name == "random":
         return RandomPolicy(seed)
-    if name == "default":
-        return RuntimePolicy(None, device)
-    if not Path(name).is_dir():
-        raise SystemExit(f"bench: --policy {name!r} is not expert, teacher, random, default or a checkpoint "
-                         "directory")
-    return RuntimePolicy(name, device)
+    if name != "default" and not Path(name).is_dir():
+        _exit_bad_input(f"--policy {name!r} is not expert, teacher, random, default or a checkpoint "
+                        "directory")
+    from uesf_policy_node.checkpoint import CheckpointError
+    try:
+        return RuntimePolicy(None if name == "default" else name, device)
+    except CheckpointError as exc:
+        _exit_bad_input(str(exc))
+
+
+def _exit_bad_input(line: str):
+    """Bad input (a CLI argument, a checkpoint): one line on stderr, exit code 2."""
+    print(f"bench: error: {line}", file=sys.stderr)
+    raise SystemExit(2)
 
 
 # --------------------------------------------------------------------------- episodes
