@@ -123,9 +123,61 @@ def test_head_variant_mismatch(copy):
     assert "missing tensors" in _one_line_error(copy)
 
 
-def test_corrupt_weights_and_tokenizer(copy):
-    (copy / "model.safetensors").write_bytes(b"\x00garbage" * 10)
-    assert "safetensors" in _one_line_error(copy)
+@pytest.mark.parametrize("name,damage", [
+    ("model.safetensors", lambda b: b"\x00garbage" * 10),
+    ("model.safetensors", lambda b: b[: len(b) // 2]),                  # truncated
+    ("tokenizer.json", lambda b: b[: len(b) // 2]),                     # truncated JSON
+    ("tokenizer.json", lambda b: b.replace(b'"model"', b'"m0del"', 1)),  # wrong structure
+])
+def test_corrupt_weights_or_tokenizer(copy, name, damage):
+    f = copy / name
+    f.write_bytes(damage(f.read_bytes()))
+    assert name in _one_line_error(copy)
+
+
+@pytest.mark.parametrize("key,value,field", [
+    ("dino_path", "/nonexistent/dinov3", "dino_path"),                 # names a pretrained dir
+    ("qwen3_config", {"hidden_size": "wide"}, "qwen3_config"),         # bad value inside
+    ("qwen3_config", {"intermediate_size": -5}, "qwen3_config"),       # negative size
+    ("qwen3_config", {"rope_scaling": {"rope_type": "bogus"}}, "qwen3_config"),
+    ("siglip_config", {"patch_size": 0}, "siglip_config"),
+    ("image_size", 128.5, "image_size"),                               # non-integer
+    ("image_size", "128", "image_size"),
+    ("dt", float("nan"), "dt"),                                        # non-finite (json NaN)
+    ("trained", "yes", "trained"),
+    ("dino_mean", [0.4, "x", 0.4], "dino_mean"),
+])
+def test_config_that_cannot_build_a_model_is_one_line_naming_the_field(copy, key, value, field):
+    d = json.loads((copy / "config.json").read_text())
+    d[key] = {**d[key], **value} if isinstance(value, dict) else value
+    (copy / "config.json").write_text(json.dumps(d))
+    msg = _one_line_error(copy)
+    assert "config.json" in msg and repr(field) in msg, msg
+
+
+@pytest.mark.ros
+def test_bad_checkpoint_is_one_line_and_exit_2_in_every_tool(copy, tmp_path, ros2_cmd):
+    """The policy node, bench --policy and replay_check end with one line and exit code 2."""
+    import subprocess
+    d = json.loads((copy / "config.json").read_text())
+    d["qwen3_config"] = {**d["qwen3_config"], "hidden_size": "wide"}
+    (copy / "config.json").write_text(json.dumps(d))
+    from pathlib import Path
+    bag = Path(__file__).resolve().parents[1] / "bags" / "single"
+    runs = {
+        "node": [ros2_cmd, "run", "uesf_policy_node", "policy", "--ros-args",
+                 "-p", f"checkpoint:={copy}"],
+        "bench": [ros2_cmd, "run", "uesf_sim_bridge", "bench", "--policy", str(copy),
+                  "--episodes", "1", "--no-progress"],
+        "replay_check": [ros2_cmd, "run", "uesf_bringup", "replay_check", str(bag),
+                         "--checkpoint", str(copy)],
+    }
+    for tool, args in runs.items():
+        res = subprocess.run(args, capture_output=True, text=True, timeout=180)
+        err = [ln for ln in res.stderr.splitlines() if ln.strip()]
+        assert res.returncode == 2, (tool, res.returncode, res.stderr[-2000:])
+        assert "Traceback" not in res.stderr + res.stdout, (tool, res.stderr[-2000:])
+        assert any("'qwen3_config'" in ln and "config.json" in ln for ln in err), (tool, err)
 
 
 def test_corrupt_tokenizer(copy):
@@ -152,12 +204,21 @@ def test_make_default_is_deterministic_small_and_untrained(tmp_path):
     assert cfg["trained"] is False and cfg["head"] == "dual-td" and cfg["preset"] == "tiny"
     other = ck.make_default_checkpoint(tmp_path / "c", seed=1)
     assert (other / "model.safetensors").read_bytes() != (a / "model.safetensors").read_bytes()
+
+
+def test_shipped_default_saves_back_to_the_same_bytes(tmp_path):
+    """Load + save of the shipped default (trained or not) reproduces its files: the format
+    is stable and the committed files are what save_checkpoint writes."""
     shipped = ck.default_checkpoint_dir()
-    if json.loads((shipped / "config.json").read_text())["trained"] is False:
-        # The committed untrained default is exactly what the generator writes today.
-        for name in ("model.safetensors", "config.json"):
-            assert (shipped / name).read_bytes() == (a / name).read_bytes(), (
-                f"shipped default {name} is stale: run `ros2 run uesf_policy_node make_default_checkpoint`")
+    stored = json.loads((shipped / "config.json").read_text())
+    model, tok, _ = load_checkpoint(None)
+    again = save_checkpoint(model, tok, tmp_path / "again",
+                            dtype=getattr(torch, stored.get("weights_dtype", "float32")))
+    for name in ("model.safetensors", "tokenizer.json"):
+        assert (again / name).read_bytes() == (shipped / name).read_bytes(), name
+    resaved = json.loads((again / "config.json").read_text())
+    # Fields added to the config since the default was written appear with their defaults.
+    assert {k: resaved[k] for k in stored} == stored
 
 
 def test_shipped_default_loads():

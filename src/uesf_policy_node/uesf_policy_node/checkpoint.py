@@ -6,7 +6,10 @@ writes the shipped default (tiny, random weights, "trained": false).
 from __future__ import annotations
 
 import argparse
+import copy
+import dataclasses
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -83,10 +86,69 @@ def load_config(directory: str | Path) -> SeekFollowConfig:
         raise CheckpointError(f"{path} has format {fmt!r} version {ver!r}, expected {CHECKPOINT_FORMAT!r} "
                               f"version {CHECKPOINT_FORMAT_VERSION}: {_fix_hint(directory)}")
     d.pop("weights_dtype", None)
+    for f in dataclasses.fields(SeekFollowConfig):
+        if f.name in d:
+            want = _type_problem(f, d[f.name])
+            if want:
+                raise CheckpointError(f"{path}: field {f.name!r} must be {want}, got "
+                                      f"{json.dumps(d[f.name])[:60]}: {_fix_hint(directory)}")
     try:
         return SeekFollowConfig.from_dict(d)
-    except (TypeError, ValueError) as e:
-        raise CheckpointError(f"{path} is invalid ({e}): {_fix_hint(directory)}") from None
+    except Exception as e:  # __post_init__ checks raise ValueError; anything else is a bad value too
+        raise CheckpointError(f"{path} is invalid ({_first_line(e)}): {_fix_hint(directory)}") from None
+
+
+def _first_line(exc: BaseException, limit: int = 160) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0][:limit] if text else ''}"
+
+
+def _finite_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _type_problem(f: dataclasses.Field, value) -> str | None:
+    """What a config.json value must be for field `f` (judged by its default), or None if it is fine."""
+    default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+    if value is None:
+        return None if "None" in str(f.type) else "set (not null)"
+    if isinstance(default, bool):
+        return None if isinstance(value, bool) else "true or false"
+    if isinstance(default, int):
+        return None if isinstance(value, int) and not isinstance(value, bool) else "an integer"
+    if isinstance(default, float):
+        return None if _finite_number(value) else "a finite number"
+    if isinstance(default, str) or default is None:
+        return None if isinstance(value, str) else "a string"
+    if isinstance(default, tuple):
+        ok = isinstance(value, list) and all(_finite_number(v) for v in value)
+        return None if ok else "a list of finite numbers"
+    if isinstance(default, dict):
+        return None if isinstance(value, dict) else "a JSON object"
+    return None
+
+
+# The config fields each part of the model is built from, in build order (SeekFollowVLA.__init__).
+_SUBMODEL_FIELDS = (("dino", "dino_config", "dino_path"), ("siglip", "siglip_config", "siglip_path"),
+                    ("qwen3", "qwen3_config", "qwen3_path"))
+
+
+def _blame_field(config: SeekFollowConfig) -> str:
+    """The config.json field that stops the model from being built (best effort), for the message."""
+    from . import modeling_seekfollow as modeling
+    classes = {"dino": (modeling.DINOv3ViTModel, modeling.DINOv3ViTConfig),
+               "siglip": (modeling.SiglipVisionModel, modeling.SiglipVisionConfig),
+               "qwen3": (modeling.Qwen3Model, modeling.Qwen3Config)}
+    for part, cfg_field, path_field in _SUBMODEL_FIELDS:
+        path = getattr(config, path_field)
+        try:
+            if path:
+                modeling.check_pretrained_dir(path)
+            with torch.device("meta"):
+                modeling._build_submodel(*classes[part], dict(getattr(config, cfg_field)), path)
+        except Exception:
+            return path_field if path else cfg_field
+    return ""
 
 
 def load_checkpoint(directory: str | Path | None = None,
@@ -110,8 +172,22 @@ def load_checkpoint(directory: str | Path | None = None,
                               f"{_fix_hint(directory)}") from None
     # Built on the meta device (no memory, no random init) for the checks, then materialised
     # on `device` and filled from the file: a 4B checkpoint costs one copy, not an init + a copy.
-    with torch.device("meta"):
-        model = SeekFollowVLA(config)
+    # Any failure to build is a bad config.json: one line naming the field where it can.
+    try:
+        with torch.device("meta"):
+            model = SeekFollowVLA(copy.deepcopy(config))
+    except Exception as e:
+        field_name = _blame_field(config)
+        if field_name.endswith("_path"):
+            raise CheckpointError(
+                f"{directory / CONFIG_FILE}: field {field_name!r} names "
+                f"{str(getattr(config, field_name))[:80]!r}, not a local pretrained model "
+                "directory: set it to null (a checkpoint carries every size) or to that "
+                "directory") from None
+        where = f"field {field_name!r}" if field_name else "its values"
+        raise CheckpointError(f"{directory / CONFIG_FILE}: the model cannot be built from {where} "
+                              f"({_first_line(e, 100)}): {_fix_hint(directory)}") from None
+    config = model.config
     expected = model.state_dict()
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
@@ -131,7 +207,11 @@ def load_checkpoint(directory: str | Path | None = None,
         raise CheckpointError(f"{tok_path} has no token {config.eos_token!r} (config eos_token): "
                               f"use the tokenizer the checkpoint was trained with")
     model.materialize(device)
-    model.load_state_dict(state, strict=True)  # copies into float32 storage (bf16 files upcast)
+    try:
+        model.load_state_dict(state, strict=True)  # copies into float32 storage (bf16 files upcast)
+    except Exception as e:  # e.g. a tensor whose dtype cannot be copied into float32
+        raise CheckpointError(f"{weights} cannot be loaded into the model ({_first_line(e)}): "
+                              f"{_fix_hint(directory)}") from None
     return model.eval(), tokenizer, config
 
 
