@@ -5,7 +5,8 @@ frames against dense labels the MuJoCo world gives for free.  Per frame, on the
 policy's patch grid (8 x 8 patches of 16 x 16 px at 128 px):
 
 * ``patch_class`` (G, G) uint8: the majority class of the patch's pixels
-  (CLASS_NAMES: void, floor, wall, ceiling, each furniture kind, person);
+  (CLASS_NAMES: void, floor, wall, ceiling, each furniture kind, person), except
+  that a patch a person covers by PERSON_MIN_FRACTION is a person patch;
 * ``patch_person`` (G, G) int8: for person patches the index of the person who
   covers most of it (0 = the target, the episode's people order), else -1; the
   person's attributes (people.ATTRIBUTE_SPACE) come from the episode spec;
@@ -31,6 +32,7 @@ FURNITURE_KINDS = tuple(sorted({*FOOTPRINT, "dining table", "rug"}))
 CLASS_NAMES = ("void", "floor", "wall", "ceiling", *FURNITURE_KINDS, "person")
 CLASS_INDEX = {name: i for i, name in enumerate(CLASS_NAMES)}
 PERSON_CLASS = CLASS_INDEX["person"]
+PERSON_MIN_FRACTION = 0.2   # share of a patch's pixels that makes it a person patch
 FRAME_LABELS = ("patch_class", "patch_person", "patch_depth", "target_visible", "target_bearing",
                 "target_distance")
 
@@ -84,6 +86,10 @@ class FrameLabeler:
         n_cls, n_patch = len(CLASS_NAMES), self.grid * self.grid
         counts = np.bincount(self._patch * n_cls + cls, minlength=n_patch * n_cls).reshape(n_patch, n_cls)
         patch_class = counts.argmax(axis=1)
+        # People are thin at following distance (~14 px of a 16 px patch at 2 m): a patch is a
+        # person patch once PERSON_MIN_FRACTION of it shows one, whatever fills the rest.
+        person_px = counts[:, PERSON_CLASS]
+        patch_class[person_px >= PERSON_MIN_FRACTION * counts.sum(axis=1)] = PERSON_CLASS
         pc = np.bincount(self._patch[per >= 0] * self._n_people + per[per >= 0],
                          minlength=n_patch * self._n_people).reshape(n_patch, self._n_people)
         patch_person = np.where(patch_class == PERSON_CLASS, pc.argmax(axis=1), -1)

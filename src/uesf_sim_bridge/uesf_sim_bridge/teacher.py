@@ -41,6 +41,7 @@ from .expert import OMEGA_MAX, V_MAX, V_MIN, Expert, ExpertConfig
 from .metrics import FOLLOW_STEPS, bearing, observe
 
 HALF_HFOV_RAD = math.radians(robot_mod.HFOV_DEG / 2.0)
+UNSEEN_FAR_M = 1e6   # where the safety filter places a target that has not been seen yet
 
 
 @dataclass
@@ -175,6 +176,15 @@ class Teacher(Expert):
         self._goal_best, self._goal_since = math.inf, 0
         self._start_sweep(self.tcfg.sweep_angle)
         return self._explore(pose)
+
+    def _predict_people(self, steps: int) -> np.ndarray:
+        """The Expert's people forecast for the safety filter, without the target until it has
+        been seen: its position is not known before (it is treated as far away)."""
+        future = super()._predict_people(steps)
+        if not self.seen:
+            future = future.copy()
+            future[:, 0] = UNSEEN_FAR_M
+        return future
 
     # ------------------------------------------------------------------ API
     def act(self) -> tuple[float, float]:

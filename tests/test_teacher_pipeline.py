@@ -1,0 +1,183 @@
+"""The learnable pipeline on real MuJoCo data: the data teacher, follow-only mode, the simulator's
+labels, perception pretraining, frozen-tower feature caches and training from them."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from uesf_sim_bridge import episodes as ep
+from uesf_sim_bridge import modes
+from uesf_sim_bridge.metrics import EpisodeEvaluator, EpisodeLimits, observe
+
+pytestmark = pytest.mark.sim
+
+
+def _hidden_elsewhere(spec, rng):
+    """The same episode with the target starting (and walking) somewhere else out of view."""
+    scene = ep._load_scene(spec.scene_seed)
+    los = ep._grid_line_of_sight(scene)
+    start = spec.people[0].route[0]
+    for _ in range(500):
+        xy = scene.grid.random_free_point(rng)
+        if math.dist(xy, start) < 3.0 or not ep.target_out_of_view(spec.robot_start, xy,
+                                                                   los(spec.robot_start[:2], xy)):
+            continue
+        path = scene.grid.shortest_path(xy, start)
+        if len(path) >= 2:
+            d = spec.to_dict()
+            d["people"][0]["route"] = [[float(x), float(y)] for x, y in path]
+            return ep.EpisodeSpec.from_dict(d)
+    pytest.skip("no other hidden start in this scene")
+
+
+def _seek_commands(spec, steps):
+    from uesf_sim_bridge.teacher import Teacher
+    world = ep.build_world(spec, image_size=(32, 32))
+    teacher = Teacher(world, spec)
+    out = []
+    for _ in range(steps):
+        cmd = teacher.act()
+        if teacher.seen:
+            break
+        out.append(cmd)
+        world.step(*cmd)
+    return out
+
+
+def test_teacher_seeks_without_the_hidden_targets_position():
+    """Until the target has been in view, moving it elsewhere changes none of the teacher's commands
+    (the privileged expert heads for it from the first step)."""
+    spec = ep.generate_episode("train", "single", 3)
+    a = _seek_commands(spec, 120)
+    rng = np.random.default_rng(3)
+    for _ in range(8):   # a place the teacher does not come across within the first 30 steps either
+        other = _hidden_elsewhere(spec, rng)
+        b = _seek_commands(other, 120)
+        n = min(len(a), len(b))
+        if n >= 30:
+            break
+    assert n >= 30, (len(a), len(b))
+    np.testing.assert_allclose(np.array(a[:n]), np.array(b[:n]), atol=1e-9)
+    from uesf_sim_bridge.expert import Expert
+    w1, w2 = ep.build_world(spec, (32, 32)), ep.build_world(other, (32, 32))
+    assert not np.allclose(Expert(w1, spec).act(), Expert(w2, other).act())
+
+
+def test_teacher_finds_and_follows_a_single_person():
+    from uesf_sim_bridge.bench import RunOptions, TeacherPolicy, run_episode
+    spec = ep.generate_episode("test", "single", 2)
+    res = run_episode(spec, TeacherPolicy(), RunOptions(image_size=(32, 32),
+                                                        limits=EpisodeLimits(follow_steps=30)))
+    assert res["found"] and res["outcome"] == "success", res
+
+
+def test_follow_variant_starts_in_view_and_counts_from_step_zero():
+    spec = ep.generate_episode("test", "multi", 1)
+    fol = modes.follow_variant(spec)
+    assert fol.episode_id == spec.episode_id and fol.people == spec.people
+    assert fol.instruction != spec.instruction and "follow" in fol.instruction.lower()
+    assert modes.follow_variant(spec).to_dict() == fol.to_dict()          # deterministic
+    world = ep.build_world(fol, (32, 32))
+    obs = observe(world)
+    d = math.dist(world.robot_pose()[:2], obs.target_torso[:2])
+    assert 1.4 <= d <= 3.1 and obs.line_of_sight
+    ev = EpisodeEvaluator(fol, world, limits=modes.limits_for("follow", EpisodeLimits(follow_steps=5)))
+    assert ev.stage == 1
+    for _ in range(5):
+        world.step(0.0, 0.0)
+        if ev.update():
+            break
+    r = ev.result()
+    assert r["found"] and r["found_step"] == 0 and r["follow_steps_done"] >= 1
+
+
+def test_bench_follow_mode_json(tmp_path):
+    from uesf_sim_bridge.bench import main
+    out = tmp_path / "f.json"
+    assert main(["--split", "test", "--setting", "single", "--episodes", "1", "--policy", "expert",
+                 "--mode", "follow", "--follow-steps", "20", "--json", str(out), "--no-progress"]) == 0
+    got = json.loads(out.read_text())
+    assert got["mode"] == "follow" and got["per_episode"][0]["found_step"] == 0
+    assert got["per_episode"][0]["steps"] <= 20
+
+
+@pytest.fixture(scope="module")
+def labelled(tmp_path_factory):
+    """Two short teacher episodes with labels: one seek-follow, one follow-only."""
+    from uesf_sim_bridge.gen_data import main
+    out = tmp_path_factory.mktemp("labelled") / "data"
+    for mode in ("seek-follow", "follow"):
+        assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--out", str(out), "--mode", mode,
+                     "--no-progress", "--seek-budget", "40", "--follow-steps", "12"]) == 0
+    return out
+
+
+def test_gen_data_stores_labels_that_match_the_scene(labelled):
+    from uesf_policy_node.dataset import ExpertDataset
+    data = ExpertDataset([labelled])
+    assert sorted(e.episode_id for e in data.episodes) == ["train-single-0000", "train-single-0000-follow"]
+    fol = next(e for e in data.episodes if e.episode_id.endswith("-follow"))
+    assert fol.entry["mode"] == "follow" and fol.entry["teacher"] == "teacher" and fol.stages.all()
+    classes = fol.entry["label_classes"]
+    lab = fol.labels
+    assert lab["patch_class"].shape == (len(fol), 8, 8)
+    # the robot starts facing the target at 1.5-3 m: it is visible, with person patches of person 0
+    assert lab["target_visible"][0] and abs(float(lab["target_bearing"][0])) < 0.2
+    assert 1.3 <= float(lab["target_distance"][0]) <= 3.2
+    person = lab["patch_class"][0] == classes.index("person")
+    assert person.any() and (lab["patch_person"][0][person] == 0).all()
+    assert (lab["patch_person"][0][~person] == -1).all()
+    floor = classes.index("floor")
+    # the camera looks level from 1.1 m: the bottom row sees floor, the top row never does
+    assert (lab["patch_class"][:, -1] == floor).mean() > 0.3 and (lab["patch_class"][:, 0] == floor).mean() < 0.02
+    depth = lab["patch_depth"].astype(float)
+    assert (depth > 0).all() and depth[:, -1].mean() < depth[:, 3].mean()        # the floor is nearer
+
+
+def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
+    from uesf_policy_node import feature_cache, perception, train
+    from uesf_policy_node.dataset import ExpertDataset
+
+    perc = tmp_path / "perc"
+    assert perception.main(["--data", str(labelled), "--val", str(labelled), "--out", str(perc), "--steps", "4",
+                            "--batch", "4", "--val-every", "2", "--threads", "1", "--no-progress"]) == 0
+    report = json.loads((perc / "perception.json").read_text())
+    assert report["state"]["step"] == 4 and 0.0 <= report["val_metrics"]["class_acc"] <= 1.0
+    assert feature_cache.main(["--checkpoint", str(perc), "--data", str(labelled), "--no-progress"]) == 0
+    e = ExpertDataset([labelled]).episodes[0]
+    path = feature_cache.features_path(labelled, e.episode_id)
+    assert feature_cache.read_hash(path) == report["encoder_hash"]
+
+    # training from the cache never runs the towers
+    def boom(*a, **k):
+        raise AssertionError("the towers ran during frozen-vision training")
+
+    out = tmp_path / "ckpt"
+    import uesf_policy_node.modeling_seekfollow as mod
+    orig = mod.VisionTowers.forward
+    mod.VisionTowers.forward = boom
+    try:
+        assert train.main(["--head", "dual-td", "--data", str(labelled), "--val", str(labelled), "--out", str(out),
+                           "--init", str(perc),
+                           "--freeze-vision", "--aux-heads", "--steps", "6", "--val-every", "3", "--val-batches", "1",
+                           "--batch", "8", "--threads", "1", "--no-progress", "--log-every", "2"]) == 0
+    finally:
+        mod.VisionTowers.forward = orig
+    meta = json.loads((out / "training.json").read_text())
+    assert meta["freeze_vision"] and meta["encoder_hash"] == report["encoder_hash"] and meta["aux_heads"]
+    from safetensors.torch import load_file
+    before, after = load_file(str(perc / "model.safetensors")), load_file(str(out / "model.safetensors"))
+    towers = [k for k in before if k.startswith("vision.")]
+    assert towers and all(np.array_equal(before[k].numpy(), after[k].numpy()) for k in towers)
+    assert any(not np.array_equal(before[k].numpy(), after[k].numpy()) for k in before if k.startswith("projector."))
+
+    # a cache of another encoder is refused with one line
+    other = tmp_path / "other"
+    assert train.main(["--head", "dual-td", "--data", str(labelled), "--out", str(other), "--freeze-vision",
+                       "--steps", "1",
+                       "--batch", "8", "--threads", "1", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "made by encoder" in err[0] and "feature_cache" in err[0]
