@@ -304,6 +304,55 @@ def test_malformed_episode_file_is_one_line(spawn, ros2_cmd, tmp_path):
     assert "does not exist" in missing
 
 
+
+def test_episode_file_with_a_bad_later_episode_is_refused_at_start_up(rclpy_node, spawn,
+                                                                       ros2_cmd, tmp_path):
+    """A NaN start in the second episode stops the bridge before the first one runs
+    (it used to load, run episode 1 and crash when episode 2 was built)."""
+    from uesf_sim_bridge.episodes import generate_episode
+    rec = Recorder(rclpy_node)
+    good = generate_episode(SPLIT, "single", 0).to_dict()
+    bad = json.loads(json.dumps(good))
+    bad["robot_start"][1] = float("nan")
+    f = tmp_path / "episodes.jsonl"
+    f.write_text(json.dumps(good) + "\n" + json.dumps(bad) + "\n")
+    proc = start_bridge(spawn, ros2_cmd, "bad_later", mode="lockstep", episode_file=str(f),
+                        image_width=SMALL[0], image_height=SMALL[1])
+    assert proc.popen.wait(START_TIMEOUT_S) == 2, proc.output()
+    out = proc.output()
+    errors = [line for line in out.splitlines() if "error" in line.lower()]
+    assert len(errors) == 1 and "line 2" in errors[0] and "robot_start" in errors[0], out
+    rec.spin_for(0.5)
+    assert rec.msgs["image"] == [] and rec.events() == []
+
+
+def test_lockstep_policy_gone_ends_the_episode_with_an_error_and_exits_1(rclpy_node, spawn,
+                                                                          ros2_cmd):
+    """The policy answers three frames and disappears: after policy_timeout_s the episode
+    ends with an error event (outcome aborted) and the bridge exits with code 1."""
+    from geometry_msgs.msg import Twist
+    rec = Recorder(rclpy_node)
+    proc = start_bridge(spawn, ros2_cmd, "bridge_gone", mode="lockstep", split=SPLIT,
+                        setting="single", seek_budget=50, lockstep_timeout_s=0.3,
+                        policy_timeout_s=2.0, image_width=SMALL[0], image_height=SMALL[1])
+    assert rec.spin_until(lambda: rec.msgs["image"], START_TIMEOUT_S, proc), proc.output()
+    for k in range(3):
+        n = len(rec.msgs["image"])
+        rec.send(0.2, 0.0)
+        assert rec.spin_until(lambda: len(rec.msgs["image"]) > n, 10.0, proc), proc.output()
+    rclpy_node.destroy_publisher(rec.cmd_pub)          # the policy is gone from the graph
+    rec.cmd_pub = rclpy_node.create_publisher(Twist, "/uesf/unused", 10)
+    t0 = time.monotonic()
+    assert rec.spin_until(lambda: rec.events("end"), 30.0, proc), proc.output()
+    waited = time.monotonic() - t0
+    (end,) = rec.events("end")
+    assert end["outcome"] == "aborted" and "policy is gone" in end["error"], end
+    assert end["metrics"]["success"] in (0, False), end
+    assert waited >= 1.0, waited                       # not at the first re-publish (0.3 s)
+    assert proc.popen.wait(30) == 1, proc.output()
+    assert "Traceback" not in proc.output()
+
+
 def test_lockstep_640x480_reaches_a_best_effort_subscriber(rclpy_node, spawn, ros2_cmd):
     """Robot-size frames (900 KiB) over a sensor-data subscription, lockstep, no losses:
     the bridge's Fast DDS profile keeps them in shared memory (docs/bridge.md)."""

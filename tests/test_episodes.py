@@ -140,3 +140,60 @@ def test_published_test_list_is_reproduced():
             assert ids[spec.episode_id] == spec.digest(), (
                 f"{spec.episode_id} changed: bump EPISODE_VERSION and run "
                 "`ros2 run uesf_sim_bridge make_episodes --publish`")
+
+
+# ------------------------------------------------- episode files validated at load
+@pytest.fixture(scope="module")
+def good_multi():
+    return ep.generate_episode("test", "multi", 3).to_dict()
+
+
+def _set(d: dict, path: tuple, value) -> dict:
+    d = json.loads(json.dumps(d))
+    node = d
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    return d
+
+
+@pytest.mark.parametrize("path,value,words", [
+    (("robot_start", 0), float("nan"), "robot_start"),
+    (("robot_start",), [1e6, 1e6, 0.0], "robot_start (1e+06, 1e+06) is not inside a room"),
+    (("robot_start",), [1.0, 2.0], "robot_start"),
+    (("scene_seed",), -5, "scene_seed"),
+    (("seed",), -1, "seed"),
+    (("seed",), 1.5, "seed"),
+    (("index",), True, "index"),
+    (("people", 1, "route", 1, 0), float("nan"), "people[1] route point 1"),
+    (("people", 0, "route", 2), [1e6, 0.0], "people[0] route point 2"),
+    (("people", 0, "route", 0), [1e6, 0.0], "people[0] starts at"),
+    (("people", 1, "attributes", "wings"), "yes", "people[1] attributes: unknown fields ['wings']"),
+    (("people", 1, "attributes", "top_color"), "ultraviolet", "people[1] attributes"),
+    (("people", 0, "speed"), float("inf"), "people[0] speed"),
+    (("people", 0, "pause_seed"), -3, "people[0] pause_seed"),
+    (("people", 0, "hat_size"), 3, "people[0] fields: unknown ['hat_size']"),
+    (("people",), [], "people"),
+    (("named_attributes",), ["gender", "tail"], "named_attributes"),
+    (("target_room",), "dungeon", "target_room"),
+    (("instruction",), 42, "instruction"),
+    (("episode_id",), "../../etc/x", "episode_id"),
+])
+def test_a_bad_episode_file_is_refused_at_load_with_line_and_field(tmp_path, good_multi, path,
+                                                                   value, words):
+    """What the bridge loads at start-up: every field checked, the line and field named."""
+    from uesf_sim_bridge.bridge_core import EpisodeSelectionError, load_episode_file
+    f = tmp_path / "eps.jsonl"
+    f.write_text(json.dumps(good_multi) + "\n" + json.dumps(_set(good_multi, path, value)) + "\n")
+    with pytest.raises(EpisodeSelectionError) as exc:
+        load_episode_file(f)
+    msg = str(exc.value)
+    assert "line 2" in msg and words in msg and "\n" not in msg, msg
+    # The same file without the bad line loads, and its episode builds and runs.
+    f.write_text(json.dumps(good_multi) + "\n")
+    (spec,) = load_episode_file(f)
+    world = ep.build_world(spec, image_size=(32, 32))
+    try:
+        world.step(0.0, 0.0)
+    finally:
+        world.close()

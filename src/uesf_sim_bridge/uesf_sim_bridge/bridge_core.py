@@ -28,6 +28,10 @@ DEFAULT_CMD_TIMEOUT_S = 0.5
 # bridge re-publishes it (the policy may have missed it).  Generous: the first
 # policy step can include model warm-up.
 DEFAULT_LOCKSTEP_TIMEOUT_S = 5.0
+# Lockstep: wall seconds without any command for the latest image (re-publishes
+# included) after which the policy counts as gone: the episode ends with an
+# error event and the bridge exits non-zero (docs/bridge.md).
+DEFAULT_POLICY_TIMEOUT_S = 30.0
 # Lockstep: wall seconds between publishing an episode's instruction and its
 # first image, so the policy has reset its window before the first frame.
 DEFAULT_INSTRUCTION_SETTLE_S = 0.3
@@ -58,6 +62,7 @@ class BridgeConfig:
     real_time_factor: float = 1.0            # realtime: sim seconds per wall second
     cmd_timeout_s: float = DEFAULT_CMD_TIMEOUT_S
     lockstep_timeout_s: float = DEFAULT_LOCKSTEP_TIMEOUT_S
+    policy_timeout_s: float = DEFAULT_POLICY_TIMEOUT_S
     instruction_settle_s: float = DEFAULT_INSTRUCTION_SETTLE_S
     # --- episodes ---
     split: str = "test"
@@ -82,7 +87,7 @@ class BridgeConfig:
         if self.setting not in SETTINGS:
             raise BridgeConfigError(
                 f"setting must be one of {', '.join(SETTINGS)}, got {self.setting!r}")
-        for name in ("real_time_factor", "cmd_timeout_s", "lockstep_timeout_s"):
+        for name in ("real_time_factor", "cmd_timeout_s", "lockstep_timeout_s", "policy_timeout_s"):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value > 0.0):
                 raise BridgeConfigError(f"{name} must be a finite number > 0, got {value}")
@@ -152,7 +157,11 @@ def load_episode_file(path: str | Path) -> list:
             raise EpisodeSelectionError(
                 f"episode_file {str(p)!r} {where} is not a JSON object (an EpisodeSpec)")
         try:
-            specs.append(episodes.EpisodeSpec.from_json(json.dumps(item)))
+            spec = episodes.EpisodeSpec.from_dict(item)
+            # Everything a run needs, checked now: a bad episode stops the bridge at
+            # start-up, never when its turn comes mid-run.
+            episodes.validate_episode(spec)
+            specs.append(spec)
         except Exception as exc:  # the spec's own validation: report it in one line
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise EpisodeSelectionError(
@@ -235,18 +244,26 @@ class LockstepGate:
     pending are ignored.  A stamped command (TwistStamped) whose stamp is
     non-zero and older than frame k's stamp answers an earlier frame and is
     ignored too.  If nothing arrives for ``timeout_s`` wall seconds,
-    ``due_republish`` says to publish frame k again (same stamp).
+    ``due_republish`` says to publish frame k again (same stamp); once nothing
+    has answered frame k for ``give_up_s`` since it was first published,
+    ``policy_gone`` says the policy is gone.
     """
 
     timeout_s: float
+    give_up_s: float = math.inf
     pending: bool = False
     frame_stamp_ns: int = 0
     published_at: float = 0.0
+    pending_since: float = 0.0
     republished: int = 0
     ignored: int = 0
 
     def published(self, stamp_ns: int, now: float) -> None:
         self.pending, self.frame_stamp_ns, self.published_at = True, int(stamp_ns), float(now)
+        self.pending_since = float(now)
+
+    def policy_gone(self, now: float) -> bool:
+        return self.pending and now - self.pending_since >= self.give_up_s
 
     def offer(self, stamp_ns: int | None = None) -> bool:
         if not self.pending or (stamp_ns and stamp_ns < self.frame_stamp_ns):
@@ -346,6 +363,11 @@ class SimEpisode:
             "follow_steps": self.follow_steps,
             "num_people": len(getattr(spec, "people", []) or []),
         }
+
+    def error_event(self, reason: str) -> dict:
+        """The end event of an episode stopped by a fault: outcome aborted, with the reason."""
+        self.abort()
+        return {**self.end_event(), "error": reason}
 
     def end_event(self) -> dict:
         metrics = self.evaluator.result()

@@ -31,8 +31,9 @@ from std_msgs.msg import String
 from . import conversions as conv
 from .bridge_core import (DEFAULT_CMD_TIMEOUT_S, DEFAULT_IMAGE_HEIGHT, DEFAULT_IMAGE_WIDTH,
                           DEFAULT_INSTRUCTION_SETTLE_S, DEFAULT_LOCKSTEP_TIMEOUT_S,
-                          BridgeConfig, BridgeConfigError, CommandWatchdog, EpisodeSelectionError,
-                          LockstepGate, SimEpisode, select_episodes)
+                          DEFAULT_POLICY_TIMEOUT_S, BridgeConfig, BridgeConfigError,
+                          CommandWatchdog, EpisodeSelectionError, LockstepGate, SimEpisode,
+                          select_episodes)
 from .metrics import FOLLOW_STEPS, SEEK_BUDGET
 from .robot import CAMERA_FORWARD, CAMERA_HEIGHT, HFOV_DEG
 from .scan import SCAN_PERIOD_S, LaserScanConfig
@@ -85,6 +86,9 @@ GUARD_PERIOD_S = 0.02
 PEER_WAIT_WARN_S = 10.0
 # Throttle for repeated log lines (non-finite commands, re-publishes) [s].
 LOG_THROTTLE_S = 2.0
+# Exit codes: bad parameter or episode file (at start-up); the run stopped early (policy gone).
+EXIT_BAD_INPUT = 2
+EXIT_RUN_FAILED = 1
 
 # QoS, chosen per topic (docs/bridge.md).  The camera publisher is reliable so
 # that both a sensor-data (best effort) subscriber and a reliable recorder match.
@@ -180,7 +184,8 @@ class BridgeNode(Node):
             TwistStamped if self.stamped else Twist, cmd_topic, self._on_cmd, QOS_CMD)
 
         self.watchdog = CommandWatchdog(self.cfg.cmd_timeout_s)
-        self.gate = LockstepGate(self.cfg.lockstep_timeout_s)
+        self.gate = LockstepGate(self.cfg.lockstep_timeout_s, self.cfg.policy_timeout_s)
+        self.failure = ""               # why the run stopped early ('' = it did not)
         self.sim_time_ns = 0            # physics time over the whole run (monotonic)
         self.episode: SimEpisode | None = None
         self.next_index = 0
@@ -277,6 +282,11 @@ class BridgeNode(Node):
                                      "lockstep: re-publish the latest image after this many "
                                      "wall seconds without a command",
                                      floating_point_range=_float_range(0.05, 600.0)),
+                policy_timeout_s=d("policy_timeout_s", DEFAULT_POLICY_TIMEOUT_S,
+                                   "lockstep: no command for the latest image for this many "
+                                   "wall seconds -> the policy is gone: the episode ends with an "
+                                   "error event and the bridge exits with code 1",
+                                   floating_point_range=_float_range(0.1, 3600.0)),
                 instruction_settle_s=d("instruction_settle_s", DEFAULT_INSTRUCTION_SETTLE_S,
                                        "lockstep: wall seconds between an episode's instruction "
                                        "and its first image",
@@ -359,6 +369,21 @@ class BridgeNode(Node):
         ep.close()
         self.episode = None
         self._frame = None
+
+    def _policy_gone(self) -> None:
+        """No command for policy_timeout_s: end the episode with an error event, stop the run."""
+        ep = self.episode
+        self.failure = (f"no command for the image at t={self.sim_time_ns / conv.NS_PER_S:.1f} s "
+                        f"within policy_timeout_s={self.cfg.policy_timeout_s:g} s "
+                        f"({self.gate.republished} re-publish(es)): the policy is gone")
+        self.get_logger().error(f"lockstep: {self.failure}; ending episode {ep.spec.episode_id} "
+                                "with an error event and exiting")
+        event = ep.error_event(self.failure)
+        self.results.append(event["metrics"])
+        self.pub_episode.publish(conv.episode_event_msg(event))
+        ep.close()
+        self.episode = None
+        self.finished = True
 
     def _finish(self) -> None:
         self.finished = True
@@ -506,6 +531,9 @@ class BridgeNode(Node):
             self._lockstep_phase = "running"
             self._publish_observation()
             return
+        if self.gate.policy_gone(now):
+            self._policy_gone()
+            return
         if self.gate.due_republish(now):
             self.get_logger().warn(
                 f"lockstep: no command for the image at t={self.sim_time_ns / conv.NS_PER_S:.1f} s "
@@ -549,16 +577,18 @@ def main(args=None) -> int:
         if profile:
             node.get_logger().info(f"Fast DDS profile {profile} (16 MiB shared-memory segment "
                                    "for large frames)")
-        while rclpy.ok() and not (node.finished and node.cfg.exit_on_done):
+        while rclpy.ok() and not (node.finished and (node.cfg.exit_on_done or node.failure)):
             rclpy.spin_once(node, timeout_sec=0.1)
         if node.finished:
             # Let transient-local end events reach late subscribers before exit.
             deadline = time.monotonic() + 0.5
             while rclpy.ok() and time.monotonic() < deadline:
                 rclpy.spin_once(node, timeout_sec=0.05)
+        if node.failure:
+            code = EXIT_RUN_FAILED
     except StartupError as exc:
         print(f"[{NODE_NAME}] error: {exc}", file=sys.stderr, flush=True)
-        code = 2
+        code = EXIT_BAD_INPUT
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:

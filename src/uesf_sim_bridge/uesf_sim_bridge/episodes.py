@@ -23,6 +23,7 @@ Plain Python + numpy; no rclpy.
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import math
@@ -98,6 +99,28 @@ def _check_split_setting(split: str, setting: str) -> None:
         raise EpisodeError(f"setting must be one of {', '.join(SETTINGS)}, got {setting!r}")
 
 
+# Seeds and indices are non-negative integers below this (numpy and MuJoCo accept them).
+SEED_LIMIT = 2**63
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _show(v) -> str:
+    """A short JSON rendering of a bad value for an error message."""
+    try:
+        text = json.dumps(v)
+    except (TypeError, ValueError):
+        text = repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _check_seed(name: str, v) -> None:
+    if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v < SEED_LIMIT):
+        raise EpisodeError(f"{name} must be an integer in 0..2^63-1, got {_show(v)}")
+
+
 @dataclass
 class PersonEntry:
     """One person of an episode: attributes (PersonAttributes.to_dict()), route, speed, pauses."""
@@ -108,11 +131,23 @@ class PersonEntry:
     pause_seed: int
 
     def __post_init__(self):
+        if not isinstance(self.attributes, dict):
+            raise EpisodeError(f"attributes must be an object, got {_show(self.attributes)}")
+        try:
+            _attrs(self.attributes)
+        except (ValueError, TypeError, KeyError) as exc:
+            raise EpisodeError(f"attributes: {str(exc).removeprefix('PersonAttributes.from_dict: ')}") \
+                from None
+        if not isinstance(self.route, list) or len(self.route) < 2:
+            raise EpisodeError(f"route must be a list of at least 2 [x, y] points, got {_show(self.route)}")
+        for k, pt in enumerate(self.route):
+            if not (isinstance(pt, (list, tuple)) and len(pt) == 2 and all(map(_finite, pt))):
+                raise EpisodeError(f"route point {k} must be [x, y] with finite numbers, got {_show(pt)}")
         self.route = [[float(x), float(y)] for x, y in self.route]
-        if len(self.route) < 2:
-            raise EpisodeError("a person route needs at least 2 points")
-        if not PERSON_SPEED_RANGE[0] - 1e-9 <= float(self.speed) <= PERSON_SPEED_RANGE[1] + 1e-9:
-            raise EpisodeError(f"person speed {self.speed} outside {PERSON_SPEED_RANGE} m/s")
+        if not (_finite(self.speed)
+                and PERSON_SPEED_RANGE[0] - 1e-9 <= float(self.speed) <= PERSON_SPEED_RANGE[1] + 1e-9):
+            raise EpisodeError(f"speed {_show(self.speed)} outside {PERSON_SPEED_RANGE} m/s")
+        _check_seed("pause_seed", self.pause_seed)
 
 
 @dataclass
@@ -135,18 +170,57 @@ class EpisodeSpec:
     version: int = EPISODE_VERSION
 
     def __post_init__(self):
+        """Every field's type and range (the line and field are named in the error).
+
+        Where the robot and the people stand is checked against the apartment
+        by validate_episode (it generates the scene).
+        """
+        if not is_episode_id(self.episode_id):
+            raise EpisodeError(f"episode_id {_show(self.episode_id)} is not SPLIT-SETTING-INDEX, "
+                               "e.g. test-single-0042")
         _check_split_setting(self.split, self.setting)
-        if self.version != EPISODE_VERSION:
+        if not isinstance(self.version, int) or self.version != EPISODE_VERSION:
             raise EpisodeError(f"episode spec version {self.version} but this code reads version "
                                f"{EPISODE_VERSION}: regenerate the episode list with make_episodes")
-        self.people = [p if isinstance(p, PersonEntry) else PersonEntry(**p) for p in self.people]
-        if not self.people:
-            raise EpisodeError(f"episode {self.episode_id}: needs at least the target person")
+        for name in ("index", "scene_seed", "seed"):
+            _check_seed(name, getattr(self, name))
+        if not isinstance(self.people, list) or not self.people:
+            raise EpisodeError("people must be a non-empty list (the target first)")
+        people = []
+        for k, p in enumerate(self.people):
+            try:
+                if isinstance(p, PersonEntry):
+                    people.append(p)
+                elif isinstance(p, dict):
+                    unknown = sorted(set(p) - set(PersonEntry.__dataclass_fields__))
+                    missing = sorted(set(PersonEntry.__dataclass_fields__) - set(p))
+                    if unknown or missing:
+                        raise EpisodeError(f"fields: unknown {unknown}, missing {missing}")
+                    people.append(PersonEntry(**p))
+                else:
+                    raise EpisodeError(f"must be an object, got {_show(p)}")
+            except EpisodeError as exc:
+                raise EpisodeError(f"people[{k}] {exc}") from None
+        self.people = people
+        if not (isinstance(self.robot_start, list) and len(self.robot_start) == 3
+                and all(map(_finite, self.robot_start))):
+            raise EpisodeError(f"robot_start must be [x, y, yaw] with finite numbers, got "
+                               f"{_show(self.robot_start)}")
         self.robot_start = [float(v) for v in self.robot_start]
-        if len(self.robot_start) != 3:
-            raise EpisodeError(f"episode {self.episode_id}: robot_start must be [x, y, yaw]")
-        if not self.instruction.strip():
-            raise EpisodeError(f"episode {self.episode_id}: empty instruction")
+        from .people import DESCRIBABLE_FIELDS
+        if not (isinstance(self.named_attributes, list)
+                and all(a in DESCRIBABLE_FIELDS for a in self.named_attributes)):
+            raise EpisodeError(f"named_attributes {_show(self.named_attributes)} must list fields of "
+                               f"{', '.join(DESCRIBABLE_FIELDS)}")
+        for name in ("description", "instruction"):
+            value = getattr(self, name)
+            if not isinstance(value, str) or not value.strip():
+                raise EpisodeError(f"{name} must be a non-empty string, got {_show(value)}")
+        from .layout import ROOM_TYPES
+        for name in ("target_room", "target_start_room"):
+            value = getattr(self, name)
+            if value is not None and value not in ROOM_TYPES:
+                raise EpisodeError(f"{name} {_show(value)} is not null or one of {', '.join(ROOM_TYPES)}")
 
     @property
     def n_distractors(self) -> int:
@@ -565,6 +639,42 @@ def _check_distractors(spec: EpisodeSpec) -> list[str]:
     if n >= HARD_DISTRACTOR_FROM and max(shared, default=0) < HARD_SHARED_MIN:
         problems.append(f"no distractor shares >= {HARD_SHARED_MIN} named attributes")
     return problems
+
+
+def validate_episode(spec: EpisodeSpec) -> None:
+    """EpisodeError unless the episode can be built and run: its scene generates, the robot and
+    every person start inside a room of it and every route point lies within the apartment,
+    and the world's people build from the spec.  Everything else is checked by EpisodeSpec."""
+    try:
+        apartment = _apartment(spec.scene_seed)
+    except Exception as exc:  # generation raises assorted errors on a seed it cannot use
+        raise EpisodeError(f"scene_seed {spec.scene_seed}: no apartment ({type(exc).__name__}: "
+                           f"{exc})") from None
+    x0, y0, x1, y1 = apartment.bounds
+    rx, ry, _ = spec.robot_start
+    if apartment.room_at(rx, ry) is None:
+        raise EpisodeError(f"robot_start ({rx:g}, {ry:g}) is not inside a room of scene "
+                           f"{spec.scene_seed} (the apartment spans x {x0:.1f}..{x1:.1f}, "
+                           f"y {y0:.1f}..{y1:.1f} m)")
+    for k, person in enumerate(spec.people):
+        px, py = person.route[0]
+        if apartment.room_at(px, py) is None:
+            raise EpisodeError(f"people[{k}] starts at ({px:g}, {py:g}), not inside a room of "
+                               f"scene {spec.scene_seed}")
+        for j, (qx, qy) in enumerate(person.route):
+            if not (x0 <= qx <= x1 and y0 <= qy <= y1):
+                raise EpisodeError(f"people[{k}] route point {j} ({qx:g}, {qy:g}) is outside the "
+                                   f"apartment (x {x0:.1f}..{x1:.1f}, y {y0:.1f}..{y1:.1f} m)")
+    try:
+        person_specs(spec)
+    except (ValueError, TypeError) as exc:
+        raise EpisodeError(f"people do not build: {exc}") from None
+
+
+@functools.lru_cache(maxsize=256)
+def _apartment(scene_seed: int):
+    from .layout import generate_apartment
+    return generate_apartment(scene_seed)
 
 
 # --------------------------------------------------------------------------- files
