@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
 import time
 import uuid
 from pathlib import Path
@@ -125,6 +126,30 @@ def test_sim_sigint_stops_everything_and_closes_the_bag(tmp_path, ros2_cmd):
     assert (cmds[-1].linear.x, cmds[-1].angular.z) == (0.0, 0.0)
 
 
+
+@pytest.mark.ros
+@pytest.mark.sim
+@pytest.mark.slow
+def test_sim_fails_the_episode_when_the_recorder_runs_out_of_disk(tmp_path, ros2_cmd, full_disk):
+    """--record on a 512 KiB disk: the recorder's write fails mid-episode; sim stops at once,
+    names the failure, exits non-zero, leaves no process, and the bag it kept opens."""
+    _world_available()
+    disk = full_disk("512k")
+    token = uuid.uuid4().hex
+    proc = _sim(ros2_cmd, ["--episodes", "test-single-0002", "--record", disk / "bags",
+                           "--seek-budget", 200, "--follow-steps", 10,
+                           "--log-dir", tmp_path / "logs"], token)
+    out, _ = proc.communicate(timeout=400)
+    assert proc.returncode == 1, out
+    assert "the recorder failed" in out and "No space left on device" in out, out
+    assert "1 episode(s): TSR" not in out, out      # no success summary for an unrecorded run
+    assert _processes_with(token) == [], out
+    (bag,) = (disk / "bags").iterdir()
+    r = BagReader(bag)                               # closed after the failure
+    assert r.message_count > 0 and "No space left" in r.custom_data["recorder_error"]
+    assert "INCOMPLETE" in out, out
+
+
 def test_demo_video_and_router_plot_from_a_shipped_bag(tmp_path):
     """What `make demo` leaves besides the bag, made from bags/single."""
     import cv2
@@ -147,3 +172,60 @@ def test_demo_video_and_router_plot_from_a_shipped_bag(tmp_path):
     img = cv2.imread(str(png))
     assert img is not None and img.shape[0] > 100
     assert (found_time(tr) is None) == (not tr.end["metrics"]["found"])
+
+
+# ------------------------------------------------------------- paths from inputs
+def _episode_bag(path: Path, episode_id: str) -> Path:
+    """A closed bag as the recorder leaves it: its start event names the episode."""
+    import json as _json
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+    from uesf_bringup.bagio import BagSink, QosSpec
+    sink = BagSink(path, split_on_episode=True)
+    sink.add_topic("/uesf/episode", "std_msgs/msg/String", [QosSpec.for_class("latched")])
+    ev = {"event": "start", "episode_id": episode_id}
+    sink.put("/uesf/episode", 1, serialize_message(String(data=_json.dumps(ev))))
+    assert sink.close().written == 1
+    return path / "episode_000"
+
+
+@pytest.mark.parametrize("eid", ["../escaped", "/tmp/uesf-absolute-escape", "a/b", "..",
+                                 "test-single-0001/../../x", "test-single-0001\n"])
+def test_sim_names_bags_only_with_ids_of_the_grammar(tmp_path, eid):
+    """The id in /uesf/episode comes from whoever publishes it: it never leaves the folder."""
+    from uesf_bringup.sim import _name_bags
+    folder = tmp_path / "bags"
+    bag = _episode_bag(folder, eid)
+    lines: list[str] = []
+    assert _name_bags(folder, lines.append) == []
+    assert bag.is_dir() and sorted(p.name for p in folder.iterdir()) == ["episode_000"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bags"]
+    assert not Path("/tmp/uesf-absolute-escape").exists()
+    assert any("is not SPLIT-SETTING-INDEX" in ln for ln in lines), lines
+    good = tmp_path / "good"
+    _episode_bag(good, "test-single-0001")
+    _name_bags(good, lines.append)
+    assert sorted(p.name for p in good.iterdir()) == ["test-single-0001"]
+
+
+def test_demo_refuses_a_folder_it_did_not_make(tmp_path):
+    from uesf_bringup.sim import _clear_demo_out
+    mine = tmp_path / "work"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("years of work")
+    (mine / "bags").mkdir()
+    res = subprocess.run([sys.executable, "-c", "import sys; from uesf_bringup.demo import main; "
+                          f"sys.exit(main(['--out', {str(mine)!r}]))"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2, res.stderr
+    err = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(err) == 1 and "was not made by demo" in err[0] and "thesis.tex" in err[0], err
+    assert (mine / "thesis.tex").read_text() == "years of work" and (mine / "bags").is_dir()
+    # A previous demo's folder is cleared (only its own outputs), a new one is made.
+    old = tmp_path / "old_demo"
+    (old / "bags" / "test-single-0000").mkdir(parents=True)
+    (old / "episode.mp4").write_bytes(b"x")
+    _clear_demo_out(old)
+    assert old.is_dir() and list(old.iterdir()) == []
+    _clear_demo_out(tmp_path / "new" / "demo")
+    assert (tmp_path / "new" / "demo").is_dir()

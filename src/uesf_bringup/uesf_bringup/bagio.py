@@ -23,6 +23,7 @@ Crash safety (what a SIGKILL leaves):
 from __future__ import annotations
 
 import collections
+import errno
 import io
 import json
 import os
@@ -51,6 +52,13 @@ BAG_VERSION = 9
 FLUSH_INTERVAL_S = 1.0
 # Sidecar written when a bag opens, so a killed bag keeps its custom data.
 CUSTOM_DATA_FILE = "custom_data.json"
+# Disk space a bag sets aside when it opens (a file of this size in the bag folder)
+# and gives back just before it writes its summary, footer and metadata.yaml, so a
+# bag on a disk that filled up still closes: the summary of a 1-chunk-per-second
+# recording grows ~0.2 KiB a chunk, so this covers ~20 min of chunks, and cutting
+# the failed chunk off frees more.  Best effort: skipped where the disk is too full.
+RESERVE_FILE = ".space_reserve"
+RESERVE_BYTES = 256 * 2**10
 METADATA_FILE = "metadata.yaml"
 # Chunk compression choices.  zstd shrinks rendered 128x128 episodes ~25x
 # (flat-shaded frames); noise-like real camera frames hardly compress.
@@ -203,6 +211,7 @@ class BagWriter:
             # bag-level compression; every MCAP reader decompresses chunks).
             self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
+        self._reserve = _reserve_space(self.path / RESERVE_FILE, RESERVE_BYTES)
         self._connections: dict[str, object] = {}
         self.counts: dict[str, int] = {}
         self._last_flush = time.monotonic()
@@ -312,6 +321,10 @@ class BagWriter:
         if self.closed:
             return f"bag {self.path} was already closed"
         self.closed = True
+        try:
+            self._release_reserve()
+        except OSError:
+            pass
         w, point = self._writer, self._durable
         storage = w.storage
         if storage is None:           # failed after the MCAP was finished
@@ -360,10 +373,38 @@ class BagWriter:
         """Finish the MCAP (summary, footer) and write metadata.yaml."""
         if self.closed:
             return
+        self._release_reserve()
         for k, v in self.custom_data.items():
             self._writer.set_custom_data(k, v)
         self._writer.close()
         self.closed = True
+
+    def _release_reserve(self) -> None:
+        if self._reserve is not None:
+            self._reserve.unlink(missing_ok=True)
+            self._reserve = None
+
+
+def _reserve_space(path: Path, size: int) -> Path | None:
+    """Allocate `size` bytes of disk in a file at `path`; None (and no file) if the disk
+    cannot give them."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    except OSError:
+        return None
+    try:
+        try:
+            os.posix_fallocate(fd, 0, size)
+        except (AttributeError, OSError) as exc:
+            if getattr(exc, "errno", None) == errno.ENOSPC:
+                raise
+            os.write(fd, bytes(size))      # no fallocate on this file system
+        return path
+    except OSError:
+        path.unlink(missing_ok=True)
+        return None
+    finally:
+        os.close(fd)
 
 
 def _mcap_files(path: Path) -> list[Path]:
@@ -651,6 +692,7 @@ def _swap_in(bag_dir: Path, mcap_file: Path, scratch: Path) -> None:
     tmp.write_text(text)
     tmp.replace(bag_dir / METADATA_FILE)
     (scratch / CUSTOM_DATA_FILE).replace(bag_dir / CUSTOM_DATA_FILE)
+    (bag_dir / RESERVE_FILE).unlink(missing_ok=True)   # disk the killed writer set aside
     shutil.rmtree(scratch)            # holds nothing but what it was written for
 
 

@@ -449,6 +449,8 @@ def _name_bags(folder: Path, out) -> list[str]:
 # video (camera | top-down map) and the router-weight plot (paper Fig. 3).
 DEMO_EPISODE = "test-single-0000"
 DEMO_OUT = Path("outputs") / "demo"
+# Everything run_demo writes into --out; a folder holding only these is a previous demo's.
+DEMO_OUTPUTS = ("bags", "logs", "episode.mp4", "router_weights.png")
 
 
 @dataclass
@@ -613,6 +615,29 @@ def describe_checkpoint(checkpoint: str) -> str:
     return text
 
 
+def _clear_demo_out(out_dir: Path) -> None:
+    """Make out_dir an empty demo folder; SimError if it holds anything demo did not write.
+
+    Only DEMO_OUTPUTS (what a previous demo left) are removed: a folder with
+    anything else in it (--out . or a home directory) is refused untouched.
+    """
+    if out_dir.exists() and not out_dir.is_dir():
+        raise SimError(f"--out {out_dir} is a file: give a folder for the demo's outputs")
+    if out_dir.is_dir():
+        foreign = sorted(p.name for p in out_dir.iterdir() if p.name not in DEMO_OUTPUTS)
+        if foreign:
+            raise SimError(f"--out {out_dir} is not empty and was not made by demo (it holds "
+                           f"{', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}): "
+                           "give a new or empty folder")
+        for name in DEMO_OUTPUTS:
+            p = out_dir / name
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            elif p.exists() or p.is_symlink():
+                p.unlink()
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+
 def run_demo(argv: list[str] | None = None) -> int:
     """`make demo`: one test episode through bringup -> bag, video, router plot, metrics."""
     ap = argparse.ArgumentParser(prog="demo", description=run_demo.__doc__)
@@ -623,9 +648,11 @@ def run_demo(argv: list[str] | None = None) -> int:
     ap.add_argument("--follow-steps", type=int, default=None)
     a = ap.parse_args(argv)
     out_dir = Path(a.out)
-    if out_dir.exists():
-        shutil.rmtree(out_dir)
-    out_dir.mkdir(parents=True)
+    try:
+        _clear_demo_out(out_dir)
+    except SimError as exc:
+        print(f"demo: error: {exc}", file=sys.stderr)
+        return 2
     opts = SimOptions(episodes=[a.episode], record=out_dir / "bags", checkpoint=a.checkpoint,
                       seek_budget=a.seek_budget, follow_steps=a.follow_steps,
                       log_dir=out_dir / "logs")
