@@ -23,6 +23,7 @@ setup(
     entry_points={
         "console_scripts": [
             "policy = uesf_policy_node.node:main",
+            "collision_monitor = uesf_policy_node.collision_monitor_node:main",
             "train = uesf_policy_node.train:main",
             "make_default_checkpoint = uesf_policy_node.checkpoint:make_default_main",
         ],

@@ -26,6 +26,15 @@ Semantics (Nav2's, for the action types implemented here):
 
 Every action scales the whole command (v and omega alike), as Nav2 does, so
 the direction of travel is kept.
+
+One departure from Nav2, on by default (``ignore_receding``): the base is a
+disc turning about its centre, so only the forward speed v changes its
+distance to a point p, at the rate -v * p_x / |p|.  A zone therefore acts
+only on points the command brings closer (v * p_x > 0): turning in place and
+driving away from an obstacle are let through.  Without it a stop zone that
+holds a wall blocks every command, the way out included, and the base is
+stuck for good (measured: the expert stalled against walls in 2 of 6 multi
+episodes).
 """
 from __future__ import annotations
 
@@ -164,9 +173,11 @@ class CollisionMonitorConfig:
     polygons: tuple = ()
     source_timeout: float = DEFAULT_SOURCE_TIMEOUT_S
     cmd_vel_in_timeout: float = DEFAULT_CMD_VEL_IN_TIMEOUT_S
+    ignore_receding: bool = True      # zones act only on points the command approaches
 
     def __post_init__(self):
         self.polygons = tuple(self.polygons)
+        self.ignore_receding = bool(self.ignore_receding)
         if not self.polygons:
             raise CollisionMonitorConfigError(
                 "polygons is empty: name at least one zone, e.g. polygons: [\"PolygonStop\"]")
@@ -264,19 +275,28 @@ class CollisionMonitor:
 
     def _zone_scale(self, poly: PolygonConfig, v: float, omega: float) -> tuple[float, int]:
         """(scale this zone asks for, points that triggered it); (1, 0) when it does not act."""
+        pts = self.points
+        approached = pts[:, 0] * v > 0.0 if self.config.ignore_receding else None
         if poly.action_type in (ACTION_STOP, ACTION_SLOWDOWN):
-            count = int(poly.contains(self.points).sum())
+            inside = poly.contains(pts)
+            if approached is not None:
+                inside &= approached
+            count = int(inside.sum())
             if count < poly.min_points:
                 return 1.0, 0
             return (0.0 if poly.action_type == ACTION_STOP else poly.slowdown_ratio), count
         # approach: the footprint along the command's arc, first time it holds min_points
-        if (v == 0.0 and omega == 0.0) or len(self.points) < poly.min_points:
+        if approached is not None:
+            # a point already inside the footprint that the command moves away from
+            # is no collision ahead (backing out of a corner)
+            pts = pts[approached | ~poly.contains(pts)]
+        if (v == 0.0 and omega == 0.0) or len(pts) < poly.min_points:
             return 1.0, 0
         n = int(math.floor(poly.time_before_collision / poly.simulation_time_step + 1e-9))
         times = poly.simulation_time_step * np.arange(n + 1)            # (T,) from t = 0
         poses = unicycle_poses(v, omega, times)                         # (T, 3)
         c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-        d = self.points[None, :, :] - poses[:, None, :2]                # (T, K, 2)
+        d = pts[None, :, :] - poses[:, None, :2]                        # (T, K, 2)
         local = np.stack([c[:, None] * d[..., 0] + s[:, None] * d[..., 1],
                           -s[:, None] * d[..., 0] + c[:, None] * d[..., 1]], axis=-1)
         counts = poly.contains(local).sum(axis=1)                       # (T,)
