@@ -58,6 +58,10 @@ BRIDGE_TOPICS = ("/camera/image_raw", "/clock", "/uesf/instruction", "/uesf/epis
                  "/odom", "/uesf/ground_truth/robot", "/uesf/ground_truth/people")
 
 
+# safety: the policy's /cmd_vel is remapped here and the collision monitor reads it.
+SAFETY_CMD_IN_TOPIC = "/cmd_vel_in"
+
+
 class SimError(RuntimeError):
     """The run could not complete; the message says why (and quotes the logs)."""
 
@@ -79,6 +83,7 @@ class SimOptions:
     log_dir: Path | None = None
     timeout_s: float | None = None
     quiet: bool = False
+    safety: bool = False          # the collision monitor between the policy and the base
 
     def __post_init__(self):
         if self.mode not in (None, "lockstep", "realtime"):
@@ -143,7 +148,16 @@ def bridge_command(ros2: str, opts: SimOptions, cfg: Path) -> list[str]:
 
 def policy_command(ros2: str, opts: SimOptions, cfg: Path) -> list[str]:
     over = {"checkpoint": opts.checkpoint} if opts.checkpoint else {}
-    return [ros2, "run", "uesf_policy_node", "policy", *_ros_args(cfg / "policy.yaml", over)]
+    # safety: the policy feeds the monitor, which alone publishes /cmd_vel (ros-interfaces.md)
+    remaps = {"/cmd_vel": SAFETY_CMD_IN_TOPIC} if opts.safety else None
+    return [ros2, "run", "uesf_policy_node", "policy",
+            *_ros_args(cfg / "policy.yaml", over, remaps)]
+
+
+def monitor_command(ros2: str, opts: SimOptions, cfg: Path) -> list[str]:
+    return [ros2, "run", "uesf_policy_node", "collision_monitor",
+            *_ros_args(cfg / "collision_monitor.yaml", {"use_sim_time": True,
+                                                        "cmd_vel_in_topic": SAFETY_CMD_IN_TOPIC})]
 
 
 def record_command(ros2: str, opts: SimOptions, cfg: Path, meta: dict) -> list[str]:
@@ -257,7 +271,8 @@ def run(opts: SimOptions, out=print) -> list[dict]:
     if ros2 is None:
         raise SimError("`ros2` is not on PATH: source ros2_ws/install/setup.bash first")
     cfg = Path(opts.config_dir) if opts.config_dir else config_dir()
-    for name in ("bridge.yaml", "policy.yaml", "record.yaml"):
+    for name in ("bridge.yaml", "policy.yaml", "record.yaml") + \
+            (("collision_monitor.yaml",) if opts.safety else ()):
         if not (cfg / name).exists():
             raise SimError(f"config {cfg / name} is missing: reinstall with scripts/setup.sh "
                            "or give --config-dir")
@@ -312,6 +327,10 @@ def run(opts: SimOptions, out=print) -> list[dict]:
             for topic in BRIDGE_TOPICS:
                 _wait_text(children["record"], f"subscribed {topic} ", STARTUP_TIMEOUT_S,
                            also=children["bridge"])
+        if opts.safety:
+            children["monitor"] = Child("monitor", monitor_command(ros2, opts, cfg),
+                                        work / "monitor.log", env)
+            _wait_text(children["monitor"], "zones:", STARTUP_TIMEOUT_S)
         children["policy"] = Child("policy", policy_command(ros2, opts, cfg),
                                    work / "policy.log", env)
         if "bridge" not in children:
@@ -327,7 +346,7 @@ def run(opts: SimOptions, out=print) -> list[dict]:
             total = n_expected or (starts[0].get("total") if starts else None)
             if total and len(events) >= total:
                 break
-            for name in ("policy", "record"):
+            for name in ("policy", "monitor", "record"):
                 if name in children and children[name].poll() is not None:
                     failure = f"the {name} process exited (code {children[name].poll()})"
             if "record" in children and not failure:
@@ -351,8 +370,9 @@ def run(opts: SimOptions, out=print) -> list[dict]:
     except KeyboardInterrupt:
         failure = "interrupted"
     finally:
-        # Order matters: the bridge (done), the policy (zero command last), the recorder.
-        codes = {name: children[name].stop() for name in ("bridge", "policy", "record")
+        # Order matters: the bridge (done), the policy, the monitor (zero command last),
+        # the recorder.
+        codes = {name: children[name].stop() for name in ("bridge", "policy", "monitor", "record")
                  if name in children}
         executor.shutdown()
         node.destroy_node()
@@ -705,6 +725,9 @@ def parse_args(argv: list[str] | None) -> SimOptions:
     ap.add_argument("--log-dir", type=Path, default=None,
                     help="node logs (default outputs/sim_logs)")
     ap.add_argument("--timeout", type=float, default=None, help="wall-clock limit [s]")
+    ap.add_argument("--safety", action="store_true",
+                    help="start the collision monitor (config/collision_monitor.yaml) between "
+                         "the policy and the base")
     a = ap.parse_args(argv)
     episodes = [e for item in a.episodes for e in item.split(",") if e]
     try:
@@ -712,7 +735,7 @@ def parse_args(argv: list[str] | None) -> SimOptions:
                           num=a.num, record=a.record, checkpoint=a.checkpoint, mode=a.mode,
                           seek_budget=a.seek_budget, follow_steps=a.follow_steps,
                           dropouts=a.camera_dropout, config_dir=a.config_dir,
-                          log_dir=a.log_dir, timeout_s=a.timeout)
+                          log_dir=a.log_dir, timeout_s=a.timeout, safety=a.safety)
     except ValueError as exc:
         ap.error(str(exc))
 

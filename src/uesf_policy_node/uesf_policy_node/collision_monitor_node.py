@@ -118,8 +118,12 @@ class CollisionMonitorNode(Node):
         self.cmd_pub = self.create_publisher(cmd_type, self.cmd_out_topic, QOS_CMD)
         self.state_pub = self.create_publisher(String, self.state_topic, QOS_CMD)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(cmd_type, self.cmd_in_topic, self._on_cmd, QOS_CMD)
-        self.create_subscription(LaserScan, self.scan_topic, self._on_scan, qos_profile_sensor_data)
+        cmd_sub = self.create_subscription(cmd_type, self.cmd_in_topic, self._on_cmd, QOS_CMD)
+        scan_sub = self.create_subscription(LaserScan, self.scan_topic, self._on_scan,
+                                            qos_profile_sensor_data)
+        # resolved names (after remapping), for the logs
+        self.cmd_in_topic, self.cmd_out_topic = cmd_sub.topic_name, self.cmd_pub.topic_name
+        self.scan_topic = scan_sub.topic_name
         if TFMessage is not None:
             self.create_subscription(TFMessage, "/tf_static", self._on_tf_static, QOS_TF_STATIC)
         self.watchdog = self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog)
