@@ -19,7 +19,8 @@ def test_launch_file_compiles(name, tmp_path):
     text = (LAUNCH_DIR / name).read_text()
     assert "def generate_launch_description" in text
     # Every config file a launch file names ships in config/.
-    for yaml_name in ("bridge.yaml", "policy.yaml", "record.yaml", "robot.yaml"):
+    for yaml_name in ("bridge.yaml", "policy.yaml", "record.yaml", "robot.yaml",
+                      "collision_monitor.yaml"):
         if f'"{yaml_name}"' in text:
             assert (CONFIG_DIR / yaml_name).exists(), yaml_name
 
@@ -45,5 +46,7 @@ def test_launch_description_loads(name):
     ld = mod.generate_launch_description()
     from launch_ros.actions import Node
     nodes = [e for e in ld.entities if isinstance(e, Node)]
-    expected = {"sim.launch.py": 3, "robot.launch.py": 1}[name]
+    # sim: recorder, monitor, policy (direct or remapped for safety:=true), bridge;
+    # robot: policy (direct or remapped), our monitor, Nav2's and its lifecycle manager
+    expected = {"sim.launch.py": 5, "robot.launch.py": 5}[name]
     assert len(nodes) == expected
