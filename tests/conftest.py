@@ -131,3 +131,34 @@ def full_disk(tmp_path):
     yield _make
     for mnt in mounts:
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def png_bomb(side: int = 16000) -> bytes:
+    """A valid 1-bit PNG of side x side black pixels: ~30 KB that decode to side^2 * 3 bytes
+    of BGR (768 MB at 16000) in cv2.imdecode(IMREAD_COLOR)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+    z = zlib.compressobj(9)
+    row = b"\x00" + bytes((side + 7) // 8)          # filter 0, then the packed bits
+    idat = b"".join(z.compress(row) for _ in range(side)) + z.flush()
+    ihdr = struct.pack(">IIBBBBB", side, side, 1, 0, 0, 0, 0)   # 1 bit, greyscale
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+def jpeg_bomb(side: int = 20000) -> bytes:
+    """A 16x16 JPEG whose frame header (SOF0) claims side x side: libjpeg allocates for that."""
+    import cv2
+    import numpy as np
+    ok, buf = cv2.imencode(".jpg", np.zeros((16, 16, 3), np.uint8))
+    data = bytearray(buf.tobytes())
+    sof = data.index(b"\xff\xc0")
+    data[sof + 5:sof + 9] = side.to_bytes(2, "big") + side.to_bytes(2, "big")
+    return bytes(data)
+
+
+@pytest.fixture(scope="session")
+def image_bombs() -> dict[str, bytes]:
+    return {"png": png_bomb(), "jpeg": jpeg_bomb()}

@@ -373,7 +373,8 @@ def test_other_encodings_and_sizes(bus, policy, encoding, size, step_pad):
     time.sleep(0.7)                       # longer than image_timeout_s: dropped frames would show
     t0 = time.monotonic()
     time.sleep(0.6)
-    assert {p.data for p in bus.since("phase", t0)} <= ACTIVE_PHASES
+    phases = {p.data for p in bus.since("phase", t0)}
+    assert phases and phases <= ACTIVE_PHASES, phases    # phases came, and all were active
     assert int(bus.wait_diag(lambda level, v: True)[1]["images_dropped"]) == dropped_before
     bus.camera = rgb_msg
 
@@ -433,7 +434,15 @@ def test_sigterm_last_command_is_zero(bus, policy):
 
 
 # ======================================================= stamped + compressed + SIGINT
-def test_stamped_compressed_and_sigint(ros2_cmd, tmp_path, checkpoint_config):
+def _peak_rss_mb(pid: int) -> int:
+    """The process's peak resident memory (VmHWM) in MB."""
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) // 1024
+    raise AssertionError(f"no VmHWM for pid {pid}")
+
+
+def test_stamped_compressed_and_sigint(ros2_cmd, tmp_path, checkpoint_config, image_bombs):
     """Also: an untrained checkpoint (make_default_checkpoint's placeholder) is announced
     at start-up and keeps the diagnostics at WARN."""
     from uesf_policy_node.checkpoint import make_default_checkpoint
@@ -464,7 +473,20 @@ def test_stamped_compressed_and_sigint(ros2_cmd, tmp_path, checkpoint_config):
         # Undecodable bytes are dropped, the node carries on.
         from sensor_msgs.msg import CompressedImage
         bus.camera = lambda k: CompressedImage(format="jpeg", data=b"\xff\xd8 not a jpeg")
-        assert proc.wait_for("could not be decoded", 10), proc.output()
+        assert proc.wait_for("not decoded", 10), proc.output()
+        bus.camera = jpeg_msg
+        assert bus.wait_active(10)
+        # Decompression bombs (a 30 KB PNG of 16000^2 px, 1.4 GB decoded; a JPEG whose
+        # header claims 20000^2): dropped from the header, memory stays flat, node runs on.
+        hwm_before = _peak_rss_mb(proc.popen.pid)
+        sent = bus.frames_sent
+        bus.camera = lambda k: CompressedImage(format="png" if k % 2 else "jpeg",
+                                               data=image_bombs["png" if k % 2 else "jpeg"])
+        assert proc.wait_for("decompression bomb", 10), proc.output()
+        time.sleep(1.0)
+        assert bus.frames_sent - sent >= 4
+        assert proc.popen.poll() is None, proc.output()
+        assert _peak_rss_mb(proc.popen.pid) - hwm_before < 100, "a bomb was decoded"
         bus.camera = jpeg_msg
         assert bus.wait_active(10)
         assert bus.wait_for("cmd", lambda c: not is_zero(c.twist), 10) is not None

@@ -58,10 +58,45 @@ def test_compressed_round_trip_and_garbage():
     ok, png = cv2.imencode(".png", smooth[..., ::-1])
     assert ok
     assert np.array_equal(compressed_to_rgb(png.tobytes()), smooth)
-    with pytest.raises(BadImage, match="decoded"):
+    with pytest.raises(BadImage, match="not decoded"):
         compressed_to_rgb(b"\x89PNG not really")
     with pytest.raises(BadImage, match="empty"):
         compressed_to_rgb(b"")
+
+
+_DECODE_PEAK = """
+import resource, sys
+from uesf_policy_node.node import BadImage, compressed_to_rgb
+data = open(sys.argv[1], "rb").read()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+try:
+    compressed_to_rgb(data)
+    print("decoded")
+except BadImage as exc:
+    print("dropped:", exc)
+print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) // 1024)
+"""
+
+
+@pytest.mark.parametrize("kind,side", [("png", 16000), ("png", 6000), ("jpeg", 20000)])
+def test_a_decompression_bomb_is_dropped_before_decoding(tmp_path, kind, side):
+    """A ~30 KB PNG of 16000^2 px (1.4 GB decoded by cv2.imdecode) or a JPEG whose SOF claims
+    20000^2 px: refused from the header in a fresh process whose peak memory grows < 50 MB.
+    6000^2 (each side allowed, 36 M px) is over the pixel budget."""
+    import subprocess
+    import sys
+    from conftest import jpeg_bomb, png_bomb
+    f = tmp_path / f"bomb.{kind}"
+    f.write_bytes(png_bomb(side) if kind == "png" else jpeg_bomb(side))
+    res = subprocess.run([sys.executable, "-c", _DECODE_PEAK, str(f)], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    verdict, grew_mb = res.stdout.strip().splitlines()
+    assert verdict.startswith("dropped:") and "not decoded" in verdict, verdict
+    assert int(grew_mb) < 50, (verdict, grew_mb)
+    # A real frame within the limits still decodes.
+    ok, png = cv2.imencode(".png", np.zeros((480, 640, 3), np.uint8))
+    assert compressed_to_rgb(png.tobytes()).shape == (480, 640, 3)
 
 
 def test_yaw_to_quaternion():

@@ -58,6 +58,9 @@ EXIT_STARTUP_ERROR = 2                      # exit code for a bad checkpoint or 
 ENCODING_CHANNELS = {"rgb8": 3, "bgr8": 3, "mono8": 1, "rgba8": 4}
 MAX_IMAGE_SIDE = 8192                       # px; a larger side is certainly a corrupt header
 MAX_IMAGE_BYTES = 64 * 1024 * 1024          # 64 MiB; bounds what one frame may cost us
+# Pixels a compressed frame may decode to (RGB at MAX_IMAGE_BYTES): checked in its
+# header before decoding, so a small PNG/JPEG claiming a huge size is never expanded.
+MAX_IMAGE_PIXELS = MAX_IMAGE_BYTES // 3
 
 # QoS.  Camera: sensor data, best effort, depth 1 = only the newest frame waits
 # while a step runs.  Instruction: latched (reliable + transient local, depth 1)
@@ -130,14 +133,42 @@ def image_to_rgb(encoding: str, height: int, width: int, step: int, data) -> np.
     return np.repeat(pixels, 3, axis=2)                                    # mono8 -> (H, W, 3)
 
 
+def compressed_size(data) -> tuple[int, int, str]:
+    """(width, height, format) from a compressed image's header (PNG IHDR, JPEG SOF, ...),
+    read by Pillow without decoding any pixel; BadImage if no known format parses."""
+    import io
+    from PIL import Image as PILImage, UnidentifiedImageError
+
+    try:
+        with PILImage.open(io.BytesIO(bytes(data))) as im:   # lazy: the header only
+            width, height = im.size
+            return int(width), int(height), str(im.format)
+    except PILImage.DecompressionBombError:      # header claims > 2 * Pillow's MAX_IMAGE_PIXELS
+        raise BadImage(f"compressed image header claims over {2 * PILImage.MAX_IMAGE_PIXELS} px "
+                       "(a decompression bomb); not decoded") from None
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError, EOFError) as exc:
+        raise BadImage(f"compressed image header not readable ({type(exc).__name__}); "
+                       "not decoded") from None
+
+
 def compressed_to_rgb(data) -> np.ndarray:
-    """sensor_msgs/CompressedImage data (JPEG, PNG, ...) -> (H, W, 3) uint8 RGB."""
+    """sensor_msgs/CompressedImage data (JPEG, PNG, ...) -> (H, W, 3) uint8 RGB.
+
+    The size in the header is checked before decoding: the decoder's output
+    is then bounded by MAX_IMAGE_PIXELS whatever the compressed size.
+    """
     import cv2  # only the compressed mode needs OpenCV
 
     if len(data) == 0:
         raise BadImage("empty compressed image")
     if len(data) > MAX_IMAGE_BYTES:
         raise BadImage(f"compressed image of {len(data)} bytes exceeds {MAX_IMAGE_BYTES} bytes")
+    w, h, fmt = compressed_size(data)
+    if w <= 0 or h <= 0:
+        raise BadImage(f"zero-size {fmt} image {w}x{h}")
+    if h > MAX_IMAGE_SIDE or w > MAX_IMAGE_SIDE or w * h > MAX_IMAGE_PIXELS:
+        raise BadImage(f"{fmt} header says {w}x{h} px: over {MAX_IMAGE_SIDE} px per side or "
+                       f"{MAX_IMAGE_PIXELS} px; not decoded")
     bgr = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)  # (H, W, 3) BGR
     if bgr is None or bgr.size == 0:
         raise BadImage("compressed image could not be decoded (cv2.imdecode failed)")
