@@ -1,7 +1,8 @@
 """Suite-wide set-up.
 
-Every test run gets its own ROS_DOMAIN_ID and localhost-only discovery, so
-parallel runs (and other DDS traffic on the machine) never cross.  MuJoCo
+Every test run gets its own ROS_DOMAIN_ID (claimed with a lock no other live run
+holds, claim_domain_id) and localhost-only discovery, so parallel runs (and
+other DDS traffic on the machine) never cross.  MuJoCo
 renders headless through EGL.
 """
 from __future__ import annotations
@@ -10,6 +11,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -17,7 +19,41 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 
-os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
+# ROS_DOMAIN_IDs a test run may claim (0-232 are valid with the default ports; the
+# low ones are left to interactive use).
+DOMAIN_IDS = range(10, 230)
+DOMAIN_LOCK_DIR = Path(os.environ.get("UESF_DOMAIN_LOCK_DIR",
+                                      Path(tempfile.gettempdir()) / "uesf_ros_domain_locks"))
+_domain_lock = None     # the open, flock'ed lock file: held until this process exits
+
+
+def claim_domain_id() -> int:
+    """A ROS_DOMAIN_ID no other live test run holds: an exclusive flock on DIR/<id>.lock.
+
+    The kernel drops the lock when the process ends, however it ends, so a
+    crashed run never leaves an id taken.  Starts at a pid-dependent id to
+    spread concurrent runs, then tries the rest of DOMAIN_IDS in turn.
+    """
+    import fcntl
+    global _domain_lock
+    DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    ids = list(DOMAIN_IDS)
+    first = os.getpid() % len(ids)
+    for domain in ids[first:] + ids[:first]:
+        fh = open(DOMAIN_LOCK_DIR / f"{domain}.lock", "a")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            continue
+        _domain_lock = fh
+        return domain
+    raise RuntimeError(f"every ROS_DOMAIN_ID in {DOMAIN_IDS} is held by another test run "
+                       f"(locks in {DOMAIN_LOCK_DIR})")
+
+
+if "ROS_DOMAIN_ID" not in os.environ:
+    os.environ["ROS_DOMAIN_ID"] = str(claim_domain_id())
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
