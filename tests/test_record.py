@@ -264,6 +264,52 @@ def test_recover_never_deletes_a_partial_output(tmp_path, full_disk):
     assert len(stamps) > 0 and stamps == list(range(len(stamps)))
 
 
+
+_STREAMING_SINK = r"""
+import sys, time
+sys.path.insert(0, sys.argv[2])
+from test_record import _noise_image
+from uesf_bringup.bagio import BagSink, QosSpec
+sink = BagSink(sys.argv[1], flush_interval_s=0.2, compression="zstd")
+sink.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", [QosSpec.for_class("sensor")])
+frames = [_noise_image(i) for i in range(400)]
+for i, frame in enumerate(frames):        # 49 KB frames at ~100 Hz, 4.9 MB/s
+    assert sink.put("/camera/image_raw", i, frame)
+    with sink._cv:
+        queued = sink._queued_bytes
+    print(i, queued, flush=True)
+    time.sleep(0.01)
+time.sleep(60)
+"""
+
+
+def test_sigkill_mid_stream_loses_at_most_the_queue_and_one_chunk(tmp_path):
+    """The recorder killed while frames stream in: every frame put before the last flushed
+    chunk is in the recovered bag; the loss is at most what was queued plus one chunk
+    (1 MiB) or one flush interval (0.2 s) of frames, as documented."""
+    from pathlib import Path as _P
+    script = tmp_path / "stream.py"
+    script.write_text(_STREAMING_SINK)
+    bag = tmp_path / "bag"
+    proc = subprocess.Popen([PY, str(script), str(bag), str(_P(__file__).parent)],
+                            stdout=subprocess.PIPE, text=True)
+    last, queued = -1, 0
+    for line in proc.stdout:
+        last, queued = map(int, line.split())
+        if last == 250:
+            break
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(10)
+    recover_bag(bag)
+    stamps = [m.decode().header.stamp.sec for m in BagReader(bag).messages()]
+    assert stamps == list(range(len(stamps)))            # a prefix, in order
+    frame = len(_noise_image(0))
+    bound = queued // frame + 2 ** 20 // frame + 1 + int(0.2 / 0.01) + 1
+    lost = last + 1 - len(stamps)
+    print(f"SIGKILL mid-stream: {lost} of {last + 1} frames lost (bound {bound}, queued {queued} B)")
+    assert 0 <= lost <= bound, (lost, bound, queued)
+
+
 def test_sink_splits_on_episode_end_and_counts_drops(tmp_path):
     from rclpy.serialization import serialize_message
     sink = BagSink(tmp_path / "eps", split_on_episode=True)
