@@ -221,3 +221,15 @@ def test_on_the_simulated_lidar_the_robot_never_runs_into_a_slower_person():
     assert robot_x > 5.0 and robot_x < person_x - 0.3     # followed, and stayed behind
     touched, _, _, _ = run(with_monitor=False)
     assert touched                                        # the same command alone runs into her
+
+
+def test_the_shipped_params_file_loads_without_ros():
+    from uesf_policy_node.collision_monitor import load_params_file
+
+    cfg = load_params_file()
+    names = [p.name for p in cfg.polygons]
+    assert names == ["PolygonStop", "PolygonSlow", "FootprintApproach"]
+    kinds = {p.name: p.action_type for p in cfg.polygons}
+    assert kinds == {"PolygonStop": "stop", "PolygonSlow": "slowdown",
+                     "FootprintApproach": "approach"}
+    assert cfg.source_timeout == 0.5 and cfg.ignore_receding

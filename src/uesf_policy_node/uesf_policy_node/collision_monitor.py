@@ -67,6 +67,10 @@ DEFAULT_CMD_VEL_IN_TIMEOUT_S = 0.5
 DEFAULT_SOURCE_TIMEOUT_S = 0.5
 # Approach: at most this many simulated steps (time_before_collision / step).
 MAX_SIMULATION_STEPS = 1000
+# The node name both ours and Nav2's collision monitor use: the YAML section.
+NODE_NAME = "collision_monitor"
+# The shipped parameter file, in uesf_bringup's config (share/ once installed).
+PARAMS_FILE = "collision_monitor.yaml"
 
 
 class CollisionMonitorConfigError(ValueError):
@@ -305,3 +309,46 @@ class CollisionMonitor:
             return 1.0, 0
         k = int(hits[0])
         return float(times[k] / poly.time_before_collision), int(counts[k])
+
+
+def config_from_params(params: dict) -> CollisionMonitorConfig:
+    """A ROS parameter dict (a params file's ``ros__parameters``, with polygons as nested
+    mappings) -> CollisionMonitorConfig, with the node's defaults for what is missing."""
+    polygons = []
+    for name in params.get("polygons", []):
+        zone = dict(params.get(name) or {})
+        keys = ("type", "points", "radius", "action_type", "min_points", "slowdown_ratio",
+                "time_before_collision", "simulation_time_step", "enabled")
+        polygons.append(PolygonConfig(name=name, **{k: zone[k] for k in keys if k in zone}))
+    kw = {k: params[k] for k in ("source_timeout", "cmd_vel_in_timeout", "ignore_receding")
+          if k in params}
+    return CollisionMonitorConfig(polygons=tuple(polygons), **kw)
+
+
+def default_params_file():
+    """The installed uesf_bringup share/config/collision_monitor.yaml, else the source tree's."""
+    from pathlib import Path
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        path = Path(get_package_share_directory("uesf_bringup")) / "config" / PARAMS_FILE
+        if path.is_file():
+            return path
+    except Exception:  # noqa: BLE001 - no ament index: fall back to the source tree
+        pass
+    return Path(__file__).resolve().parents[2] / "uesf_bringup" / "config" / PARAMS_FILE
+
+
+def load_params_file(path=None) -> CollisionMonitorConfig:
+    """CollisionMonitorConfig from a ROS 2 params file (its ``collision_monitor`` section)."""
+    import yaml
+    from pathlib import Path
+    path = Path(path) if path is not None else default_params_file()
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise CollisionMonitorConfigError(f"cannot read {path}: {exc}") from None
+    section = (data or {}).get(NODE_NAME, {}).get("ros__parameters")
+    if not isinstance(section, dict):
+        raise CollisionMonitorConfigError(
+            f"{path} has no {NODE_NAME}: ros__parameters: section")
+    return config_from_params(section)

@@ -103,6 +103,44 @@ class RuntimePolicy:
         return float(res.v), float(res.omega), res.phase
 
 
+class SafePolicy:
+    """Any policy behind the collision monitor (``--safety``): the node's core
+    (uesf_policy_node.collision_monitor, zones from config/collision_monitor.yaml) on the
+    bridge's lidar (scan.py), so CR with and without it compare on the same episodes.
+
+    Per step, as over ROS: the scan of state k, the policy's command for frame k, the
+    monitor's answer to it; times are sim seconds (step k at k * dt).
+    """
+
+    def __init__(self, inner, params_file=None):
+        from uesf_policy_node.collision_monitor import load_params_file
+        self.inner, self.config = inner, load_params_file(params_file)
+        self.name, self.needs_frames = f"{inner.name}+safety", inner.needs_frames
+        self.actions: dict[str, int] = {}      # monitor action -> steps, over the run
+
+    def __getattr__(self, name):               # image_size, rt, ... of the wrapped policy
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
+    def reset(self, spec, world, limits: EpisodeLimits) -> None:
+        from uesf_policy_node.collision_monitor import CollisionMonitor
+        from .scan import LaserScanner
+        self.inner.reset(spec, world, limits)
+        self.scanner, self.monitor = LaserScanner(world), CollisionMonitor(self.config)
+
+    def act(self, world, frame) -> tuple[float, float, str]:
+        from uesf_policy_node.collision_monitor import points_from_scan
+        v, omega, phase = self.inner.act(world, frame)
+        sc, now = self.scanner.config, world.step_count * world.dt
+        self.monitor.update_scan(points_from_scan(self.scanner.scan(), sc.angle_min,
+                                                  sc.angle_increment, sc.range_min, sc.range_max),
+                                 now)
+        state = self.monitor.process(v, omega, now)
+        self.actions[state.action] = self.actions.get(state.action, 0) + 1
+        return state.v, state.omega, phase
+
+
 def make_policy(name: str, device: str = "cpu", seed: int = BENCH_SEED):
     if name == "expert":
         return ExpertPolicy()
@@ -226,6 +264,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--json", help="write the summary and per-episode results here")
     p.add_argument("--video", help="directory for one MP4 per episode (camera | top-down map)")
     p.add_argument("--ros", action="store_true", help="run through the real bridge and policy nodes")
+    p.add_argument("--safety", action="store_true",
+                   help="the collision monitor between the policy and the base, on the simulated lidar")
     p.add_argument("--device", default="cpu", help="torch device for checkpoint policies")
     p.add_argument("--image-size", type=int, default=None, help="render size [px] (default: the policy's)")
     p.add_argument("--seed", type=int, default=BENCH_SEED, help="seed of the random policy")
@@ -235,6 +275,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = p.parse_args(argv)
     if args.episodes < 1 or args.start < 0:
         p.error("--episodes must be >= 1 and --start >= 0")
+    if args.safety and args.ros:
+        p.error("--safety runs in-process only; over ROS use `ros2 run uesf_bringup sim --safety`")
     if args.ros and args.mode != modes.DEFAULT_MODE:
         p.error("--ros runs the seek-follow task only (the bridge starts episodes as the spec does); "
                 "run --mode follow in-process")
@@ -261,12 +303,18 @@ def main(argv=None) -> int:
         checkpoint = None if policy_name == "default" else policy_name
     else:
         policy = make_policy(args.policy, args.device, args.seed)
+        if args.safety:
+            policy = SafePolicy(policy)
         opts = _options(args, policy)
         results = run_in_process(specs, policy, opts, progress=not args.no_progress)
         policy_name = args.policy if args.policy in ("expert", "teacher", "random", "default") else policy.name
         checkpoint = str(getattr(getattr(policy, "rt", None), "checkpoint_dir", None) or "") or None
     out = summary(results, args, policy_name, checkpoint)
     out["episode_list_digest"] = ep.list_digest(specs)
+    out["safety"] = bool(args.safety)
+    if args.safety:
+        out["monitor_actions"] = dict(policy.actions)
+        print(f"collision monitor actions (steps): {policy.actions}")
     print(table_header())
     print(format_row(args.setting, Path(policy_name).name or policy_name, out))
     lo, hi = out["tsr_ci95"]
