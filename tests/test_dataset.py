@@ -55,10 +55,18 @@ def test_sampler_covers_each_sample_once_per_epoch_and_shards():
     assert len(flat) == len(set(flat)) == (sum(lengths) // 8) * 8 == len(s) * 8
     assert all(len(b) == 8 for b in epoch0)
     assert s.epoch(0) == epoch0 and s.epoch(1) != epoch0  # seeded by (seed, epoch)
-    # Chunks: windows of one episode, `stride` steps apart.
-    first = epoch0[0][:2]
-    if first[0][0] == first[1][0]:
-        assert first[1][1] - first[0][1] == 2
+    # Chunks: up to chunk_len windows of one episode, `stride` steps apart; an epoch is
+    # whole chunks one after another (cut only at its end).
+    chunks = s.chunks()
+    assert max(len(c) for c in chunks) == 4
+    for c in chunks:
+        assert len({ep for ep, _ in c}) == 1 and all(b[1] - a[1] == 2 for a, b in zip(c, c[1:]))
+    by_start = {c[0]: c for c in chunks}
+    i = 0
+    while i < len(flat):
+        c = by_start[flat[i]]
+        assert flat[i:i + len(c)] == c[:len(flat) - i]
+        i += len(c)
     ranks = [ds.ChunkBatchSampler(lengths, 8, 4, 2, seed=3, rank=r, world_size=2).epoch(0) for r in (0, 1)]
     assert len(ranks[0]) == len(ranks[1])
     a = {x for b in ranks[0] for x in b}
@@ -115,13 +123,28 @@ def test_missing_or_foreign_data_is_refused(tmp_path, episode_dir):
     (tmp_path / "empty").mkdir()
     with pytest.raises(ds.DatasetError, match="no complete episode"):
         ds.ExpertDataset([tmp_path / "empty"])
-    entry = json.loads(next((episode_dir / "episodes").glob("*.json")).read_text())
+    meta = next((episode_dir / "episodes").glob("*.json"))
+    entry = json.loads(meta.read_text())
     bad = tmp_path / "old" / "episodes"
     bad.mkdir(parents=True)
+    # A good episode file under an index entry of another format version: the version refuses it.
     (bad / "x.json").write_text(json.dumps({**entry, "format_version": 99}))
-    (bad / "x.npz").write_bytes(b"")
+    (bad / "x.npz").write_bytes(meta.with_suffix(".npz").read_bytes())
     with pytest.raises(ds.DatasetError, match="regenerate"):
         ds.ExpertDataset([tmp_path / "old"])
+
+
+@pytest.mark.xfail(strict=True, raises=EOFError,
+                   reason="issue 16 item 5 (DatasetError for every unreadable file) is not done yet: "
+                          "np.load raises EOFError on an empty .npz; remove this mark with the fix")
+def test_an_empty_episode_file_is_a_dataset_error_naming_it(tmp_path, episode_dir):
+    import shutil
+    copy = tmp_path / "copy"
+    shutil.copytree(episode_dir, copy)
+    npz = next((copy / "episodes").glob("*.npz"))
+    npz.write_bytes(b"")
+    with pytest.raises(ds.DatasetError, match=npz.name):
+        ds.ExpertDataset([copy])
 
 
 @pytest.mark.filterwarnings("ignore:Mean of empty slice:RuntimeWarning")  # entries no window of a stage has
