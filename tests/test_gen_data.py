@@ -139,9 +139,31 @@ def test_digest_describes_the_code_loaded_not_the_files_now(data_dir, tmp_path, 
     # the files on disk change while the process runs: what it records does not
     monkeypatch.setattr(gen_data, "SIM_SOURCES", gen_data.SIM_SOURCES + ("no_such_module.py",))
     assert gen_data.code_digest() != gen_data.loaded_code_digest()
-    gen_data.check_loaded_digest(gen_data.loaded_code_digest())
     with pytest.raises(RuntimeError, match="changed after gen_data started"):
         gen_data.check_loaded_digest("0" * 16)
+    # A worker process that imports the simulator after one of its sources changed refuses
+    # the run's digest; one that imports the same sources accepts it.
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+    run_digest = gen_data.loaded_code_digest()
+    worker = ("import sys; sys.path.insert(0, sys.argv[1]); from uesf_sim_bridge import gen_data; "
+              "assert gen_data.__file__.startswith(sys.argv[1]), gen_data.__file__; "
+              "gen_data.check_loaded_digest(sys.argv[2])")
+    pkg = Path(gen_data.__file__).resolve().parent
+    for changed in (False, True):
+        root = tmp_path / f"changed_{changed}"
+        shutil.copytree(pkg, root / "uesf_sim_bridge", ignore=shutil.ignore_patterns("__pycache__"))
+        if changed:
+            source = root / "uesf_sim_bridge" / gen_data.SIM_SOURCES[0]
+            source.write_text(source.read_text() + "\n# edited while gen_data ran\n")
+        res = subprocess.run([sys.executable, "-c", worker, str(root), run_digest],
+                             capture_output=True, text=True, timeout=120)
+        if changed:
+            assert res.returncode != 0 and "changed after gen_data started" in res.stderr, res.stderr
+        else:
+            assert res.returncode == 0, res.stderr[-2000:]
 
 
 def test_rollout_is_deterministic(data_dir):
