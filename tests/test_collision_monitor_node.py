@@ -13,6 +13,7 @@ import math
 import signal
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -25,6 +26,7 @@ BEAMS = 720
 START_TIMEOUT_S = 60.0
 WAIT_S = 5.0
 MOUNT_Z = 0.2
+PARAMS = Path(__file__).resolve().parents[1] / "src/uesf_bringup/config/collision_monitor.yaml"
 
 
 class LidarAndPolicy:
@@ -126,8 +128,7 @@ class LidarAndPolicy:
 
 def monitor_cmd(ros2_cmd, repo_root, *extra) -> list[str]:
     return [ros2_cmd, "run", "uesf_policy_node", "collision_monitor", "--ros-args",
-            "--params-file", str(repo_root / "src/uesf_bringup/config/collision_monitor.yaml"),
-            *extra]
+            "--params-file", str(PARAMS), *extra]
 
 
 def test_monitor_over_dds(rclpy_node, ros2_cmd, repo_root, tmp_path):
@@ -164,12 +165,14 @@ def test_monitor_over_dds(rclpy_node, ros2_cmd, repo_root, tmp_path):
         cmd, state = side.answer(-0.2, 0.0)
         assert cmd.linear.x == pytest.approx(-0.2)
 
-        # a wall 0.6 m ahead (in PolygonSlow only): half speed, both velocities
-        side.wall_at = 0.6
+        # a wall 0.45 m ahead (in PolygonSlow only): both velocities scaled by its ratio
+        from uesf_policy_node.collision_monitor import load_params_file
+        ratio = {p.name: p for p in load_params_file(PARAMS).polygons}["PolygonSlow"].slowdown_ratio
+        side.wall_at = 0.45
         time.sleep(0.5)
         cmd, state = side.answer(0.2, 0.4)
         assert (state["action"], state["polygon"]) == ("slowdown", "PolygonSlow")
-        assert (cmd.linear.x, cmd.angular.z) == pytest.approx((0.1, 0.2))
+        assert (cmd.linear.x, cmd.angular.z) == pytest.approx((0.2 * ratio, 0.4 * ratio))
 
         # a burst of malformed scans: dropped with an error, the node keeps going
         side.wall_at = math.inf

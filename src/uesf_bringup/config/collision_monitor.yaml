@@ -17,31 +17,31 @@ collision_monitor:
     cmd_vel_in_timeout: 0.5               # ours only: no input this long -> hold zero
     ignore_receding: true                 # ours only: turning in place / backing away pass
     polygons: ["PolygonStop", "PolygonSlow", "FootprintApproach"]
-    # Something within 0.17 m of the bumper, in the robot's width: stop.
+    # Obstacle points within 8 cm of the bumper, in the robot's width: stop.
     PolygonStop:
       type: "polygon"
-      points: "[[0.42, 0.25], [0.42, -0.25], [0.0, -0.25], [0.0, 0.25]]"
+      points: "[[0.33, 0.2], [0.33, -0.2], [0.0, -0.2], [0.0, 0.2]]"
       action_type: "stop"
       min_points: 3
       visualize: false
       polygon_pub_topic: "polygon_stop"
       enabled: true
-    # Within 0.45 m of the bumper: half speed.
+    # Within 25 cm of the bumper: 70 % speed.
     PolygonSlow:
       type: "polygon"
-      points: "[[0.7, 0.3], [0.7, -0.3], [0.0, -0.3], [0.0, 0.3]]"
+      points: "[[0.5, 0.22], [0.5, -0.22], [0.0, -0.22], [0.0, 0.22]]"
       action_type: "slowdown"
-      slowdown_ratio: 0.5
+      slowdown_ratio: 0.7
       min_points: 3
       visualize: false
       polygon_pub_topic: "polygon_slowdown"
       enabled: true
-    # The footprint (robot radius + 3 cm) kept 0.6 s of travel from any obstacle.
+    # The footprint (the 0.25 m base) kept 0.5 s of travel from any obstacle ahead.
     FootprintApproach:
       type: "circle"
-      radius: 0.28
+      radius: 0.25
       action_type: "approach"
-      time_before_collision: 0.6
+      time_before_collision: 0.5
       simulation_time_step: 0.1
       min_points: 3
       visualize: false
