@@ -58,8 +58,10 @@ def test_bench_default_checkpoint_with_instructions_and_video(tmp_path):
     assert cap.isOpened() and int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == ep0["steps"]
 
 
-def test_bench_bad_input_errors(tmp_path):
-    with pytest.raises(SystemExit, match="not expert, random, default or a checkpoint"):
+def test_bench_bad_input_errors(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
         bench.main(["--episodes", "1", "--policy", str(tmp_path / "nope"), "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and len(err) == 1 and "is not expert" in err[0], err
     with pytest.raises(SystemExit, match="checkpoint policies only"):
         bench.main(["--episodes", "1", "--policy", "expert", "--ros", "--no-progress"])
