@@ -12,4 +12,5 @@ run python benchmarks/bench_world.py
 run python benchmarks/bench_node_rate.py
 run python benchmarks/bench_bridge.py
 run python benchmarks/bench_bags.py
+run python benchmarks/bench_monitor.py
 run python benchmarks/bench_expert.py --episodes "${BENCH_EPISODES:-100}"
