@@ -27,6 +27,7 @@ import functools
 import hashlib
 import json
 import math
+import numbers
 import random
 import re
 import sys
@@ -104,7 +105,7 @@ SEED_LIMIT = 2**63
 
 
 def _finite(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) and math.isfinite(v)
 
 
 def _show(v) -> str:
@@ -117,7 +118,8 @@ def _show(v) -> str:
 
 
 def _check_seed(name: str, v) -> None:
-    if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v < SEED_LIMIT):
+    if not (isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_))
+            and 0 <= v < SEED_LIMIT):
         raise EpisodeError(f"{name} must be an integer in 0..2^63-1, got {_show(v)}")
 
 
@@ -138,7 +140,7 @@ class PersonEntry:
         except (ValueError, TypeError, KeyError) as exc:
             raise EpisodeError(f"attributes: {str(exc).removeprefix('PersonAttributes.from_dict: ')}") \
                 from None
-        if not isinstance(self.route, list) or len(self.route) < 2:
+        if not isinstance(self.route, (list, tuple)) or len(self.route) < 2:
             raise EpisodeError(f"route must be a list of at least 2 [x, y] points, got {_show(self.route)}")
         for k, pt in enumerate(self.route):
             if not (isinstance(pt, (list, tuple)) and len(pt) == 2 and all(map(_finite, pt))):
@@ -184,7 +186,7 @@ class EpisodeSpec:
                                f"{EPISODE_VERSION}: regenerate the episode list with make_episodes")
         for name in ("index", "scene_seed", "seed"):
             _check_seed(name, getattr(self, name))
-        if not isinstance(self.people, list) or not self.people:
+        if not isinstance(self.people, (list, tuple)) or not self.people:
             raise EpisodeError("people must be a non-empty list (the target first)")
         people = []
         for k, p in enumerate(self.people):
@@ -202,13 +204,13 @@ class EpisodeSpec:
             except EpisodeError as exc:
                 raise EpisodeError(f"people[{k}] {exc}") from None
         self.people = people
-        if not (isinstance(self.robot_start, list) and len(self.robot_start) == 3
+        if not (isinstance(self.robot_start, (list, tuple)) and len(self.robot_start) == 3
                 and all(map(_finite, self.robot_start))):
             raise EpisodeError(f"robot_start must be [x, y, yaw] with finite numbers, got "
                                f"{_show(self.robot_start)}")
         self.robot_start = [float(v) for v in self.robot_start]
         from .people import DESCRIBABLE_FIELDS
-        if not (isinstance(self.named_attributes, list)
+        if not (isinstance(self.named_attributes, (list, tuple))
                 and all(a in DESCRIBABLE_FIELDS for a in self.named_attributes)):
             raise EpisodeError(f"named_attributes {_show(self.named_attributes)} must list fields of "
                                f"{', '.join(DESCRIBABLE_FIELDS)}")
