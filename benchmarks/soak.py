@@ -1,0 +1,275 @@
+"""Soak run of the whole stack: bridge (realtime) + policy node + collision monitor + recorder.
+
+    source ros2_ws/install/setup.bash
+    python benchmarks/soak.py [--minutes 30] [--json out.json] [--keep DIR]
+
+The sim --safety graph (policy -> /cmd_vel_in -> collision_monitor -> /cmd_vel ->
+bridge) runs for --minutes of wall time with the recorder on camera, scan,
+commands, odometry and clock.  Printed (never asserted; the figures the issue
+names):
+- RSS of each process (its whole process group) at start and end, and growth;
+- control tick jitter: intervals between the policy's commands (/cmd_vel_in),
+  p50 / p99 / max (goal: no tick later than 150 ms);
+- camera, scan and command rates;
+- messages recorded vs published: per stamped topic, the stamps this script
+  received after the bag's first one against the bag's count (goal: equal);
+- whether the bag opens afterwards.
+tests/test_soak.py runs a short version.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = REPO / "src/uesf_bringup/config"
+READY_TIMEOUT_S = 180.0          # model load on a busy 2-core CPU
+SETTLE_S = 5.0                   # after start-up: RSS "at start" is taken here
+STOP_TIMEOUT_S = 20.0
+# Recorded topics; the stamped ones are compared stamp by stamp.
+STAMPED_TOPICS = ("/camera/image_raw", "/scan")
+RECORD_TOPICS = (*STAMPED_TOPICS, "/cmd_vel", "/cmd_vel_in", "/odom", "/clock")
+PAGE_KB = 1                       # VmRSS is reported in kB
+
+
+def percentile(xs: list[float], q: float) -> float:
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(round(q / 100.0 * (len(s) - 1))))] if s else float("nan")
+
+
+def group_rss_mb(pgid: int) -> float:
+    """Resident memory of every process in a process group [MB]."""
+    total_kb = 0
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+            if int(stat.rsplit(")", 1)[1].split()[2]) != pgid:      # field 5: pgrp
+                continue
+            for line in (d / "status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    total_kb += int(line.split()[1]) * PAGE_KB
+        except (OSError, ValueError, IndexError):
+            continue
+    return total_kb / 1024.0
+
+
+class Child:
+    def __init__(self, name: str, args: list[str], log: Path):
+        self.name, self.log = name, log
+        self._fh = open(log, "wb")
+        self.popen = subprocess.Popen(args, stdout=self._fh, stderr=subprocess.STDOUT,
+                                      start_new_session=True)
+
+    def text(self) -> str:
+        self._fh.flush()
+        return self.log.read_text(errors="replace")
+
+    def wait_for(self, needle: str, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if needle in self.text():
+                return True
+            if self.popen.poll() is not None:
+                return needle in self.text()
+            time.sleep(0.1)
+        return False
+
+    def stop(self, sig=signal.SIGINT) -> int | None:
+        if self.popen.poll() is None:
+            os.killpg(self.popen.pid, sig)
+            try:
+                self.popen.wait(STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.popen.pid, signal.SIGKILL)
+                self.popen.wait(5)
+        self._fh.close()
+        return self.popen.returncode
+
+
+class Listener:
+    """Our own reliable subscribers: stamps, arrival times and counts."""
+
+    def __init__(self):
+        import rclpy
+        from geometry_msgs.msg import Twist
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import Image, LaserScan
+
+        rclpy.init()
+        self.rclpy = rclpy
+        self.node = rclpy.create_node("uesf_soak")
+        self.lock = threading.Lock()
+        self.stamps = {t: [] for t in STAMPED_TOPICS}
+        self.arrivals: dict[str, list[float]] = {t: [] for t in ("/cmd_vel", "/cmd_vel_in",
+                                                                 *STAMPED_TOPICS)}
+        qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        for topic, typ in (("/camera/image_raw", Image), ("/scan", LaserScan),
+                           ("/cmd_vel", Twist), ("/cmd_vel_in", Twist)):
+            self.node.create_subscription(typ, topic, self._keep(topic), qos)
+        self.ex = SingleThreadedExecutor()
+        self.ex.add_node(self.node)
+        self.thread = threading.Thread(target=self.ex.spin, daemon=True)
+        self.thread.start()
+
+    def _keep(self, topic):
+        def cb(msg):
+            now = time.monotonic()
+            with self.lock:
+                self.arrivals[topic].append(now)
+                if topic in self.stamps:
+                    self.stamps[topic].append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+        return cb
+
+    def close(self):
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+def bag_stamps(bag_dir: Path) -> tuple[dict, dict]:
+    """({stamped topic: [header stamps]}, {topic: count}) of the recorded bag."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Image, LaserScan
+
+    from uesf_bringup.bagio import BagReader
+
+    reader = BagReader(bag_dir)
+    types = {"/camera/image_raw": Image, "/scan": LaserScan}
+    stamps = {t: [] for t in STAMPED_TOPICS}
+    for m in reader.messages(STAMPED_TOPICS):
+        h = deserialize_message(m.data, types[m.topic]).header.stamp
+        stamps[m.topic].append(h.sec * 10**9 + h.nanosec)
+    return stamps, dict(reader.counts)
+
+
+def run(minutes: float, work: Path) -> dict:
+    ros2 = shutil.which("ros2")
+    if ros2 is None:
+        raise SystemExit("soak: `ros2` is not on PATH: source ros2_ws/install/setup.bash first")
+    bag = work / "bag"
+    listener = Listener()
+    children: dict[str, Child] = {}
+    try:
+        children["record"] = Child("record", [ros2, "run", "uesf_bringup", "record", "--out",
+                                              str(bag), "--topics", *RECORD_TOPICS, "--ros-args",
+                                              "--params-file", str(CONFIG / "record.yaml")],
+                                   work / "record.log")
+        if not children["record"].wait_for("recording", 60):
+            raise SystemExit(f"soak: the recorder did not start:\n{children['record'].text()}")
+        children["monitor"] = Child("monitor", [
+            ros2, "run", "uesf_policy_node", "collision_monitor", "--ros-args", "--params-file",
+            str(CONFIG / "collision_monitor.yaml"), "-p", "use_sim_time:=true",
+            "-p", "cmd_vel_in_topic:=/cmd_vel_in"], work / "monitor.log")
+        children["policy"] = Child("policy", [
+            ros2, "run", "uesf_policy_node", "policy", "--ros-args", "--params-file",
+            str(CONFIG / "policy.yaml"), "-r", "/cmd_vel:=/cmd_vel_in"], work / "policy.log")
+        if not children["policy"].wait_for("uesf_policy ready", READY_TIMEOUT_S):
+            raise SystemExit(f"soak: the policy did not start:\n{children['policy'].text()}")
+        episodes = int(minutes * 60 / 30) + 2          # generous: episodes end early too
+        children["bridge"] = Child("bridge", [
+            ros2, "run", "uesf_sim_bridge", "bridge", "--ros-args", "-p", "mode:=realtime",
+            "-p", "exit_on_done:=false", "-p", f"num_episodes:={episodes}"], work / "bridge.log")
+        time.sleep(SETTLE_S)
+        t_start = time.monotonic()
+        rss_start = {n: group_rss_mb(c.popen.pid) for n, c in children.items()}
+        end = t_start + minutes * 60.0
+        while time.monotonic() < end:
+            dead = [n for n, c in children.items() if c.popen.poll() is not None]
+            if dead:
+                raise SystemExit(f"soak: {', '.join(dead)} exited early:\n"
+                                 + "\n".join(children[n].text()[-2000:] for n in dead))
+            time.sleep(1.0)
+        t_end = time.monotonic()
+        rss_end = {n: group_rss_mb(c.popen.pid) for n, c in children.items()}
+        codes = {}
+        for name in ("bridge", "policy", "monitor"):       # publishers first, recorder last
+            codes[name] = children[name].stop()
+        time.sleep(1.0)
+        codes["record"] = children["record"].stop()
+    finally:
+        for c in children.values():
+            if c.popen.poll() is None:
+                c.stop(signal.SIGKILL)
+        listener.close()
+
+    with listener.lock:
+        arrivals = {k: list(v) for k, v in listener.arrivals.items()}
+        ours = {k: list(v) for k, v in listener.stamps.items()}
+    window = t_end - t_start
+    ticks = [t for t in arrivals["/cmd_vel_in"] if t_start <= t <= t_end]
+    gaps_ms = [(b - a) * 1e3 for a, b in zip(ticks, ticks[1:])]
+    rates = {k: sum(1 for t in v if t_start <= t <= t_end) / window for k, v in arrivals.items()}
+    try:
+        recorded, counts = bag_stamps(bag)
+        bag_ok, bag_error = True, ""
+    except Exception as exc:  # noqa: BLE001 - reported, not raised: it is a figure
+        recorded, counts, bag_ok, bag_error = {t: [] for t in STAMPED_TOPICS}, {}, False, str(exc)
+    compare = {}
+    for topic in STAMPED_TOPICS:
+        rec = recorded[topic]
+        first = min(rec) if rec else 0
+        published = [s for s in ours[topic] if s >= first]
+        compare[topic] = {"published": len(published), "recorded": len(rec),
+                          "missing": len(set(published) - set(rec))}
+    return {
+        "minutes": window / 60.0,
+        "rss_mb_start": rss_start, "rss_mb_end": rss_end,
+        "rss_mb_growth": {n: rss_end[n] - rss_start[n] for n in rss_start},
+        "tick_ms": {"p50": statistics.median(gaps_ms) if gaps_ms else float("nan"),
+                    "p99": percentile(gaps_ms, 99),
+                    "max": max(gaps_ms) if gaps_ms else float("nan"),
+                    "over_150ms": sum(1 for g in gaps_ms if g > 150.0), "n": len(gaps_ms)},
+        "rates_hz": rates, "recorded_vs_published": compare, "bag_counts": counts,
+        "bag_opens": bag_ok, "bag_error": bag_error, "exit_codes": codes,
+        "load_average": os.getloadavg()[0],
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--minutes", type=float, default=30.0, help="wall minutes of the soak")
+    p.add_argument("--json", help="write the figures here")
+    p.add_argument("--keep", type=Path, help="keep logs and the bag in this folder")
+    a = p.parse_args(argv)
+    if a.keep:
+        a.keep.mkdir(parents=True, exist_ok=True)
+        out = run(a.minutes, a.keep)
+    else:
+        with tempfile.TemporaryDirectory(prefix="uesf_soak_") as tmp:
+            out = run(a.minutes, Path(tmp))
+    print(f"soak {out['minutes']:.1f} min (load average {out['load_average']:.1f}, 2-core CPU)")
+    for n in out["rss_mb_start"]:
+        print(f"  RSS {n:8s} {out['rss_mb_start'][n]:7.1f} -> {out['rss_mb_end'][n]:7.1f} MB "
+              f"({out['rss_mb_growth'][n]:+.1f})")
+    t = out["tick_ms"]
+    print(f"  control ticks (policy commands): p50 {t['p50']:.1f} ms  p99 {t['p99']:.1f} ms  "
+          f"max {t['max']:.1f} ms  over 150 ms: {t['over_150ms']} of {t['n']}")
+    print("  rates: " + ", ".join(f"{k} {v:.2f} Hz" for k, v in out["rates_hz"].items()))
+    for topic, c in out["recorded_vs_published"].items():
+        print(f"  {topic}: recorded {c['recorded']} / published {c['published']} "
+              f"(missing {c['missing']})")
+    print(f"  bag opens: {out['bag_opens']} {out['bag_error']}  exit codes: {out['exit_codes']}")
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
