@@ -189,18 +189,19 @@ def _episode_bag(path: Path, episode_id: str) -> Path:
     return path / "episode_000"
 
 
-@pytest.mark.parametrize("eid", ["../escaped", "/tmp/uesf-absolute-escape", "a/b", "..",
+@pytest.mark.parametrize("eid", ["../escaped", "ABSOLUTE", "a/b", "..",
                                  "test-single-0001/../../x", "test-single-0001\n"])
 def test_sim_names_bags_only_with_ids_of_the_grammar(tmp_path, eid):
     """The id in /uesf/episode comes from whoever publishes it: it never leaves the folder."""
     from uesf_bringup.sim import _name_bags
+    outside = tmp_path / "outside" / "escaped"
+    eid = str(outside) if eid == "ABSOLUTE" else eid     # an absolute path elsewhere
     folder = tmp_path / "bags"
     bag = _episode_bag(folder, eid)
     lines: list[str] = []
     assert _name_bags(folder, lines.append) == []
     assert bag.is_dir() and sorted(p.name for p in folder.iterdir()) == ["episode_000"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["bags"]
-    assert not Path("/tmp/uesf-absolute-escape").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bags"] and not outside.exists()
     assert any("is not SPLIT-SETTING-INDEX" in ln for ln in lines), lines
     good = tmp_path / "good"
     _episode_bag(good, "test-single-0001")
