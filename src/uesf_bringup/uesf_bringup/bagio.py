@@ -13,12 +13,17 @@ Crash safety (what a SIGKILL leaves):
   chunk record (with its message indexes) to the file when the chunk passes
   ~1 MiB.  ``BagWriter`` additionally closes the pending chunk every
   ``flush_interval_s`` and flushes the file after every chunk, so at most that
-  much (or one chunk) is lost.
+  much (or one chunk) is lost, plus what BagSink still had queued.
 - A killed bag directory holds ``<name>.mcap`` without summary section and
   footer, and no ``metadata.yaml`` (rosbags writes it on close), plus our
   sidecar ``custom_data.json``.  ``recover_bag`` streams the file with the
-  mcap library's sequential (non-seeking) reader, stops cleanly at the first
-  truncated record and rewrites a valid MCAP and metadata.yaml.
+  mcap library's sequential (non-seeking) reader, chunk by chunk (a damaged
+  chunk is skipped), stops cleanly at the first record it cannot frame and
+  rewrites a valid MCAP and metadata.yaml.
+
+Write failures (disk full, I/O error): ``BagWriter.salvage`` cuts the file
+back to the last flushed chunk and closes it there, using disk space the bag
+set aside when it opened (RESERVE_FILE), so the bag still opens.
 """
 from __future__ import annotations
 
