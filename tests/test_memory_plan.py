@@ -59,7 +59,7 @@ def _measure(data_dir, tmp_path, ckpt: bool) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.parametrize("ckpt", [False], ids=["plain"])
+@pytest.mark.parametrize("ckpt", [False, True], ids=["plain", "grad-checkpointing"])
 def test_tiny_estimate_matches_the_measured_peak(data_dir, tmp_path, ckpt):
     """The planner's training state (gradients + AdamW state + activations, i.e. everything a step adds to the
     weights already in memory) against the peak resident memory two real training steps add, measured.

@@ -41,7 +41,9 @@ Hq = heads x head_dim, Hkv = kv heads x head_dim:
 With gradient checkpointing (transformers' own, non-reentrant) a layer keeps
 only its input (the residual stream: 2 D bytes per token in the bf16 backbone,
 4 D in the towers, whose residual stream stays fp32) and one layer is
-recomputed at a time in the backward.  The backbone sees 188 visual tokens +
+recomputed at a time in the backward.  Either way one layer's worth of
+gradients is in flight in the backward (the largest layer; two with
+checkpointing: the recomputed one and its gradients).  The backbone sees 188 visual tokens +
 the instruction (`--text-tokens`, 40 by default) per window; trained towers see
 every unique frame of a batch: ceil(batch / chunk_len) chunks x
 (window - 1 + chunk_len) frames (at most batch x window), as the trainer's
@@ -188,7 +190,7 @@ def activation_bytes(model, pc: PlanConfig) -> dict:
     per_layer = layer_bytes_per_token("qwen3", prec, d, hq, hkv, q.intermediate_size) * tokens
     n_layers = q.num_hidden_layers
     if pc.grad_checkpointing:
-        backbone = n_layers * el * d * tokens + per_layer  # layer inputs + one layer recomputed
+        backbone = n_layers * el * d * tokens  # the layer inputs; + one layer recomputed (below)
     else:
         backbone = n_layers * per_layer
     # Final RMSNorm, the projector (C -> D -> D, on the 188 visual tokens) and the heads (B rows).
@@ -197,8 +199,11 @@ def activation_bytes(model, pc: PlanConfig) -> dict:
     extra = 2 * FP32 * d * tokens + proj_per_token * pc.batch * cfg.num_visual_tokens
     # Cached tokens fed in (freeze-vision) or the gathered window tokens: fine + coarse per window, fp32.
     window_inputs = FP32 * c * pc.batch * (cfg.fine_tokens + cfg.history * cfg.coarse_tokens)
+    # The backward's transient: one layer's gradients in flight, and with checkpointing one layer
+    # recomputed at a time (the largest of all checkpointed layers).
+    layers = 2 if pc.grad_checkpointing else 1
     out = {"backbone": backbone, "projector_and_inputs": extra + window_inputs, "towers": 0,
-           "frames": 0, "seq_len": seq, "transient": per_layer}
+           "frames": 0, "seq_len": seq, "transient": layers * per_layer}
     if pc.freeze_vision:
         return out
     frames = pc.frames or frames_per_batch(pc.batch, pc.chunk_len, cfg.window)
@@ -207,7 +212,7 @@ def activation_bytes(model, pc: PlanConfig) -> dict:
         layer = layer_bytes_per_token(kind, prec, t["d"], inter=t["inter"]) * t["tokens"] * frames
         largest_layer = max(largest_layer, layer)
         if pc.grad_checkpointing:
-            towers += t["layers"] * FP32 * t["d"] * t["tokens"] * frames + layer
+            towers += t["layers"] * FP32 * t["d"] * t["tokens"] * frames
         else:
             towers += t["layers"] * layer
         # Saved pixels of the patch embedding (fp32, or its bf16 cast) and the final LayerNorm's input.
@@ -215,7 +220,7 @@ def activation_bytes(model, pc: PlanConfig) -> dict:
         if t["grid"] != cfg.grid_size:  # the resampled grid's input, kept by adaptive pooling
             towers += frames * FP32 * t["d"] * t["grid"] ** 2
     towers += frames * FP32 * c * cfg.grid_size ** 2  # the concatenated grid, kept by GridPool
-    out.update(towers=towers, frames=frames, transient=largest_layer)
+    out.update(towers=towers, frames=frames, transient=layers * largest_layer)
     return out
 
 
@@ -302,11 +307,12 @@ SWEEP: tuple[dict, ...] = (
 
 
 def sweep_table(head: str = "dual-td", gpu_gb: float = 80.0) -> str:
-    """Markdown table of SWEEP (one meta model per preset)."""
+    """Markdown table of SWEEP (one meta model per preset).  GiB per rank; the total counts the larger of
+    the activations and the optimiser step's temporaries (they never coexist) and the CUDA overhead."""
     models: dict[str, object] = {}
     out = ["| preset | strategy x ranks | batch x accum = global | towers | grad ckpt | weights+copies | "
-           "grads+AdamW | activations | total / rank | fits 80 GB |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+           "grads+AdamW | activations | AdamW step temp | total / rank | fits 80 GB |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for row in SWEEP:
         pc = PlanConfig(head=head, gpu_gb=gpu_gb, **row)
         model = models.setdefault(pc.preset, build_meta_model(pc.preset, head))
@@ -315,7 +321,8 @@ def sweep_table(head: str = "dual-td", gpu_gb: float = 80.0) -> str:
         out.append(f"| {pc.preset} | {pc.strategy} x {pc.ranks} | {pc.batch} x {pc.grad_accum} = "
                    f"{pc.global_batch} | {'frozen' if pc.freeze_vision else 'trained'} | "
                    f"{'on' if pc.grad_checkpointing else 'off'} | {b['weights'] + b['compute_copies']:.1f} | "
-                   f"{b['gradients'] + b['optimizer']:.1f} | {b['activations']:.1f} | {b['total']:.1f} GiB | "
+                   f"{b['gradients'] + b['optimizer']:.1f} | {b['activations']:.1f} | {b['step_temp']:.1f} | "
+                   f"{b['total']:.1f} GiB | "
                    f"{'yes' if p['fits'] else 'no'} |")
     return "\n".join(out)
 

@@ -30,6 +30,7 @@ Plain torch; no rclpy.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import math
@@ -357,6 +358,9 @@ class TrainConfig:
     resume: bool = False
     init: str | None = None
     freeze_vision: bool = False  # towers frozen; windows read the feature caches (feature_cache.py)
+    grad_accum: int | None = None  # micro-batches per optimiser step (None: 1, or from global_batch)
+    global_batch: int | None = None  # windows per optimiser step over all ranks: picks grad_accum
+    grad_checkpointing: bool = False  # transformers' own activation checkpointing (backbone, trained towers)
     aux_heads: bool = False  # add the auxiliary target heads on E_T (needs data with simulator labels)
     aux_weight: float | None = None  # None: the checkpoint config's (0.2)
     dino_path: str | None = None
@@ -380,8 +384,29 @@ class TrainConfig:
             raise ValueError(f"--amp {self.amp!r}: use auto, bf16 or none")
         if self.val_batches < 1 or self.log_every < 1 or self.save_every < 1:
             raise ValueError("--val-batches, --log-every and --save-every must be >= 1")
+        if self.grad_accum is not None and self.grad_accum < 1:
+            raise ValueError("--grad-accum must be >= 1")
+        if self.global_batch is not None and self.global_batch < 1:
+            raise ValueError("--global-batch must be >= 1")
         if self.resume and self.init:
             raise ValueError("--resume continues OUT/last; --init starts from another checkpoint: pick one")
+
+
+def resolve_grad_accum(batch: int, ranks: int, grad_accum: int | None, global_batch: int | None) -> int:
+    """Micro-batches per step: --grad-accum, or --global-batch / (batch x ranks), which must divide."""
+    if global_batch is None:
+        return grad_accum or 1
+    per_pass = batch * ranks
+    if global_batch % per_pass:
+        hint = (f"use a --batch that divides {global_batch // ranks}" if global_batch % ranks == 0
+                else f"{global_batch} windows do not split evenly over {ranks} rank(s)")
+        raise ValueError(f"--global-batch {global_batch} is not a multiple of --batch {batch} x {ranks} rank(s) = "
+                         f"{per_pass}: {hint}")
+    accum = global_batch // per_pass
+    if grad_accum is not None and grad_accum != accum:
+        raise ValueError(f"--grad-accum {grad_accum} contradicts --global-batch {global_batch} = --batch {batch} x "
+                         f"{ranks} rank(s) x {accum}: give one of them")
+    return accum
 
 
 # --------------------------------------------------------------------------- trainer
@@ -408,6 +433,8 @@ class Trainer:
         self.model, self.tokenizer = self._build_model()
         self.config = self.model.config
         self.model.to(self.device).train()
+        if cfg.grad_checkpointing:
+            self._enable_grad_checkpointing()
 
         self.train_set = ds.ExpertDataset(cfg.data, self.config.window, self.config.num_waypoints)
         self.val_set = ds.ExpertDataset(cfg.val, self.config.window, self.config.num_waypoints) if cfg.val \
@@ -419,7 +446,12 @@ class Trainer:
                                       f"{self.config.image_size}")
         self.sampler = ds.ChunkBatchSampler(self.train_set.lengths, self.hp.batch, self.hp.chunk_len,
                                             self.hp.stride, cfg.seed, self.dist.rank, self.dist.world_size)
-        self.steps_per_epoch = len(self.sampler)
+        self.grad_accum = resolve_grad_accum(self.hp.batch, self.dist.world_size, cfg.grad_accum, cfg.global_batch)
+        self.global_batch = self.hp.batch * self.dist.world_size * self.grad_accum
+        self.steps_per_epoch = len(self.sampler) // self.grad_accum
+        if self.steps_per_epoch < 1:
+            raise ds.DatasetError(f"{len(self.sampler)} batches per rank cannot fill one step of {self.grad_accum} "
+                                  "accumulated batches: generate more episodes or lower --grad-accum")
         self.total_steps = cfg.steps or self.hp.max_epochs * self.steps_per_epoch
         if cfg.freeze_vision:
             from .feature_cache import encoder_hash
@@ -440,7 +472,9 @@ class Trainer:
             from torch.nn.parallel import DistributedDataParallel as DDP
             ids = [self.dist.local_rank] if self.device.startswith("cuda") else None
             # DINOv3's mask_token is unused without masked pre-training: find_unused_parameters.
-            self.step_module = DDP(self.loss_module, device_ids=ids, find_unused_parameters=True)
+            # gradient_as_bucket_view: the gradients live in DDP's buckets, not in a second copy.
+            self.step_module = DDP(self.loss_module, device_ids=ids, find_unused_parameters=True,
+                                   gradient_as_bucket_view=True)
         self.optimizer, self.param_names = make_optimizer(self.model, self.hp)
         self._baselines: dict[str, float] | None = None
         if cfg.resume:
@@ -465,6 +499,15 @@ class Trainer:
         paths = {k: v for k, v in (("dino_path", cfg.dino_path), ("siglip_path", cfg.siglip_path),
                                    ("qwen3_path", cfg.qwen3_path)) if v}
         return self._with_aux(*build_random_model(cfg.preset, cfg.head, seed=cfg.seed, **paths))
+
+    def _enable_grad_checkpointing(self) -> None:
+        """The transformers models' own activation checkpointing, each decoder / ViT layer a unit
+        (non-reentrant: no input needs requires_grad).  The towers only when they are trained."""
+        kwargs = {"use_reentrant": False}
+        self.model.backbone.gradient_checkpointing_enable(gradient_checkpointing_kwargs=kwargs)
+        if not self.cfg.freeze_vision:
+            self.model.vision.dino.gradient_checkpointing_enable(gradient_checkpointing_kwargs=kwargs)
+            self.model.vision.siglip.gradient_checkpointing_enable(gradient_checkpointing_kwargs=kwargs)
 
     def _with_aux(self, model, tok):
         if self.cfg.aux_heads:
@@ -494,6 +537,8 @@ class Trainer:
         return {"command": self.cfg.command, "preset": self.cfg.preset, "head": self.cfg.head,
                 "hparams_preset": self.cfg.hparams, "hparams": hp, "steps_total": self.total_steps,
                 "steps_per_epoch": self.steps_per_epoch, "world_size": self.dist.world_size,
+                "grad_accum": self.grad_accum, "global_batch": self.global_batch,
+                "grad_checkpointing": self.cfg.grad_checkpointing,
                 "device": self.device, "amp_bf16": self.amp, "seed": self.cfg.seed,
                 "freeze_vision": self.cfg.freeze_vision, "encoder_hash": self.encoder,
                 "aux_heads": bool(self.config.aux_heads), "aux_weight": float(self.config.aux_weight),
@@ -560,22 +605,44 @@ class Trainer:
         with self._autocast():
             return module(batch)
 
-    def train_step(self, samples) -> dict:
+    def _gradient_sync(self, enabled: bool):
+        """DDP: no all-reduce on the micro-batches before the last of an accumulated step."""
+        if enabled or not self.dist.enabled or not hasattr(self.step_module, "no_sync"):
+            return contextlib.nullcontext()
+        return self.step_module.no_sync()
+
+    def train_step(self, micro_batches) -> dict:
+        """One optimiser step over `micro_batches` (a list of batches of (episode, step) samples; a single
+        batch may be given as is).  Each micro-batch's loss is weighted by its share of the step's windows
+        (the ranks' gradients are averaged by DDP the same way), so batch b x accumulation a gives the
+        gradient of one batch of b x a windows wherever the micro-batches' waypoint masks are full; the
+        masked L_wp of a micro-batch is its own mean, as it is for a rank."""
+        if micro_batches and isinstance(micro_batches[0], tuple):
+            micro_batches = [micro_batches]
         lr = lr_at(self.state["step"], self.total_steps, self.hp)
         for g in self.optimizer.param_groups:
             g["lr"] = lr
-        batch, n_frames = self.make_train(samples)
-        loss, logits, loss_dict = self._forward(self.step_module, batch)
-        if not torch.isfinite(loss):
-            raise FloatingPointError(f"non-finite loss at step {self.state['step']}: lower --lr (now {lr:g}) or "
-                                     "check the data")
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        self.optimizer.zero_grad(set_to_none=True)  # before the forward: last step's gradients are freed
+        windows = sum(len(m) for m in micro_batches)
+        sums: dict[str, float] = {}
+        correct = frames = 0.0
+        for i, samples in enumerate(micro_batches):
+            batch, n_frames = self.make_train(samples)
+            with self._gradient_sync(i == len(micro_batches) - 1):
+                loss, logits, loss_dict = self._forward(self.step_module, batch)
+                if not torch.isfinite(loss):
+                    raise FloatingPointError(f"non-finite loss at step {self.state['step']}: lower --lr (now "
+                                             f"{lr:g}) or check the data")
+                (loss * (len(samples) / windows)).backward()
+            for k, v in loss_dict.items():
+                sums[k] = sums.get(k, 0.0) + v * len(samples) / windows
+            acc = router_accuracy(logits, batch["stage"])
+            correct += acc * len(samples) / windows
+            frames += n_frames / len(micro_batches)
         if self.hp.grad_clip:
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.hp.grad_clip)
         self.optimizer.step()
-        return {**loss_dict, "router_acc": router_accuracy(logits, batch["stage"]), "lr": lr,
-                "unique_frames": n_frames}
+        return {**sums, "router_acc": correct, "lr": lr, "unique_frames": frames}
 
     def _val_batches(self) -> list[list[tuple[int, int]]]:
         sampler = ds.ChunkBatchSampler(self.val_set.lengths, self.hp.batch, self.hp.chunk_len, self.hp.stride,
@@ -644,6 +711,9 @@ class Trainer:
         run_steps = 0
         if self.val_set is not None and st["step"] == 0 and st["best_val"] is None:
             self._validation(writer, fh, wall0)  # the untrained baseline, row at step 0
+        if self.dist.main:
+            print(f"train: global batch {self.global_batch} = {self.hp.batch} per rank x {self.dist.world_size} "
+                  f"rank(s) x {self.grad_accum} accumulated", flush=True)
         bar = tqdm(total=self.total_steps, initial=st["step"], desc=f"train {cfg.preset}/{cfg.head}", unit="step",
                    disable=not (cfg.progress and self.dist.main))
         acc: dict[str, list] = {}
@@ -657,14 +727,17 @@ class Trainer:
             if st["epoch"] >= self.hp.max_epochs:
                 stop = "max_epochs"
                 break
-            batches = self.sampler.epoch(st["epoch"])
-            for samples in batches[st["batch_in_epoch"]:]:
-                m = self.train_step(samples)
+            batches = self.sampler.epoch(st["epoch"])  # this rank's micro-batches
+            a = self.grad_accum
+            steps = [batches[i:i + a] for i in range(st["batch_in_epoch"], len(batches) - a + 1, a)]
+            for group in steps:
+                m = self.train_step(group)
+                windows = sum(len(samples) for samples in group)
                 st["step"] += 1
-                st["batch_in_epoch"] += 1
-                st["samples_seen"] += len(samples) * self.dist.world_size
+                st["batch_in_epoch"] += a
+                st["samples_seen"] += windows * self.dist.world_size
                 run_steps += 1
-                n_log += len(samples)
+                n_log += windows
                 for k, v in m.items():
                     acc.setdefault(k, []).append(v)
                 bar.update(1)
@@ -813,6 +886,13 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--init", default=None, help="start from this checkpoint's weights")
     p.add_argument("--freeze-vision", action="store_true",
                    help="freeze the towers and read the frames' cached tokens (run feature_cache first)")
+    p.add_argument("--grad-accum", type=int, default=None,
+                   help="micro-batches accumulated per optimiser step (default 1)")
+    p.add_argument("--global-batch", type=int, default=None,
+                   help="windows per optimiser step over all ranks = batch x ranks x accumulation (picks "
+                        "--grad-accum for the ranks at hand)")
+    p.add_argument("--grad-checkpointing", action="store_true",
+                   help="activation checkpointing of the backbone's layers (and the towers' when trained)")
     p.add_argument("--aux-heads", action="store_true",
                    help="auxiliary target heads on E_T (visible, bearing, distance; needs labelled data)")
     p.add_argument("--aux-weight", type=float, default=None, help="weight of the auxiliary loss (default 0.2)")
@@ -837,6 +917,8 @@ def parse_args(argv=None) -> TrainConfig:
                            val_batches=a.val_batches, log_every=a.log_every, save_every=a.save_every, seed=a.seed,
                            device=a.device, amp=a.amp, threads=a.threads, resume=a.resume, init=a.init,
                            freeze_vision=a.freeze_vision, aux_heads=a.aux_heads, aux_weight=a.aux_weight,
+                           grad_accum=a.grad_accum, global_batch=a.global_batch,
+                           grad_checkpointing=a.grad_checkpointing,
                            dino_path=a.dino_path, siglip_path=a.siglip_path, qwen3_path=a.qwen3_path,
                            progress=not a.no_progress,
                            command="train " + " ".join(argv if argv is not None else sys.argv[1:]))
