@@ -29,6 +29,18 @@ def test_bench_random_with_the_monitor(tmp_path, capsys):
     assert data_plain["episode_ids"] == data["episode_ids"]   # the same episodes, compared
 
 
-def test_bench_safety_is_in_process_only():
-    with pytest.raises(SystemExit):
-        bench.main(["--episodes", "1", "--policy", "default", "--safety", "--ros", "--no-progress"])
+@pytest.mark.ros
+def test_bench_safety_over_ros_gives_the_in_process_result(tmp_path):
+    """The same episode behind the monitor: in-process (the core on scan.py's lidar) and
+    through the real bridge, monitor and policy nodes in lockstep give the same metrics.
+    test-multi-0001 with the shipped checkpoint: the monitor slows and stops it."""
+    local, ros = tmp_path / "local.json", tmp_path / "ros.json"
+    args = ["--setting", "multi", "--episodes", "1", "--start", "1", "--policy", "default",
+            "--safety", *SHORT]
+    assert bench.main([*args, "--json", str(local)]) == 0
+    assert bench.main([*args, "--ros", "--json", str(ros)]) == 0
+    data = json.loads(local.read_text())
+    assert {"stop", "slowdown"} & set(data["monitor_actions"]), data["monitor_actions"]
+    a, b = data["per_episode"][0], json.loads(ros.read_text())["per_episode"][0]
+    assert {k: v for k, v in a.items() if k != "wall_s"} == \
+        {k: v for k, v in b.items() if k != "wall_s"}

@@ -225,7 +225,8 @@ def run_in_process(specs, policy, opts: RunOptions, progress: bool = True) -> li
     return results
 
 
-def run_ros(specs, policy_name: str, opts: RunOptions, device: str = "cpu") -> list[dict]:
+def run_ros(specs, policy_name: str, opts: RunOptions, device: str = "cpu",
+            safety: bool = False) -> list[dict]:
     try:
         from . import ros_runner
     except ImportError as exc:
@@ -238,7 +239,7 @@ def run_ros(specs, policy_name: str, opts: RunOptions, device: str = "cpu") -> l
     cfg = ros_runner.RosRunConfig(checkpoint=None if policy_name == "default" else policy_name,
                                   image_size=tuple(opts.image_size), device=device,
                                   seek_budget=opts.limits.seek_budget,
-                                  follow_steps=opts.limits.follow_steps)
+                                  follow_steps=opts.limits.follow_steps, safety=safety)
     return list(runner(specs, cfg))
 
 
@@ -275,8 +276,6 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = p.parse_args(argv)
     if args.episodes < 1 or args.start < 0:
         p.error("--episodes must be >= 1 and --start >= 0")
-    if args.safety and args.ros:
-        p.error("--safety runs in-process only; over ROS use `ros2 run uesf_bringup sim --safety`")
     if args.ros and args.mode != modes.DEFAULT_MODE:
         p.error("--ros runs the seek-follow task only (the bridge starts episodes as the spec does); "
                 "run --mode follow in-process")
@@ -299,7 +298,7 @@ def main(argv=None) -> int:
     if args.ros:
         policy_name = args.policy
         opts = _options(args, None)
-        results = run_ros(specs, policy_name, opts, args.device)
+        results = run_ros(specs, policy_name, opts, args.device, safety=args.safety)
         checkpoint = None if policy_name == "default" else policy_name
     else:
         policy = make_policy(args.policy, args.device, args.seed)
@@ -312,7 +311,7 @@ def main(argv=None) -> int:
     out = summary(results, args, policy_name, checkpoint)
     out["episode_list_digest"] = ep.list_digest(specs)
     out["safety"] = bool(args.safety)
-    if args.safety:
+    if args.safety and not args.ros:
         out["monitor_actions"] = dict(policy.actions)
         print(f"collision monitor actions (steps): {policy.actions}")
     print(table_header())

@@ -44,6 +44,10 @@ STOP_TIMEOUT_S = 15.0
 LOG_TAIL_LINES = 15
 
 
+# safety: the policy's /cmd_vel is remapped here; the collision monitor reads it.
+SAFETY_CMD_IN_TOPIC = "/cmd_vel_in"
+
+
 class RosRunError(RuntimeError):
     """The ROS run did not complete; the message says why and quotes the logs."""
 
@@ -72,6 +76,7 @@ class RosRunConfig:
     log_dir: str | None = None               # None = a temporary directory
     extra_bridge_params: dict = field(default_factory=dict)
     extra_policy_params: dict = field(default_factory=dict)
+    safety: bool = False                     # the collision monitor between policy and bridge
 
     def __post_init__(self):
         h, w = (int(v) for v in self.image_size)
@@ -144,6 +149,19 @@ def policy_command(ros2: str, cfg: RosRunConfig) -> list[str]:
         params["checkpoint"] = str(cfg.checkpoint)
     params.update(cfg.extra_policy_params)
     for k, v in params.items():
+        args += _param(k, v)
+    if cfg.safety:              # the monitor alone publishes /cmd_vel (ros-interfaces.md)
+        args += ["-r", f"/cmd_vel:={SAFETY_CMD_IN_TOPIC}"]
+    return args
+
+
+def monitor_command(ros2: str, cfg: RosRunConfig) -> list[str]:
+    """The collision monitor with the shipped zones, on sim time, reading the policy."""
+    from uesf_policy_node.collision_monitor import default_params_file
+    args = [ros2, "run", "uesf_policy_node", "collision_monitor", "--ros-args",
+            "--params-file", str(default_params_file())]
+    for k, v in {"use_sim_time": True, "cmd_vel_in_topic": SAFETY_CMD_IN_TOPIC,
+                 "enable_stamped_cmd_vel": cfg.stamped}.items():
         args += _param(k, v)
     return args
 
@@ -234,13 +252,17 @@ def run_episodes_ros(specs: Sequence, cfg: RosRunConfig | None = None,
     try:
         bridge = _Proc(bridge_command(ros2, episode_file, cfg), work / "bridge.log", env)
         procs.append(bridge)
+        if cfg.safety:
+            procs.append(_Proc(monitor_command(ros2, cfg), work / "monitor.log", env))
         policy = _Proc(policy_command(ros2, cfg), work / "policy.log", policy_env)
         procs.append(policy)
         deadline = time.monotonic() + timeout
         while len(results) < len(specs):
             executor.spin_once(timeout_sec=0.1)
-            if policy.poll() is not None:
-                failure = f"the policy node exited (code {policy.poll()}) before the run ended"
+            dead = next((p for p in procs[1:] if p.poll() is not None), None)
+            if dead is not None:
+                failure = (f"the {dead.log.stem} node exited (code {dead.poll()}) before the "
+                           "run ended")
                 break
             if bridge.poll() is not None:
                 # Its last end events may still be in flight: drain a moment.
