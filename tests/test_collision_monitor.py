@@ -61,15 +61,31 @@ def test_clear_path_leaves_the_command_alone():
     assert (st.action, st.polygon, st.v, st.omega) == (ACTION_DO_NOTHING, "", 0.8, 0.4)
 
 
-def test_stop_zone_stops_and_slowdown_zone_scales_both_velocities():
+def test_stop_zone_stops_and_slowdown_zone_scales_the_forward_speed():
     m = monitor(stop_zone(), slow_zone())
     m.update_scan(wall_ahead(0.7), stamp=0.0)
     st = m.process(0.8, 0.4, now=0.0)
     assert (st.action, st.polygon) == (ACTION_SLOWDOWN, "PolygonSlow")
-    assert (st.v, st.omega) == pytest.approx((0.24, 0.12))
+    # a disc base: only v brings it closer, the turn passes (ignore_receding)
+    assert (st.v, st.omega) == pytest.approx((0.24, 0.4))
     m.update_scan(wall_ahead(0.3), stamp=0.0)
     st = m.process(0.8, 0.4, now=0.0)
-    assert (st.action, st.polygon, st.v, st.omega) == (ACTION_STOP, "PolygonStop", 0.0, 0.0)
+    assert (st.action, st.polygon, st.v, st.omega) == (ACTION_STOP, "PolygonStop", 0.0, 0.4)
+
+
+def test_receding_and_turning_pass_a_stop_zone_unless_nav2s_rule_is_asked_for():
+    m = monitor(stop_zone())
+    m.update_scan(wall_ahead(0.3), stamp=0.0)
+    assert m.process(-0.2, 0.5, now=0.0).action == ACTION_DO_NOTHING     # backing away
+    assert m.process(0.0, 1.0, now=0.0).action == ACTION_DO_NOTHING      # turning in place
+    nav2 = monitor(stop_zone(), slow_zone(), ignore_receding=False)
+    nav2.update_scan(wall_ahead(0.3), stamp=0.0)
+    for v, w in ((-0.2, 0.5), (0.0, 1.0), (0.8, 0.4)):
+        st = nav2.process(v, w, now=0.0)
+        assert (st.action, st.v, st.omega) == (ACTION_STOP, 0.0, 0.0)
+    nav2.update_scan(wall_ahead(0.7), stamp=0.0)
+    st = nav2.process(0.8, 0.4, now=0.0)
+    assert (st.v, st.omega) == pytest.approx((0.24, 0.12))              # both scaled
 
 
 def test_min_points_and_disabled_zones():

@@ -156,23 +156,24 @@ def test_monitor_over_dds(rclpy_node, ros2_cmd, repo_root, tmp_path):
         assert (cmd.linear.x, cmd.angular.z) == pytest.approx((0.5, 0.2))
         assert state["action"] == "do_nothing"
 
-        # a wall 0.3 m ahead (inside PolygonStop): forward is stopped, backing away is not
+        # a wall 0.3 m ahead (inside PolygonStop): forward is stopped (turning passes: a
+        # disc base), backing away is not stopped
         side.wall_at = 0.3
         time.sleep(0.5)
         cmd, state = side.answer(0.5, 0.2)
-        assert (cmd.linear.x, cmd.angular.z) == (0.0, 0.0)
+        assert (cmd.linear.x, cmd.angular.z) == pytest.approx((0.0, 0.2))
         assert (state["action"], state["polygon"]) == ("stop", "PolygonStop")
         cmd, state = side.answer(-0.2, 0.0)
         assert cmd.linear.x == pytest.approx(-0.2)
 
-        # a wall 0.45 m ahead (in PolygonSlow only): both velocities scaled by its ratio
+        # a wall 0.45 m ahead (in PolygonSlow only): v scaled by its ratio
         from uesf_policy_node.collision_monitor import load_params_file
         ratio = {p.name: p for p in load_params_file(PARAMS).polygons}["PolygonSlow"].slowdown_ratio
         side.wall_at = 0.45
         time.sleep(0.5)
         cmd, state = side.answer(0.2, 0.4)
         assert (state["action"], state["polygon"]) == ("slowdown", "PolygonSlow")
-        assert (cmd.linear.x, cmd.angular.z) == pytest.approx((0.2 * ratio, 0.4 * ratio))
+        assert (cmd.linear.x, cmd.angular.z) == pytest.approx((0.2 * ratio, 0.4))
 
         # a burst of malformed scans: dropped with an error, the node keeps going
         side.wall_at = math.inf

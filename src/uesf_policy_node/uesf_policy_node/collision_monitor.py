@@ -24,17 +24,16 @@ Semantics (Nav2's, for the action types implemented here):
   the first in ``polygons`` order on a tie);
 - no scan yet, or the latest older than ``source_timeout``: stop.
 
-Every action scales the whole command (v and omega alike), as Nav2 does, so
-the direction of travel is kept.
-
-One departure from Nav2, on by default (``ignore_receding``): the base is a
-disc turning about its centre, so only the forward speed v changes its
-distance to a point p, at the rate -v * p_x / |p|.  A zone therefore acts
-only on points the command brings closer (v * p_x > 0): turning in place and
-driving away from an obstacle are let through.  Without it a stop zone that
-holds a wall blocks every command, the way out included, and the base is
-stuck for good (measured: the expert stalled against walls in 2 of 6 multi
-episodes).
+Nav2 scales the whole command (v and omega alike).  One departure from Nav2,
+on by default (``ignore_receding``): the base is a disc turning about its
+centre, so only the forward speed v changes its distance to a point p, at the
+rate -v * p_x / |p|, and turning never does.  So a zone acts only on points
+the command brings closer (v * p_x > 0), and an action limits v only (omega
+passes): turning in place and driving away from an obstacle are let through.
+Without it a stop zone that holds a wall blocks every command, the way out
+included, and the base is stuck for good (measured: the expert stalled against
+walls and lost the target in 2 of 6 multi episodes; the shipped checkpoint,
+which drives into walls, sat stopped in 87 % of its steps).
 """
 from __future__ import annotations
 
@@ -266,8 +265,9 @@ class CollisionMonitor:
                 continue
             scale, count = self._zone_scale(poly, v, omega)
             if scale < best.scale:
-                best = MonitorState(poly.action_type, poly.name, scale, v * scale, omega * scale,
-                                    count)
+                # a disc base: only v brings it closer to anything (module docstring)
+                w_out = omega if self.config.ignore_receding else omega * scale
+                best = MonitorState(poly.action_type, poly.name, scale, v * scale, w_out, count)
                 if scale == 0.0 and poly.action_type == ACTION_STOP:
                     break
         return best
