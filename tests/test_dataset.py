@@ -134,9 +134,6 @@ def test_missing_or_foreign_data_is_refused(tmp_path, episode_dir):
         ds.ExpertDataset([tmp_path / "old"])
 
 
-@pytest.mark.xfail(strict=True, raises=EOFError,
-                   reason="issue 16 item 5 (DatasetError for every unreadable file) is not done yet: "
-                          "np.load raises EOFError on an empty .npz; remove this mark with the fix")
 def test_an_empty_episode_file_is_a_dataset_error_naming_it(tmp_path, episode_dir):
     import shutil
     copy = tmp_path / "copy"
@@ -166,3 +163,69 @@ def test_waypoint_baselines_match_a_direct_computation(episode_dir):
         diff = np.where(m[ts][..., None], pred - np.nan_to_num(w[ts]), 0.0)
         assert got[name] == pytest.approx(float((diff ** 2).sum() / (3 * m[ts].sum())), rel=1e-9)
     assert got["stage_mean"] <= got["mean"] + 1e-12   # on its own training data the stage never hurts
+
+
+def _corrupt_copy(tmp_path, episode_dir, name):
+    import shutil
+    copy = tmp_path / name
+    shutil.copytree(episode_dir, copy)
+    npz = next((copy / "episodes").glob("*.npz"))
+    return copy, npz, npz.with_suffix(".json")
+
+
+def _rewrite_npz(npz, **changes):
+    with np.load(npz, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays.update(changes)
+    with open(npz, "wb") as fh:
+        np.savez(fh, **arrays)
+    return arrays
+
+
+@pytest.mark.parametrize("fault", ["truncated", "bit_flipped", "offsets", "stage_7", "nan_pose", "frame_bytes",
+                                   "entry_list", "entry_path", "entry_other_id"])
+def test_every_bad_episode_file_is_one_dataset_error_at_load(tmp_path, episode_dir, fault):
+    """Each corruption is refused when the dataset is opened (before any training step), with a
+    DatasetError naming the file, never a BadZipFile / cv2.error / AttributeError later."""
+    import json
+    copy, npz, meta = _corrupt_copy(tmp_path, episode_dir, fault)
+    data = npz.read_bytes()
+    if fault == "truncated":
+        npz.write_bytes(data[: len(data) // 2])
+    elif fault == "bit_flipped":
+        pos = len(data) // 2                            # inside an array: its zip CRC no longer matches
+        npz.write_bytes(data[:pos] + bytes([data[pos] ^ 0xFF]) + data[pos + 1:])
+    elif fault == "offsets":
+        with np.load(npz) as z:
+            off = z["frame_offsets"].copy()
+        off[3] = off[5]
+        _rewrite_npz(npz, frame_offsets=off)
+    elif fault == "stage_7":
+        with np.load(npz) as z:
+            st = z["stages"].copy()
+        st[2] = 7
+        _rewrite_npz(npz, stages=st)
+    elif fault == "nan_pose":
+        with np.load(npz) as z:
+            poses = z["poses"].copy()
+        poses[1, 0] = np.nan
+        _rewrite_npz(npz, poses=poses)
+    elif fault == "frame_bytes":
+        with np.load(npz) as z:
+            fd = z["frame_data"].copy()
+        fd[:] = 7                                       # offsets fine, no frame decodes
+        _rewrite_npz(npz, frame_data=fd)
+    elif fault == "entry_list":
+        meta.write_text(json.dumps([1, 2, 3]))
+    elif fault == "entry_path":
+        entry = json.loads(meta.read_text())
+        entry["episode_id"] = "../../x"
+        meta.write_text(json.dumps(entry))
+    elif fault == "entry_other_id":
+        entry = json.loads(meta.read_text())
+        entry["episode_id"] = "train-single-9999"
+        meta.write_text(json.dumps(entry))
+    with pytest.raises(ds.DatasetError) as err:
+        ds.ExpertDataset([copy])
+    msg = str(err.value)
+    assert "\n" not in msg and (npz.name in msg or meta.name in msg or "episode id" in msg), msg

@@ -24,6 +24,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -50,6 +53,12 @@ EPISODE_ARRAYS = {"frame_data": np.uint8, "frame_offsets": np.int64, "poses": np
 # Optional per-frame simulator labels (uesf_sim_bridge.labels), stored as "label_<name>"
 # arrays with T rows; an episode without them is still a complete episode.
 LABEL_PREFIX = "label_"
+# A dataset episode id: an episode id (split-setting-index) with an optional mode suffix; checked
+# before an id from an index entry becomes a file name (nothing outside episodes/ is ever read).
+DATASET_ID_RE = re.compile(r"(train|val|test)-(single|multi)-[0-9]{4,}(-follow)?")
+STAGES = (0, 1)  # z_t: seek, follow
+# What np.load raises on a truncated, empty or bit-flipped .npz.
+_NPZ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
 
 
 class DatasetError(ValueError):
@@ -80,7 +89,10 @@ def encode_frames(frames: np.ndarray, codec: str = DEFAULT_CODEC,
 
 def decode_frame(data: np.ndarray, offsets: np.ndarray, i: int) -> np.ndarray:
     """Frame i -> (H, W, 3) uint8 RGB."""
-    img = cv2.imdecode(data[offsets[i]:offsets[i + 1]], cv2.IMREAD_COLOR)
+    try:
+        img = cv2.imdecode(data[offsets[i]:offsets[i + 1]], cv2.IMREAD_COLOR)
+    except cv2.error:
+        img = None
     if img is None:
         raise DatasetError(f"frame {i} does not decode: the episode file is corrupt; delete it and re-run "
                            "gen_data (it regenerates missing episodes)")
@@ -143,7 +155,16 @@ def episodes_dir(directory: str | Path) -> Path:
     return Path(directory) / EPISODES_SUBDIR
 
 
+def check_episode_id(episode_id) -> str:
+    """The id if it is a dataset episode id (DATASET_ID_RE); DatasetError otherwise."""
+    if not isinstance(episode_id, str) or DATASET_ID_RE.fullmatch(episode_id) is None:
+        raise DatasetError(f"episode id {episode_id!r} is not SPLIT-SETTING-NNNN[-follow]: the index entry is "
+                           "corrupt or was not written by gen_data; delete it and re-run gen_data")
+    return episode_id
+
+
 def episode_paths(directory: str | Path, episode_id: str) -> tuple[Path, Path]:
+    check_episode_id(episode_id)
     base = episodes_dir(directory)
     return base / f"{episode_id}.npz", base / f"{episode_id}.json"
 
@@ -192,6 +213,9 @@ def read_entry(path: Path) -> dict:
         entry = json.loads(Path(path).read_text())
     except (OSError, json.JSONDecodeError) as e:
         raise DatasetError(f"{path} cannot be read ({e}): delete it and re-run gen_data") from None
+    if not isinstance(entry, dict):
+        raise DatasetError(f"{path} must hold a JSON object (an index entry), not {type(entry).__name__}: "
+                           "delete it and re-run gen_data")
     if entry.get("format") != DATASET_FORMAT or entry.get("format_version") != DATASET_FORMAT_VERSION:
         raise DatasetError(f"{path} has format {entry.get('format')!r} v{entry.get('format_version')!r}, "
                            f"this code reads {DATASET_FORMAT!r} v{DATASET_FORMAT_VERSION}: regenerate the "
@@ -207,7 +231,14 @@ def scan_entries(directory: str | Path) -> list[dict]:
     out = []
     for meta in sorted(base.glob("*.json")):
         if meta.with_suffix(".npz").is_file():
-            out.append(read_entry(meta))
+            entry = read_entry(meta)
+            eid = check_episode_id(entry.get("episode_id"))
+            if eid != meta.stem:
+                raise DatasetError(f"{meta} names episode {eid!r}, not its file name: delete it and re-run gen_data")
+            for key in ("instruction", "image_size"):
+                if key not in entry:
+                    raise DatasetError(f"{meta} has no {key!r}: delete it and re-run gen_data")
+            out.append(entry)
     return out
 
 
@@ -221,9 +252,9 @@ class EpisodeData:
             with np.load(self.path, allow_pickle=False) as z:  # never unpickle anything
                 arrays = {k: z[k] for k in EPISODE_ARRAYS}
                 labels = {k[len(LABEL_PREFIX):]: z[k] for k in z.files if k.startswith(LABEL_PREFIX)}
-        except (OSError, ValueError, KeyError) as e:
-            raise DatasetError(f"{self.path} cannot be read ({e}): delete it (and its .json) and re-run "
-                               "gen_data") from None
+        except _NPZ_ERRORS as e:
+            raise DatasetError(f"{self.path} cannot be read ({type(e).__name__}: {e}): delete it (and its .json) "
+                               "and re-run gen_data") from None
         self.frame_data = arrays["frame_data"]
         self.frame_offsets = arrays["frame_offsets"]
         self.poses = arrays["poses"]  # (T + 1, 3)
@@ -236,6 +267,26 @@ class EpisodeData:
                 or any(len(v) != len(self.stages) for v in labels.values()):
             raise DatasetError(f"{self.path}: array lengths disagree (corrupt file): delete it and re-run "
                                "gen_data")
+        self._check()
+
+    def _check(self) -> None:
+        """Every array readable as the trainer will read it (fails at load, not hours into training)."""
+        fix = "delete it (and its .json) and re-run gen_data"
+        off = self.frame_offsets
+        if len(off) < 2 or off[0] != 0 or off[-1] != len(self.frame_data) or np.any(np.diff(off) <= 0):
+            raise DatasetError(f"{self.path}: frame_offsets do not index frame_data (corrupt file): {fix}")
+        bad = ~np.isin(self.stages, STAGES)
+        if bad.any():
+            raise DatasetError(f"{self.path}: stage {int(self.stages[bad][0])} at step {int(np.flatnonzero(bad)[0])} "
+                               f"is not 0 (seek) or 1 (follow): {fix}")
+        if len(self.poses) != len(self.stages) + 1 or not np.isfinite(self.poses).all():
+            raise DatasetError(f"{self.path}: poses are not T + 1 finite (x, y, yaw) rows: {fix}")
+        valid = self.waypoint_mask.astype(bool)
+        if self.waypoints.ndim != 3 or self.waypoints.shape[2] != 3 or \
+                not np.isfinite(self.waypoints[valid]).all():
+            raise DatasetError(f"{self.path}: waypoints are not finite (T, M, 3): {fix}")
+        for i in sorted({0, len(self.stages) // 2, len(self.stages) - 1}):   # the codec decodes at all
+            self.frame(i)
 
     @property
     def episode_id(self) -> str:
@@ -250,7 +301,10 @@ class EpisodeData:
 
     def frame(self, i: int) -> np.ndarray:
         """(H, W, 3) uint8 RGB of step i."""
-        return decode_frame(self.frame_data, self.frame_offsets, int(i))
+        try:
+            return decode_frame(self.frame_data, self.frame_offsets, int(i))
+        except DatasetError as e:
+            raise DatasetError(f"{self.path}: {e}") from None
 
     def frames(self, indices: Iterable[int]) -> np.ndarray:
         """(n, H, W, 3) uint8 RGB."""
