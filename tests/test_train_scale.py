@@ -101,3 +101,100 @@ def test_grad_checkpointing_gives_the_same_gradients(data_dir, tmp_path):
     g_plain, g_ckpt = _grads(plain.model), _grads(ckpt.model)
     for k in g_plain:
         np.testing.assert_allclose(g_ckpt[k].numpy(), g_plain[k].numpy(), rtol=1e-4, atol=1e-6, err_msg=k)
+
+
+# --------------------------------------------------------------------------- FSDP under torchrun (2 CPU ranks, gloo)
+FAST = ["--threads", "1", "--batch", "8", "--chunk-len", "4", "--no-progress", "--log-every", "1", "--lr", "1e-3",
+        "--warmup", "2"]
+
+
+def _torchrun(*args, timeout=300):
+    import os
+    import subprocess
+    import sys
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "uesf_policy_node.train", *map(str, args)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
+def _losses(out):
+    import csv
+    with open(out / "metrics.csv", newline="") as fh:
+        return [(int(r["step"]), float(r["loss"])) for r in csv.DictReader(fh) if r["phase"] == "train"]
+
+
+def _weights(directory):
+    from safetensors.torch import load_file
+    return load_file(str(directory / "model.safetensors"))
+
+
+def _assert_same_weights(a_dir, b_dir, atol):
+    a, b = _weights(a_dir), _weights(b_dir)
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_allclose(b[k].numpy(), a[k].numpy(), rtol=0, atol=atol, err_msg=k)
+
+
+def test_fsdp_two_ranks_matches_ddp_saves_one_checkpoint_and_resumes(data_dir, tmp_path):
+    import shutil
+
+    from uesf_policy_node.dataset import ExpertDataset
+    from uesf_policy_node.runtime import PolicyRuntime
+    args = ["--head", "dual-td", "--data", data_dir, "--steps", "4", *FAST]
+    ddp, fsdp, split = tmp_path / "ddp", tmp_path / "fsdp", tmp_path / "split"
+    _torchrun(*args, "--out", ddp, "--strategy", "ddp")
+    proc = _torchrun(*args, "--out", fsdp, "--strategy", "fsdp")
+    assert "train: global batch 16 = 8 per rank x 2 rank(s) x 1 accumulated" in proc.stdout
+    curve_ddp, curve_fsdp = _losses(ddp), _losses(fsdp)
+    assert [s for s, _ in curve_fsdp] == [1, 2, 3, 4] and curve_fsdp[-1][1] < curve_fsdp[0][1]
+    np.testing.assert_allclose([x for _, x in curve_fsdp], [x for _, x in curve_ddp], rtol=1e-4)
+    _assert_same_weights(ddp, fsdp, atol=1e-5)
+    meta = json.loads((fsdp / "training.json").read_text())
+    assert (meta["strategy"], meta["world_size"], meta["global_batch"]) == ("fsdp", 2, 16)
+    # One ordinary checkpoint directory, gathered on rank 0, that the runtime (and the node) loads.
+    assert sorted(p.name for p in fsdp.glob("*.safetensors")) == ["model.safetensors"]
+    rt = PolicyRuntime.from_checkpoint(fsdp)
+    ep = ExpertDataset([data_dir]).episodes[0]
+    rt.reset(ep.instruction)
+    assert rt.step(ep.frame(0)).finite
+    # Resume: 2 steps, then 2 more under FSDP, is the run of 4; the same state also resumes under DDP.
+    _torchrun(*args, "--out", split, "--strategy", "fsdp", "--stop-after", "2")
+    shutil.copytree(split, tmp_path / "split_ddp")
+    _torchrun(*args, "--out", split, "--strategy", "fsdp", "--resume")
+    _assert_same_weights(fsdp / "last", split / "last", atol=1e-6)
+    assert [s for s, _ in _losses(split)] == [1, 2, 3, 4]
+    _torchrun(*args, "--out", tmp_path / "split_ddp", "--strategy", "ddp", "--resume")
+    _assert_same_weights(fsdp / "last", tmp_path / "split_ddp" / "last", atol=1e-5)
+
+
+def test_fsdp_with_frozen_towers_reads_the_feature_cache(data_dir, tmp_path):
+    """The paper configuration's path: towers frozen and sharded (never gathered), windows from the cache."""
+    import shutil
+
+    from uesf_policy_node.checkpoint import build_random_model, save_checkpoint
+    from uesf_policy_node.feature_cache import main as cache_main
+    from uesf_policy_node.runtime import PolicyRuntime
+    data = tmp_path / "data"
+    shutil.copytree(data_dir, data)
+    init = tmp_path / "init"
+    save_checkpoint(*build_random_model("tiny", "dual-td"), init)
+    assert cache_main(["--checkpoint", str(init), "--data", str(data), "--no-progress"]) == 0
+    out = tmp_path / "frozen"
+    _torchrun("--head", "dual-td", "--data", data, "--steps", "2", *FAST, "--out", out, "--strategy", "fsdp",
+              "--init", init, "--freeze-vision", "--chunk-len", "1")
+    meta = json.loads((out / "training.json").read_text())
+    assert meta["freeze_vision"] and meta["strategy"] == "fsdp" and meta["encoder_hash"]
+    a, b = _weights(init), _weights(out)
+    assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a if k.startswith("vision."))  # frozen
+    assert any(not np.array_equal(a[k].numpy(), b[k].numpy()) for k in a if k.startswith("backbone."))
+    assert PolicyRuntime.from_checkpoint(out).config.trained
+
+
+def test_fsdp_in_one_process_is_refused_in_one_line(data_dir, tmp_path, capsys):
+    assert train.main(["--head", "single", "--data", str(data_dir), "--out", str(tmp_path / "o"), "--strategy",
+                       "fsdp", "--threads", "1", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("train: --strategy fsdp shards the model over torchrun's ranks") and "\n" not in err

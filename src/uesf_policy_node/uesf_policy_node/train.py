@@ -62,6 +62,7 @@ STATE_FILE = "trainer_state.json"
 METRIC_FIELDS = ("step", "epoch", "phase", "loss", "l_wp", "ce", "router_acc", "lr", "val_loss",
                  "samples_per_s", "unique_frames", "wall_s")
 TRAINER_STATE_VERSION = 1
+STRATEGIES = ("ddp", "fsdp")
 
 
 # --------------------------------------------------------------------------- hyper-parameters
@@ -301,18 +302,53 @@ def make_optimizer(model: nn.Module, hp: HParams) -> tuple[torch.optim.Optimizer
     return torch.optim.AdamW(groups, lr=hp.lr, betas=(0.9, 0.999), eps=1e-8), names
 
 
+def named_optimizer_state(opt: torch.optim.Optimizer, names: list[str]) -> dict:
+    """opt.state_dict() keyed by parameter name instead of position (the form torch.distributed.checkpoint
+    gives for FSDP): {"state": {name: {...}}, "param_groups": [{..., "params": [names]}]}."""
+    sd = opt.state_dict()
+    return {"state": {names[i]: st for i, st in sd["state"].items()},
+            "param_groups": [{k: v for k, v in g.items() if k != "params"} | {"params": [names[i] for i in g["params"]]}
+                             for g in sd["param_groups"]]}
+
+
 def save_optimizer(opt: torch.optim.Optimizer, names: list[str], path: Path) -> None:
     """AdamW state -> safetensors (moments, step counts) + the group settings in its metadata."""
+    write_optimizer(named_optimizer_state(opt, names), path)
+
+
+def write_optimizer(sd: dict, path: Path) -> None:
+    """A name-keyed AdamW state ({"state": {name: {...}}, "param_groups": [... names]}) -> the file format
+    of `save_optimizer` (one for every strategy)."""
     from safetensors.torch import save_file
-    sd = opt.state_dict()
     tensors = {}
-    for i, st in sd["state"].items():
+    for name, st in sd["state"].items():
         for key, value in st.items():
             t = value if torch.is_tensor(value) else torch.tensor(float(value))
-            tensors[f"{names[i]}::{key}"] = t.detach().to("cpu").contiguous()
-    groups = [{k: v for k, v in g.items() if k != "params"} | {"params": [names[i] for i in g["params"]]}
-              for g in sd["param_groups"]]
-    save_file(tensors, str(path), metadata={"param_groups": json.dumps(groups)})
+            tensors[f"{name}::{key}"] = t.detach().to("cpu").contiguous()
+    save_file(tensors, str(path), metadata={"param_groups": json.dumps(sd["param_groups"])})
+
+
+def read_optimizer(path: Path) -> dict:
+    """The file of `write_optimizer` / `save_optimizer` -> the name-keyed AdamW state."""
+    from safetensors import safe_open
+    from safetensors.torch import load_file
+    with safe_open(str(path), framework="pt") as fh:
+        groups = json.loads(fh.metadata()["param_groups"])
+    state: dict[str, dict] = {}
+    for key, t in load_file(str(path)).items():
+        name, field_name = key.rsplit("::", 1)
+        state.setdefault(name, {})[field_name] = t
+    return {"state": state, "param_groups": groups}
+
+
+class _StateView:
+    """What save_checkpoint reads of a model (its config and state_dict), for a gathered state."""
+
+    def __init__(self, config, state: dict[str, torch.Tensor]):
+        self.config, self._state = config, state
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return self._state
 
 
 def load_optimizer(opt: torch.optim.Optimizer, names: list[str], path: Path) -> None:
@@ -361,6 +397,7 @@ class TrainConfig:
     grad_accum: int | None = None  # micro-batches per optimiser step (None: 1, or from global_batch)
     global_batch: int | None = None  # windows per optimiser step over all ranks: picks grad_accum
     grad_checkpointing: bool = False  # transformers' own activation checkpointing (backbone, trained towers)
+    strategy: str = "ddp"  # ddp | fsdp (torch.distributed.fsdp.fully_shard), under torchrun
     aux_heads: bool = False  # add the auxiliary target heads on E_T (needs data with simulator labels)
     aux_weight: float | None = None  # None: the checkpoint config's (0.2)
     dino_path: str | None = None
@@ -384,6 +421,8 @@ class TrainConfig:
             raise ValueError(f"--amp {self.amp!r}: use auto, bf16 or none")
         if self.val_batches < 1 or self.log_every < 1 or self.save_every < 1:
             raise ValueError("--val-batches, --log-every and --save-every must be >= 1")
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f"--strategy {self.strategy!r}: use one of {STRATEGIES}")
         if self.grad_accum is not None and self.grad_accum < 1:
             raise ValueError("--grad-accum must be >= 1")
         if self.global_batch is not None and self.global_batch < 1:
@@ -418,6 +457,9 @@ class Trainer:
         if device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"--device {device} but CUDA is not available: use --device cpu")
         self.dist = init_distributed(device)
+        if cfg.strategy == "fsdp" and not self.dist.enabled:
+            raise ValueError("--strategy fsdp shards the model over torchrun's ranks: launch with torchrun "
+                             "--nproc_per_node N (one process has nothing to shard with)")
         if device.startswith("cuda"):
             device = f"cuda:{self.dist.local_rank}" if self.dist.enabled else device
         self.device = device
@@ -468,7 +510,10 @@ class Trainer:
 
         self.loss_module = WindowBatchLoss(self.model)
         self.step_module: nn.Module = self.loss_module
-        if self.dist.enabled:
+        self.fsdp = self.dist.enabled and cfg.strategy == "fsdp"
+        if self.fsdp:
+            self._fully_shard()
+        elif self.dist.enabled:
             from torch.nn.parallel import DistributedDataParallel as DDP
             ids = [self.dist.local_rank] if self.device.startswith("cuda") else None
             # DINOv3's mask_token is unused without masked pre-training: find_unused_parameters.
@@ -509,6 +554,51 @@ class Trainer:
             self.model.vision.dino.gradient_checkpointing_enable(gradient_checkpointing_kwargs=kwargs)
             self.model.vision.siglip.gradient_checkpointing_enable(gradient_checkpointing_kwargs=kwargs)
 
+    def _fully_shard(self) -> None:
+        """FSDP (torch.distributed.fsdp.fully_shard): each decoder layer is a unit, the token embedding
+        one, each tower (and, when trained, each of its layers) one, the rest (projector, heads, final
+        norm) the root.  Frozen towers are sharded too and, never called, never gathered.  On CUDA the
+        units compute in bf16 with fp32 gradient reduction (the sharded fp32 parameters are the master
+        weights); on a CPU everything stays fp32."""
+        import warnings
+
+        from torch.distributed.fsdp import MixedPrecisionPolicy, fully_shard
+        # The towers return views (last_hidden_state slices); nothing here modifies them in place,
+        # which is what that warning is about.
+        warnings.filterwarnings("ignore", message="FSDP2-wrapped module .* returned a view tensor")
+        kw = {}
+        if self.amp and self.device.startswith("cuda"):
+            # Inputs stay as they are (the batch holds fp32 targets); autocast casts the compute.
+            kw["mp_policy"] = MixedPrecisionPolicy(param_dtype=torch.bfloat16, reduce_dtype=torch.float32,
+                                                   cast_forward_inputs=False)
+        m = self.model
+        if not self.cfg.freeze_vision:
+            for layer in (*m.vision.dino.layer, *m.vision.siglip.vision_model.encoder.layers):
+                fully_shard(layer, **kw)
+        fully_shard(m.vision.dino, **kw)
+        fully_shard(m.vision.siglip, **kw)
+        fully_shard(m.backbone.embed_tokens, **kw)
+        for layer in m.backbone.layers:
+            fully_shard(layer, **kw)
+        fully_shard(self.loss_module, **kw)
+
+    def _full_state(self) -> dict[str, torch.Tensor] | None:
+        """The whole model's state dict on rank 0's CPU (FSDP gathers it from every rank: all call this)."""
+        if not self.fsdp:
+            return self.model.state_dict()
+        from torch.distributed.checkpoint.state_dict import StateDictOptions, get_model_state_dict
+        state = get_model_state_dict(self.model, options=StateDictOptions(full_state_dict=True, cpu_offload=True))
+        return state if self.dist.main else None
+
+    def _full_optimizer_state(self) -> dict | None:
+        """AdamW's state as {"state": {name: ...}, "param_groups": [... "params": [names]]}, gathered."""
+        if not self.fsdp:
+            return named_optimizer_state(self.optimizer, self.param_names)
+        from torch.distributed.checkpoint.state_dict import StateDictOptions, get_optimizer_state_dict
+        sd = get_optimizer_state_dict(self.model, self.optimizer,
+                                      options=StateDictOptions(full_state_dict=True, cpu_offload=True))
+        return sd if self.dist.main else None
+
     def _with_aux(self, model, tok):
         if self.cfg.aux_heads:
             torch.manual_seed(self.cfg.seed)
@@ -525,7 +615,14 @@ class Trainer:
         if saved.get("version") != TRAINER_STATE_VERSION:
             raise CheckpointError(f"{path} has version {saved.get('version')}, expected {TRAINER_STATE_VERSION}")
         self.state.update(saved["state"])
-        load_optimizer(self.optimizer, self.param_names, self.last / OPTIMIZER_FILE)
+        if self.fsdp:
+            from torch.distributed.checkpoint.state_dict import StateDictOptions, set_optimizer_state_dict
+            # strict=False: a parameter that never had a gradient (DINOv3's mask_token) has no AdamW state
+            # to restore, exactly as in the optimiser that saved it.
+            set_optimizer_state_dict(self.model, self.optimizer, read_optimizer(self.last / OPTIMIZER_FILE),
+                                     options=StateDictOptions(full_state_dict=True, strict=False))
+        else:
+            load_optimizer(self.optimizer, self.param_names, self.last / OPTIMIZER_FILE)
         rng = self.last / "rng.safetensors"
         if rng.is_file():
             from safetensors.torch import load_file
@@ -538,7 +635,7 @@ class Trainer:
                 "hparams_preset": self.cfg.hparams, "hparams": hp, "steps_total": self.total_steps,
                 "steps_per_epoch": self.steps_per_epoch, "world_size": self.dist.world_size,
                 "grad_accum": self.grad_accum, "global_batch": self.global_batch,
-                "grad_checkpointing": self.cfg.grad_checkpointing,
+                "grad_checkpointing": self.cfg.grad_checkpointing, "strategy": self.cfg.strategy,
                 "device": self.device, "amp_bf16": self.amp, "seed": self.cfg.seed,
                 "freeze_vision": self.cfg.freeze_vision, "encoder_hash": self.encoder,
                 "aux_heads": bool(self.config.aux_heads), "aux_weight": float(self.config.aux_weight),
@@ -550,18 +647,19 @@ class Trainer:
                 "versions": {"torch": torch.__version__, "python": platform.python_version()},
                 "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
-    def _save_model(self, directory: Path) -> None:
+    def _save_model(self, directory: Path, state: dict[str, torch.Tensor]) -> None:
         self.model.config.trained = True
-        save_checkpoint(self.model, self.tokenizer, directory)
+        save_checkpoint(_StateView(self.model.config, state), self.tokenizer, directory)
 
     def save_last(self) -> None:
+        state, optim = self._full_state(), self._full_optimizer_state()  # collective under FSDP
         if not self.dist.main:
             return
         from safetensors.torch import save_file
         tmp = self.out / (LAST_DIR + ".tmp")
         tmp.mkdir(parents=True, exist_ok=True)
-        self._save_model(tmp)
-        save_optimizer(self.optimizer, self.param_names, tmp / OPTIMIZER_FILE)
+        self._save_model(tmp, state)
+        write_optimizer(optim, tmp / OPTIMIZER_FILE)
         save_file({"torch": torch.get_rng_state()}, str(tmp / "rng.safetensors"))
         (tmp / STATE_FILE).write_text(json.dumps({"version": TRAINER_STATE_VERSION, "state": self.state},
                                                  indent=1) + "\n")
@@ -576,8 +674,9 @@ class Trainer:
             _rmtree(old)
 
     def save_best(self) -> None:
+        state = self._full_state()  # collective under FSDP
         if self.dist.main:
-            self._save_model(self.out)
+            self._save_model(self.out, state)
             (self.out / TRAINING_FILE).write_text(json.dumps(self._metadata(), indent=1) + "\n")
 
     # ---------------------------------------------------------------- logging
@@ -606,8 +705,9 @@ class Trainer:
             return module(batch)
 
     def _gradient_sync(self, enabled: bool):
-        """DDP: no all-reduce on the micro-batches before the last of an accumulated step."""
-        if enabled or not self.dist.enabled or not hasattr(self.step_module, "no_sync"):
+        """DDP: no all-reduce on the micro-batches before the last of an accumulated step.  FSDP
+        reduce-scatters every micro-batch: its gradients stay sharded, which is what it is for."""
+        if enabled or not self.dist.enabled or self.fsdp:
             return contextlib.nullcontext()
         return self.step_module.no_sync()
 
@@ -663,8 +763,14 @@ class Trainer:
     def validate(self) -> dict:
         """Mean loss terms over the first val_batches batches of the val set (sharded over ranks)."""
         self.model.eval()
-        batches = self._val_batches()[self.dist.rank::self.dist.world_size]
+        every = self._val_batches()
+        batches = every[self.dist.rank::self.dist.world_size]
         sums = torch.zeros(5, dtype=torch.float64)  # loss, l_wp, ce, correct router, windows
+        if self.fsdp:
+            # Every forward of an FSDP model gathers parameters with all ranks: the ranks with fewer
+            # batches run the first one again, uncounted, so that all make the same number of calls.
+            for _ in range(math.ceil(len(every) / self.dist.world_size) - len(batches)):
+                self._forward(self.loss_module, self.make_val(every[0])[0])
         for samples in batches:
             batch, _ = self.make_val(samples)
             _, logits, d = self._forward(self.loss_module, batch)
@@ -777,8 +883,11 @@ class Trainer:
         st["stopped"] = stop
         if self.val_set is not None and finished and st["step"] % self.hp.val_every:
             self._validation(writer, fh, wall0)  # a final validation (may become the best)
-        no_best = not (self.out / "config.json").is_file()
-        if self.dist.main and (self.val_set is None or (finished and no_best)):
+        no_best = [not (self.out / "config.json").is_file()]
+        if self.dist.enabled:  # rank 0's view of OUT decides (a save under FSDP needs every rank)
+            import torch.distributed as dist
+            dist.broadcast_object_list(no_best, src=0)
+        if self.val_set is None or (finished and no_best[0]):
             # No validation data (or no validation beat the untrained baseline): the last weights.
             st["best_step"] = st["step"]
             self.save_best()
@@ -891,6 +1000,9 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--global-batch", type=int, default=None,
                    help="windows per optimiser step over all ranks = batch x ranks x accumulation (picks "
                         "--grad-accum for the ranks at hand)")
+    p.add_argument("--strategy", choices=STRATEGIES, default="ddp",
+                   help="under torchrun: ddp (replicated) or fsdp (fully_shard: weights, gradients and AdamW "
+                        "state sharded over the ranks)")
     p.add_argument("--grad-checkpointing", action="store_true",
                    help="activation checkpointing of the backbone's layers (and the towers' when trained)")
     p.add_argument("--aux-heads", action="store_true",
@@ -918,7 +1030,7 @@ def parse_args(argv=None) -> TrainConfig:
                            device=a.device, amp=a.amp, threads=a.threads, resume=a.resume, init=a.init,
                            freeze_vision=a.freeze_vision, aux_heads=a.aux_heads, aux_weight=a.aux_weight,
                            grad_accum=a.grad_accum, global_batch=a.global_batch,
-                           grad_checkpointing=a.grad_checkpointing,
+                           grad_checkpointing=a.grad_checkpointing, strategy=a.strategy,
                            dino_path=a.dino_path, siglip_path=a.siglip_path, qwen3_path=a.qwen3_path,
                            progress=not a.no_progress,
                            command="train " + " ".join(argv if argv is not None else sys.argv[1:]))
