@@ -198,3 +198,33 @@ def test_fsdp_in_one_process_is_refused_in_one_line(data_dir, tmp_path, capsys):
                        "fsdp", "--threads", "1", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("train: --strategy fsdp shards the model over torchrun's ranks") and "\n" not in err
+
+
+# --------------------------------------------------------------------------- data shards
+def test_shards_from_separate_directories_merge_into_one_index(data_dir, tmp_path, capsys):
+    """Two machines generate disjoint --start ranges into their own directories; the episode files
+    copied into one directory and `gen_data --reindex` make one dataset (index, card, trainer)."""
+    import shutil
+
+    from uesf_policy_node.dataset import ExpertDataset
+    from uesf_sim_bridge.gen_data import main
+    shard = tmp_path / "shard1"
+    assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--start", "1", "--out", str(shard),
+                 "--no-progress", "--seek-budget", "40", "--follow-steps", "10"]) == 0
+    merged = tmp_path / "merged"
+    shutil.copytree(data_dir, merged)
+    for f in (shard / "episodes").iterdir():
+        shutil.copy2(f, merged / "episodes" / f.name)
+    before = json.loads((merged / "index.json").read_text())
+    assert [e["episode_id"] for e in before["episodes"]] == ["train-single-0000"]
+    capsys.readouterr()
+    assert main(["--reindex", str(merged)]) == 0
+    assert "2 episodes" in capsys.readouterr().out
+    index = json.loads((merged / "index.json").read_text())
+    assert [e["episode_id"] for e in index["episodes"]] == ["train-single-0000", "train-single-0001"]
+    card = json.loads((merged / "dataset.json").read_text())
+    assert card["episodes"] == 2 and card["groups"]["train/single"]["episodes"] == 2
+    assert len(ExpertDataset([merged]).episodes) == 2
+    assert main(["--reindex", str(tmp_path / "nothing")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("gen_data:") and "episodes/" in err and "\n" not in err

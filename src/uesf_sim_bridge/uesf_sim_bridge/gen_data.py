@@ -260,12 +260,16 @@ def write_index_and_card(out: Path, run: dict | None = None) -> dict:
 # --------------------------------------------------------------------------- CLI
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="gen_data", description="Expert rollouts -> UESF training samples.")
-    p.add_argument("--split", choices=("train", "val"), required=True,
+    # --reindex DIR alone: rebuild DIR's index.json and dataset.json from its episode files (shards merged).
+    reindex = "--reindex" in (sys.argv[1:] if argv is None else argv)
+    p.add_argument("--reindex", metavar="DIR", default=None,
+                   help="only rebuild DIR/index.json and dataset.json from DIR/episodes (after copying shards in)")
+    p.add_argument("--split", choices=("train", "val"), required=not reindex,
                    help="train or val (test episodes are for bench only)")
-    p.add_argument("--setting", choices=ep.SETTINGS, required=True)
-    p.add_argument("--episodes", type=int, required=True, help="number of episodes")
+    p.add_argument("--setting", choices=ep.SETTINGS, required=not reindex)
+    p.add_argument("--episodes", type=int, required=not reindex, help="number of episodes")
     p.add_argument("--start", type=int, default=0, help="first episode index")
-    p.add_argument("--out", required=True, help="dataset directory (created; resumable)")
+    p.add_argument("--out", required=not reindex, help="dataset directory (created; resumable)")
     p.add_argument("--workers", type=int, default=1, help="worker processes, one renderer each")
     p.add_argument("--image-size", type=int, default=DEFAULT_IMAGE_SIZE,
                    help="render size [px], square: the checkpoint's image_size (tiny: 128)")
@@ -282,6 +286,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--allow-mixed-code", action="store_true",
                    help="resume into DIR even if its episodes were made by other simulator code")
     args = p.parse_args(argv)
+    if args.reindex is not None:
+        return args
     if args.episodes < 1 or args.start < 0 or args.workers < 1:
         p.error("--episodes and --workers must be >= 1 and --start >= 0")
     return args
@@ -291,6 +297,18 @@ def main(argv=None) -> int:
     from tqdm import tqdm
 
     args = parse_args(argv)
+    if args.reindex is not None:
+        if not ds.episodes_dir(args.reindex).is_dir():
+            print(f"gen_data: {args.reindex} has no episodes/ folder: copy the shards' episodes/ files there first",
+                  file=sys.stderr)
+            return 2
+        try:
+            card = write_index_and_card(Path(args.reindex))
+        except ds.DatasetError as e:
+            print(f"gen_data: {e}", file=sys.stderr)
+            return 2
+        print(f"gen_data: {args.reindex} index rebuilt: {card['episodes']} episodes, {card['samples']} samples")
+        return 0
     try:
         opts = GenOptions(out=str(Path(args.out)), image_size=args.image_size, codec=args.codec,
                           quality=args.jpeg_quality, seek_budget=args.seek_budget,
