@@ -32,8 +32,8 @@ PARAMS = Path(__file__).resolve().parents[1] / "src/uesf_bringup/config/collisio
 class LidarAndPolicy:
     """The test side: a 10 Hz lidar thread, a command publisher, recorders."""
 
-    def __init__(self, node):
-        from geometry_msgs.msg import TransformStamped, Twist
+    def __init__(self, node, stamped: bool = False):
+        from geometry_msgs.msg import TransformStamped, Twist, TwistStamped
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import LaserScan
@@ -42,12 +42,14 @@ class LidarAndPolicy:
 
         self.node = node
         self._lock = threading.Lock()
-        self.cmds: list = []                    # (monotonic, Twist) on /cmd_vel
+        self.cmds: list = []                    # (monotonic, Twist[Stamped]) on /cmd_vel
         self.states: list = []                  # (monotonic, dict) on the state topic
-        node.create_subscription(Twist, "/cmd_vel", self._keep(self.cmds, lambda m: m), 50)
+        self.stamped = stamped
+        cmd_type = TwistStamped if stamped else Twist
+        node.create_subscription(cmd_type, "/cmd_vel", self._keep(self.cmds, lambda m: m), 50)
         node.create_subscription(String, "/collision_monitor_state",
                                  self._keep(self.states, lambda m: json.loads(m.data)), 50)
-        self.cmd_pub = node.create_publisher(Twist, "/cmd_vel_in", 10)
+        self.cmd_pub = node.create_publisher(cmd_type, "/cmd_vel_in", 10)
         self.scan_pub = node.create_publisher(LaserScan, "/scan", 10)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -56,7 +58,7 @@ class LidarAndPolicy:
         mount.header.frame_id = "base_link"
         mount.transform.translation.z = MOUNT_Z
         self.tf_pub.publish(TFMessage(transforms=[mount]))
-        self._LaserScan, self._Twist = LaserScan, Twist
+        self._LaserScan, self._Twist = LaserScan, cmd_type
         self.wall_at = math.inf                 # distance of a wall across the path; inf = none
         self.lidar_on = True
         self.malformed = None                   # callable() -> LaserScan, sent instead
@@ -103,7 +105,10 @@ class LidarAndPolicy:
         with self._lock:
             n_cmd, n_state = len(self.cmds), len(self.states)
         msg = self._Twist()
-        msg.linear.x, msg.angular.z = float(v), float(omega)
+        twist = msg.twist if self.stamped else msg
+        twist.linear.x, twist.angular.z = float(v), float(omega)
+        if self.stamped:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 42, 500
         self.cmd_pub.publish(msg)
         deadline = t0 + timeout
         while time.monotonic() < deadline:
@@ -239,3 +244,24 @@ def test_bad_parameters_end_start_up_with_one_line(ros2_cmd, repo_root, tmp_path
     assert proc.popen.returncode == 2, out
     lines = [ln for ln in out.splitlines() if "start-up failed" in ln]
     assert len(lines) == 1 and words in lines[0], out
+
+
+def test_stamped_commands_keep_their_stamp(rclpy_node, ros2_cmd, repo_root, tmp_path):
+    """enable_stamped_cmd_vel: TwistStamped in and out; the input's stamp is kept (the
+    lockstep bridge matches a stamped command to its frame by it)."""
+    side = LidarAndPolicy(rclpy_node, stamped=True)       # a clear scan, the base_scan mount
+    proc = Proc(monitor_cmd(ros2_cmd, repo_root, "-p", "enable_stamped_cmd_vel:=true"),
+                tmp_path / "stamped.log")
+    try:
+        assert proc.wait_for("zones:", START_TIMEOUT_S), proc.output()
+        deadline = time.monotonic() + WAIT_S
+        while rclpy_node.count_subscribers("/cmd_vel_in") == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.5)                                   # a few scans in
+        out, state = side.answer(0.3, 0.1)                # stamped 42.000000500 s
+        assert (out.header.stamp.sec, out.header.stamp.nanosec) == (42, 500)
+        assert out.header.frame_id == "base_link"
+        assert (out.twist.linear.x, out.twist.angular.z) == pytest.approx((0.3, 0.1))
+    finally:
+        proc.stop()
+        side.close()
