@@ -84,7 +84,7 @@ class BadScan(ValueError):
     """A LaserScan that cannot be used; the reason says what is wrong."""
 
 
-def scan_points(msg: LaserScan, mount) -> "np.ndarray":
+def scan_points(msg: LaserScan, mount):
     """A LaserScan -> (K, 2) points in the base frame; BadScan if malformed."""
     n = len(msg.ranges)
     if n == 0 or n > MAX_SCAN_BEAMS:
