@@ -66,10 +66,11 @@ QOS_CMD = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 QOS_TF_STATIC = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                            reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# Nav2's defaults for the example zones when no parameter file is given: the
-# shipped config/collision_monitor.yaml is the tuned set (docs/safety.md).
+# Without a parameter file: one stop zone, the shipped file's PolygonStop (8 cm
+# ahead of the 0.25 m base); config/collision_monitor.yaml has the full set
+# (docs/safety.md).
 DEFAULT_POLYGONS = ["PolygonStop"]
-DEFAULT_POLYGON_POINTS = "[[0.42, 0.25], [0.42, -0.25], [0.0, -0.25], [0.0, 0.25]]"
+DEFAULT_POLYGON_POINTS = "[[0.33, 0.2], [0.33, -0.2], [0.0, -0.2], [0.0, 0.2]]"
 
 
 class StartupError(Exception):
