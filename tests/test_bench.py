@@ -65,3 +65,44 @@ def test_bench_bad_input_errors(tmp_path, capsys):
     assert exc.value.code == 2 and len(err) == 1 and "is not expert" in err[0], err
     with pytest.raises(SystemExit, match="checkpoint policies only"):
         bench.main(["--episodes", "1", "--policy", "expert", "--ros", "--no-progress"])
+
+
+def test_bench_json_survives_a_kill_and_resume_continues(tmp_path):
+    """Results are written as episodes finish; after a SIGKILL, --resume runs only the missing
+    episodes and the merged JSON equals an uninterrupted run's."""
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+    args = [sys.executable, "-m", "uesf_sim_bridge.bench", "--split", "test", "--setting", "single",
+            "--episodes", "3", "--policy", "random", "--seek-budget", "40", "--no-progress"]
+    clean = tmp_path / "clean.json"
+    assert subprocess.run(args + ["--json", str(clean)], capture_output=True).returncode == 0
+    cut = tmp_path / "cut.json"
+    partial = tmp_path / "cut.json.partial.jsonl"
+    proc = subprocess.Popen(args + ["--json", str(cut)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if partial.is_file() and len(partial.read_text().splitlines()) >= 2:   # the run line + 1 episode
+            proc.send_signal(signal.SIGKILL)
+            break
+        time.sleep(0.05)
+    proc.wait()
+    if proc.returncode == 0:
+        pytest.skip("the run finished before it could be killed")
+    assert not cut.exists()
+    done_before = len(partial.read_text().splitlines()) - 1
+    res = subprocess.run(args + ["--json", str(cut), "--resume"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert f"{done_before} episode(s) already" in res.stdout
+    a, b = json.loads(clean.read_text()), json.loads(cut.read_text())
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "wall_s"} for r in rs]  # noqa: E731
+    assert strip(a["per_episode"]) == strip(b["per_episode"]) and not partial.exists()
+    # a partial file of another run is refused, not merged
+    other = subprocess.run(args[:-3] + ["--policy", "expert", "--seek-budget", "40", "--no-progress",
+                                        "--json", str(tmp_path / "x.json")], capture_output=True)
+    assert other.returncode == 0
+    (tmp_path / "y.json.partial.jsonl").write_text(json.dumps({"run": {"policy": "expert"}}) + "\n")
+    bad = subprocess.run(args + ["--json", str(tmp_path / "y.json"), "--resume"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "another run" in bad.stderr

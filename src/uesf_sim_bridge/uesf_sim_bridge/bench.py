@@ -215,14 +215,61 @@ def run_episode(spec, policy, opts: RunOptions) -> dict:
     return result
 
 
-def run_in_process(specs, policy, opts: RunOptions, progress: bool = True) -> list[dict]:
+def run_in_process(specs, policy, opts: RunOptions, progress: bool = True, done: dict | None = None,
+                   on_result=None) -> list[dict]:
+    """Every episode in order; those in ``done`` (episode id -> result, from --resume) are not run
+    again; ``on_result(result)`` after each episode that ran (the partial file)."""
     from tqdm import tqdm
+    done = done or {}
     results = []
     bar = tqdm(specs, desc=f"bench {policy.name}", unit="ep", disable=not progress)
     for spec in bar:
+        if spec.episode_id in done:
+            results.append(done[spec.episode_id])
+            continue
         results.append(run_episode(spec, policy, opts))
+        if on_result is not None:
+            on_result(results[-1])
         bar.set_postfix(tsr=f"{np.mean([r['success'] for r in results]):.2f}")
     return results
+
+
+class PartialResults:
+    """Per-episode results appended (and fsynced) to ``<json>.partial.jsonl`` as episodes finish, so
+    a crash at episode 99 of 100 keeps 98; the first line names the run, and --resume accepts
+    only a file of the same run (policy, split, setting, mode, safety, limits)."""
+
+    def __init__(self, json_path: str, run: dict, resume: bool):
+        self.path = Path(str(json_path) + ".partial.jsonl")
+        self.run = run
+        self.done: dict[str, dict] = {}
+        if resume and self.path.is_file():
+            lines = self.path.read_text(encoding="utf-8").splitlines()
+            try:
+                head = json.loads(lines[0]) if lines else None
+            except json.JSONDecodeError:
+                head = None
+            if head != {"run": run}:
+                raise SystemExit(f"bench: {self.path} is of another run ({head}); drop --resume or use another --json")
+            for line in lines[1:]:
+                try:
+                    r = json.loads(line)
+                except json.JSONDecodeError:   # a line cut by the crash: that episode runs again
+                    continue
+                self.done[r["episode_id"]] = r
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.path.write_text(json.dumps({"run": run}) + "\n", encoding="utf-8")
+
+    def add(self, result: dict) -> None:
+        import os
+        with open(self.path, "a", encoding="utf-8") as fh:
+            fh.write(json.dumps(result) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    def finish(self) -> None:
+        self.path.unlink(missing_ok=True)
 
 
 def run_ros(specs, policy_name: str, opts: RunOptions, device: str = "cpu",
@@ -273,7 +320,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--seek-budget", type=int, default=None, help=argparse.SUPPRESS)   # short test runs
     p.add_argument("--follow-steps", type=int, default=None, help=argparse.SUPPRESS)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--resume", action="store_true",
+                   help="with --json: skip the episodes already in JSON.partial.jsonl (an interrupted run)")
     args = p.parse_args(argv)
+    if args.resume and not args.json:
+        p.error("--resume continues the run of a --json file: give --json")
     if args.episodes < 1 or args.start < 0:
         p.error("--episodes must be >= 1 and --start >= 0")
     if args.ros and args.mode != modes.DEFAULT_MODE:
@@ -305,7 +356,17 @@ def main(argv=None) -> int:
         if args.safety:
             policy = SafePolicy(policy)
         opts = _options(args, policy)
-        results = run_in_process(specs, policy, opts, progress=not args.no_progress)
+        partial = None
+        if args.json:
+            run = {"policy": args.policy, "split": args.split, "setting": args.setting, "mode": args.mode,
+                   "start": args.start, "safety": bool(args.safety), "limits": [opts.limits.seek_budget,
+                                                                                opts.limits.follow_steps]}
+            partial = PartialResults(args.json, run, args.resume)
+            if partial.done:
+                print(f"bench: resuming, {len(partial.done)} episode(s) already in {partial.path}")
+        results = run_in_process(specs, policy, opts, progress=not args.no_progress,
+                                 done=partial.done if partial else None,
+                                 on_result=partial.add if partial else None)
         policy_name = args.policy if args.policy in ("expert", "teacher", "random", "default") else policy.name
         checkpoint = str(getattr(getattr(policy, "rt", None), "checkpoint_dir", None) or "") or None
     out = summary(results, args, policy_name, checkpoint)
@@ -320,8 +381,13 @@ def main(argv=None) -> int:
     print(f"episodes {out['episodes']}  TSR 95% CI [{lo:.2f}, {hi:.2f}]  "
           f"seek collisions {out['seek_collisions']:.2f}  found {out['found_rate']:.2f}")
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(out, indent=2), encoding="utf-8")
+        dest = Path(args.json)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        tmp = dest.with_name(dest.name + ".tmp")
+        tmp.write_text(json.dumps(out, indent=2), encoding="utf-8")
+        tmp.replace(dest)
+        if not args.ros:
+            partial.finish()
         print(f"wrote {args.json}")
     return 0
 
