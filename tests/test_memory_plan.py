@@ -111,3 +111,13 @@ def test_cli_table_and_json(capsys):
     assert p["config"]["precision"] == "fp32" and p["bytes"]["overhead"] == 0 and p["fits"] is None
     with pytest.raises(SystemExit):
         mp.main(["--device", "cpu", "--precision", "bf16"])
+
+
+def test_the_docs_table_is_the_planners_output(repo_root):
+    """docs/training.md section 5 shows `memory_plan --sweep` as it is (regenerate it when the planner changes)."""
+    docs = (repo_root / "docs" / "training.md").read_text()
+    table = mp.sweep_table()
+    assert table in docs, "docs/training.md's memory table differs from `python -m uesf_policy_node.memory_plan --sweep`"
+    rows = [r for r in table.splitlines()[2:]]
+    assert any(r.startswith("| paper | fsdp") and "= 22 |" in r and r.endswith("| yes |") for r in rows)
+    assert any(r.startswith("| open | ddp x 1 |") and r.endswith("| yes |") for r in rows)

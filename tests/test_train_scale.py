@@ -120,10 +120,10 @@ def _torchrun(*args, timeout=300):
     return proc
 
 
-def _losses(out):
+def _losses(out, phase="train"):
     import csv
     with open(out / "metrics.csv", newline="") as fh:
-        return [(int(r["step"]), float(r["loss"])) for r in csv.DictReader(fh) if r["phase"] == "train"]
+        return [(int(r["step"]), float(r["loss"])) for r in csv.DictReader(fh) if r["phase"] == phase]
 
 
 def _weights(directory):
@@ -143,7 +143,9 @@ def test_fsdp_two_ranks_matches_ddp_saves_one_checkpoint_and_resumes(data_dir, t
 
     from uesf_policy_node.dataset import ExpertDataset
     from uesf_policy_node.runtime import PolicyRuntime
-    args = ["--head", "dual-td", "--data", data_dir, "--steps", "4", *FAST]
+    # 3 validation batches over 2 ranks: under FSDP the rank with one batch runs an extra, uncounted forward.
+    args = ["--head", "dual-td", "--data", data_dir, "--val", data_dir, "--val-every", "2", "--val-batches", "3",
+            "--steps", "4", *FAST]
     ddp, fsdp, split = tmp_path / "ddp", tmp_path / "fsdp", tmp_path / "split"
     _torchrun(*args, "--out", ddp, "--strategy", "ddp")
     proc = _torchrun(*args, "--out", fsdp, "--strategy", "fsdp")
@@ -151,6 +153,9 @@ def test_fsdp_two_ranks_matches_ddp_saves_one_checkpoint_and_resumes(data_dir, t
     curve_ddp, curve_fsdp = _losses(ddp), _losses(fsdp)
     assert [s for s, _ in curve_fsdp] == [1, 2, 3, 4] and curve_fsdp[-1][1] < curve_fsdp[0][1]
     np.testing.assert_allclose([x for _, x in curve_fsdp], [x for _, x in curve_ddp], rtol=1e-4)
+    val_ddp, val_fsdp = _losses(ddp, "val"), _losses(fsdp, "val")
+    assert [s for s, _ in val_fsdp] == [0, 2, 4]
+    np.testing.assert_allclose([x for _, x in val_fsdp], [x for _, x in val_ddp], rtol=1e-4)
     _assert_same_weights(ddp, fsdp, atol=1e-5)
     meta = json.loads((fsdp / "training.json").read_text())
     assert (meta["strategy"], meta["world_size"], meta["global_batch"]) == ("fsdp", 2, 16)
