@@ -117,7 +117,7 @@ def test_the_docs_table_is_the_planners_output(repo_root):
     """docs/training.md section 5 shows `memory_plan --sweep` as it is (regenerate it when the planner changes)."""
     docs = (repo_root / "docs" / "training.md").read_text()
     table = mp.sweep_table()
-    assert table in docs, "docs/training.md's memory table differs from `python -m uesf_policy_node.memory_plan --sweep`"
+    assert table in docs, "docs/training.md's table differs from `python -m uesf_policy_node.memory_plan --sweep`"
     rows = [r for r in table.splitlines()[2:]]
     assert any(r.startswith("| paper | fsdp") and "= 22 |" in r and r.endswith("| yes |") for r in rows)
     assert any(r.startswith("| open | ddp x 1 |") and r.endswith("| yes |") for r in rows)
