@@ -22,8 +22,11 @@ Output directory OUT:
                           (AdamW moments, no pickle) + trainer_state.json
 
 Multi-GPU: launched by torchrun (RANK / WORLD_SIZE / LOCAL_RANK in the
-environment), the same script uses DistributedDataParallel, bf16 autocast,
-batches sharded across ranks, and rank 0 logs and saves.
+environment), the same script uses DistributedDataParallel (--strategy ddp) or
+FSDP's fully_shard (--strategy fsdp; checkpoints gathered into the same one
+directory), bf16 autocast on CUDA, batches sharded across ranks, and rank 0
+logs and saves.  --grad-accum / --global-batch (global batch = batch x ranks x
+accumulation) and --grad-checkpointing; memory per rank: memory_plan.py.
 
 Plain torch; no rclpy.
 """
