@@ -146,6 +146,15 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
                             "--batch", "4", "--val-every", "2", "--threads", "1", "--no-progress"]) == 0
     report = json.loads((perc / "perception.json").read_text())
     assert report["state"]["step"] == 4 and 0.0 <= report["val_metrics"]["class_acc"] <= 1.0
+    assert (perc / "last" / "state.json").is_file() and (perc / "metrics.csv").stat().st_size > 0
+    # killed between the two renames of the state swap: --resume takes last.old and goes on
+    again = tmp_path / "again"
+    import shutil
+    shutil.copytree(perc, again)
+    (again / "last").rename(again / "last.old")
+    assert perception.main(["--data", str(labelled), "--out", str(again), "--steps", "6", "--batch", "4",
+                            "--threads", "1", "--no-progress", "--resume"]) == 0
+    assert json.loads((again / "perception.json").read_text())["state"]["step"] == 6
     assert feature_cache.main(["--checkpoint", str(perc), "--data", str(labelled), "--no-progress"]) == 0
     e = ExpertDataset([labelled]).episodes[0]
     path = feature_cache.features_path(labelled, e.episode_id)

@@ -152,7 +152,7 @@ def patch_tokens(model, dino_px: torch.Tensor, siglip_px: torch.Tensor) -> torch
 
 class PerceptionTrainer:
     def __init__(self, data, val, out, head: str = "dual-td", cfg: PerceptionConfig | None = None,
-                 resume: bool = False, threads: int | None = None, command: str = ""):
+                 resume: bool = False, threads: int | None = None, command: str = "", init: str | None = None):
         self.cfg = cfg or PerceptionConfig()
         if threads:
             torch.set_num_threads(threads)
@@ -162,10 +162,15 @@ class PerceptionTrainer:
         self.val_set = LabelSet(val) if val else None
         torch.manual_seed(self.cfg.seed)
         state_dir = self.out / STATE_DIR
+        if resume and not (state_dir / "state.json").is_file() and \
+                (state_dir.with_name(STATE_DIR + ".old") / "state.json").is_file():
+            state_dir = state_dir.with_name(STATE_DIR + ".old")   # killed between the two renames
         if resume:
-            if not (state_dir / "model.safetensors").is_file():
+            if not (state_dir / "state.json").is_file():
                 raise CheckpointError(f"--resume but {state_dir} holds no state: drop --resume")
             self.model, self.tokenizer, _ = load_checkpoint(state_dir, "cpu")
+        elif init:
+            self.model, self.tokenizer, _ = load_checkpoint(init, "cpu")
         else:
             self.model, self.tokenizer = build_random_model("tiny", head, seed=self.cfg.seed)
         self.pre = FramePreprocessor(self.model.config, "cpu")
@@ -175,6 +180,9 @@ class PerceptionTrainer:
         params = list(self.model.vision.parameters()) + list(self.heads.parameters())
         self.optimizer = torch.optim.AdamW(params, lr=self.cfg.lr, weight_decay=self.cfg.weight_decay)
         self.state = {"step": 0, "seconds": 0.0, "best": None}
+        if init and not resume and (Path(init) / HEADS_FILE).is_file():
+            from safetensors.torch import load_file
+            self.heads.load_state_dict(load_file(str(Path(init) / HEADS_FILE)))
         if resume:
             from safetensors.torch import load_file
             self.heads.load_state_dict(load_file(str(state_dir / HEADS_FILE)))
@@ -261,24 +269,37 @@ class PerceptionTrainer:
                 **{f"acc_{f}": float(c) / max(tot["attr_n"], 1)
                    for f, c in zip(ATTRIBUTE_FIELDS, tot["attr_correct"])}}
 
-    def save(self, directory: Path, metrics: dict | None = None) -> None:
+    def _write(self, directory: Path, state: bool) -> None:
         from safetensors.torch import save_file
-        tmp = directory.with_name(directory.name + ".tmp")
-        tmp.mkdir(parents=True, exist_ok=True)
-        save_checkpoint(self.model, self.tokenizer, tmp)
-        save_file({k: v.contiguous() for k, v in self.heads.state_dict().items()}, str(tmp / HEADS_FILE))
-        if directory.name == STATE_DIR:
-            self._save_optimizer(tmp / "optimizer.safetensors")
-            (tmp / "state.json").write_text(json.dumps(self.state) + "\n")
-        if directory.exists():
-            old = directory.with_name(directory.name + ".old")
-            if old.exists():
-                _rmtree(old)
-            directory.rename(old)
-            tmp.rename(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        save_checkpoint(self.model, self.tokenizer, directory)
+        save_file({k: v.contiguous() for k, v in self.heads.state_dict().items()}, str(directory / HEADS_FILE))
+        if state:
+            self._save_optimizer(directory / "optimizer.safetensors")
+            (directory / "state.json").write_text(json.dumps(self.state) + "\n")
+
+    def save_state(self) -> None:
+        """OUT/last: written to last.tmp and swapped in; a kill between the renames leaves last.old,
+        which --resume takes."""
+        last = self.out / STATE_DIR
+        tmp, old = last.with_name(STATE_DIR + ".tmp"), last.with_name(STATE_DIR + ".old")
+        _rmtree(tmp)
+        self._write(tmp, state=True)
+        if last.exists():
             _rmtree(old)
-        else:
-            tmp.rename(directory)
+            last.rename(old)
+        tmp.rename(last)
+        _rmtree(old)
+
+    def save_result(self) -> None:
+        """The checkpoint files in OUT, each replaced atomically (OUT/last and metrics.csv stay)."""
+        import os
+        tmp = self.out / ".result.tmp"
+        _rmtree(tmp)
+        self._write(tmp, state=False)
+        for f in tmp.iterdir():
+            os.replace(f, self.out / f.name)
+        _rmtree(tmp)
 
     def fit(self, time_limit: float | None = None, progress: bool = True) -> dict:
         from tqdm import tqdm
@@ -312,14 +333,14 @@ class PerceptionTrainer:
                     writer.writerow(row)
                     log.flush()
                     bar.write(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()}))
-                    self.save(self.out / STATE_DIR)
+                    self.save_state()
                 if at_end:
                     break
         finally:
             bar.close()
             log.close()
-            self.save(self.out / STATE_DIR)
-        self.save(self.out)
+            self.save_state()
+        self.save_result()
         report = {"command": self.command, "config": asdict(self.cfg), "state": self.state,
                   "train": self.train_set.data.summary(), "val": self.val_set.data.summary() if self.val_set else None,
                   "classes": self.train_set.classes, "attribute_fields": list(ATTRIBUTE_FIELDS),
@@ -348,12 +369,15 @@ def main(argv=None) -> int:
     p.add_argument("--time-limit", type=float, default=None, help="seconds for this run (state saved)")
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--resume", action="store_true")
+    p.add_argument("--init", default=None, help="start from a perception OUT's towers and heads (new optimizer)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     try:
         cfg = PerceptionConfig(lr=args.lr, batch=args.batch, steps=args.steps, val_every=args.val_every)
+        if args.resume and args.init:
+            raise ValueError("--resume continues OUT/last; --init starts from another run: pick one")
         trainer = PerceptionTrainer(args.data, args.val, args.out, args.head, cfg, args.resume, args.threads,
-                                    command=" ".join(sys.argv))
+                                    command=" ".join(sys.argv), init=args.init)
         report = trainer.fit(args.time_limit, progress=not args.no_progress)
     except (ValueError, CheckpointError, ds.DatasetError) as e:
         print(f"perception: {e}", file=sys.stderr)
