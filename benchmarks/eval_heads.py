@@ -48,13 +48,16 @@ def jobs_for(policies, settings, episodes: int, chunk: int, out: Path) -> list[t
     return jobs
 
 
+MODE = "seek-follow"   # set from --mode in main (one --out directory per mode)
+
+
 def run_job(job) -> tuple[str, float, int]:
     name, path, setting, start, n, dest = job
     t0 = time.perf_counter()
     tmp = dest.with_suffix(".json.tmp")
     cmd = [sys.executable, "-m", "uesf_sim_bridge.bench", "--policy", path, "--split", "test",
            "--setting", setting, "--start", str(start), "--episodes", str(n), "--json", str(tmp),
-           "--no-progress"]
+           "--mode", MODE, "--no-progress"]
     log = dest.with_suffix(".log")
     with open(log, "w") as fh:
         rc = subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT, env={**os.environ, "OMP_NUM_THREADS": "1"})
@@ -105,7 +108,11 @@ def main(argv=None) -> int:
     p.add_argument("--jobs", type=int, default=2, help="bench processes at once")
     p.add_argument("--out", type=Path, default=Path("outputs/heads"))
     p.add_argument("--tables-only", action="store_true", help="only merge the chunks already there")
+    p.add_argument("--mode", choices=("seek-follow", "follow"), default="seek-follow",
+                   help="bench --mode of every job (use one --out per mode)")
     args = p.parse_args(argv)
+    global MODE
+    MODE = args.mode
     if args.episodes < 1 or args.chunk < 1 or args.jobs < 1:
         p.error("--episodes, --chunk and --jobs must be >= 1")
     args.out.mkdir(parents=True, exist_ok=True)

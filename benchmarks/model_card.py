@@ -27,7 +27,8 @@ def _data_lines(dirs: list[str]) -> list[str]:
             lines.append(f"  - `{d}`: (no dataset.json here)")
             continue
         card = json.loads(card_path.read_text())
-        groups = ", ".join(f"{g}: {v['episodes']} episodes, expert outcomes {v['outcomes']}"
+        teachers = sorted({r.get("teacher", "expert") for r in card.get("runs", [])})
+        groups = ", ".join(f"{g}: {v['episodes']} episodes, {'/'.join(teachers)} outcomes {v['outcomes']}"
                            for g, v in sorted(card.get("groups", {}).items()))
         lines.append(f"  - `{d}`: {card['episodes']} episodes, {card['samples']} samples "
                      f"({card['follow_samples']} following), {card['bytes'] / 2**20:.0f} MB, "
@@ -60,7 +61,12 @@ def card(checkpoint: Path, eval_dir: Path | None, name: str, notes: str = "") ->
         f"{st['train_seconds'] / 60:.0f} min of training on {tr['device']} "
         f"(world size {tr['world_size']}, bf16 {tr['amp_bf16']}), finished {tr.get('finished_utc', '?')}.",
         f"- Hyper-parameters (`{tr['hparams_preset']}`): " + ", ".join(f"{k} {v}" for k, v in hp.items()) + ".",
-        "- Training data (expert rollouts from `ros2 run uesf_sim_bridge gen_data`):",
+        *([f"- Vision: the towers were pretrained on single frames against the simulator's labels "
+           f"(`python -m uesf_policy_node.perception`), then frozen; the policy trained on their cached tokens "
+           f"(encoder hash `{tr.get('encoder_hash')}`); auxiliary target heads "
+           f"{'on, weight ' + str(tr.get('aux_weight')) if tr.get('aux_heads') else 'off'}."]
+          if tr.get("freeze_vision") else []),
+        "- Training data (rollouts from `ros2 run uesf_sim_bridge gen_data`; who drove is in each run of its card):",
         *_data_lines(tr["data"]["train"]["directories"]),
         "- Validation data:",
         *(_data_lines(tr["data"]["val"]["directories"]) if tr["data"].get("val") else ["  none"]),

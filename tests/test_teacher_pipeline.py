@@ -171,12 +171,24 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     try:
         assert train.main(["--head", "dual-td", "--data", str(labelled), "--val", str(labelled), "--out", str(out),
                            "--init", str(perc),
-                           "--freeze-vision", "--aux-heads", "--steps", "6", "--val-every", "3", "--val-batches", "1",
+                           "--freeze-vision", "--aux-heads", "--token-noise", "0.5", "--token-dropout", "0.2",
+                           "--steps", "6", "--val-every", "3", "--val-batches", "1",
                            "--batch", "8", "--threads", "1", "--no-progress", "--log-every", "2"]) == 0
     finally:
         mod.VisionTowers.forward = orig
     meta = json.loads((out / "training.json").read_text())
     assert meta["freeze_vision"] and meta["encoder_hash"] == report["encoder_hash"] and meta["aux_heads"]
+    assert meta["token_noise"] == 0.5 and meta["token_dropout"] == 0.2
+    # the augmentation changes training batches only; validation batches are the cached tokens
+    from uesf_policy_node.checkpoint import load_checkpoint
+    model, tok, cfg = load_checkpoint(out, "cpu")
+    data = ExpertDataset([labelled])
+    samples = [(0, 3), (1, 5)]
+    plain = train.FeatureBatchMaker(data, tok, cfg, "cpu", report["encoder_hash"], 0.5, 0.2, training=False)
+    noisy = train.FeatureBatchMaker(data, tok, cfg, "cpu", report["encoder_hash"], 0.5, 0.2, training=True)
+    a, b = plain(samples)[0]["fine"], noisy(samples)[0]["fine"]
+    np.testing.assert_allclose(a.numpy(), np.stack([plain.fine[e][t] for e, t in samples]).astype(np.float32))
+    assert not np.allclose(a.numpy(), b.numpy()) and (b.abs().sum(-1) == 0).any()
     from safetensors.torch import load_file
     before, after = load_file(str(perc / "model.safetensors")), load_file(str(out / "model.safetensors"))
     towers = [k for k in before if k.startswith("vision.")]

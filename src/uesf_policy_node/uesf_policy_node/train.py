@@ -248,8 +248,10 @@ class FeatureBatchMaker(BatchMaker):
     """Samples -> model inputs from the frozen towers' cached tokens (feature_cache.py): the towers
     never run.  Every episode's cache is loaded once (float16 in memory)."""
 
-    def __init__(self, dataset: ds.ExpertDataset, tokenizer, config, device: str, encoder: str):
+    def __init__(self, dataset: ds.ExpertDataset, tokenizer, config, device: str, encoder: str,
+                 token_noise: float = 0.0, token_dropout: float = 0.0, training: bool = False):
         super().__init__(dataset, tokenizer, config, device)
+        self.token_noise, self.token_dropout, self.training = float(token_noise), float(token_dropout), training
         from .feature_cache import features_path, load_features
         self.fine, self.coarse = [], []
         for ep in dataset.episodes:
@@ -263,9 +265,25 @@ class FeatureBatchMaker(BatchMaker):
         fine = np.stack([self.fine[ep][t] for ep, t in samples])                              # (B, 64, C)
         coarse = np.stack([self.coarse[ep][ds.window_indices(t, w)[:-1]] for ep, t in samples])  # (B, T-1, 4, C)
         dev = self.device
-        batch = {"fine": torch.from_numpy(fine.astype(np.float32)).to(dev),
-                 "coarse": torch.from_numpy(coarse.astype(np.float32)).to(dev), **self.targets(samples)}
+        fine_t = self.augment(torch.from_numpy(fine.astype(np.float32)).to(dev))
+        coarse_t = self.augment(torch.from_numpy(coarse.astype(np.float32)).to(dev))
+        batch = {"fine": fine_t, "coarse": coarse_t, **self.targets(samples)}
         return batch, 0
+
+    def augment(self, tokens: torch.Tensor) -> torch.Tensor:
+        """Training-time token augmentation (ours; model.md is silent): Gaussian noise of
+        ``token_noise`` times each channel's spread and whole tokens zeroed with probability
+        ``token_dropout``.  With a few hundred scenes, cached tokens are otherwise memorised
+        (train L_wp far below validation); off for validation batches."""
+        if not self.training or (self.token_noise <= 0 and self.token_dropout <= 0):
+            return tokens
+        if self.token_noise > 0:
+            tokens = tokens + self.token_noise * tokens.std(dim=tuple(range(tokens.dim() - 1)), keepdim=True) \
+                * torch.randn_like(tokens)
+        if self.token_dropout > 0:
+            keep = torch.rand(tokens.shape[:-1] + (1,), device=tokens.device) >= self.token_dropout
+            tokens = tokens * keep
+        return tokens
 
 
 def waypoint_baselines(train: ds.ExpertDataset, val: ds.ExpertDataset, samples, scale) -> dict[str, float]:
@@ -403,6 +421,8 @@ class TrainConfig:
     strategy: str = "ddp"  # ddp | fsdp (torch.distributed.fsdp.fully_shard), under torchrun
     aux_heads: bool = False  # add the auxiliary target heads on E_T (needs data with simulator labels)
     aux_weight: float | None = None  # None: the checkpoint config's (0.2)
+    token_noise: float = 0.0  # --freeze-vision: Gaussian noise on cached tokens (x channel std), training only
+    token_dropout: float = 0.0  # --freeze-vision: share of cached tokens zeroed, training only
     dino_path: str | None = None
     siglip_path: str | None = None
     qwen3_path: str | None = None
@@ -503,11 +523,12 @@ class Trainer:
             for p in self.model.vision.parameters():
                 p.requires_grad_(False)
             self.encoder = encoder_hash(self.model)
-            maker = lambda d: FeatureBatchMaker(d, self.tokenizer, self.config, self.device, self.encoder)  # noqa: E731
+            maker = lambda d, train=False: FeatureBatchMaker(  # noqa: E731
+                d, self.tokenizer, self.config, self.device, self.encoder, cfg.token_noise, cfg.token_dropout, train)
         else:
             self.encoder = None
-            maker = lambda d: BatchMaker(d, self.tokenizer, self.config, self.device)  # noqa: E731
-        self.make_train = maker(self.train_set)
+            maker = lambda d, train=False: BatchMaker(d, self.tokenizer, self.config, self.device)  # noqa: E731
+        self.make_train = maker(self.train_set, True)
         self.make_val = maker(self.val_set) if self.val_set \
             else None
 
@@ -642,6 +663,7 @@ class Trainer:
                 "device": self.device, "amp_bf16": self.amp, "seed": self.cfg.seed,
                 "freeze_vision": self.cfg.freeze_vision, "encoder_hash": self.encoder,
                 "aux_heads": bool(self.config.aux_heads), "aux_weight": float(self.config.aux_weight),
+                "token_noise": self.cfg.token_noise, "token_dropout": self.cfg.token_dropout,
                 "data": {"train": self.train_set.summary(), "val": self.val_set.summary() if self.val_set else None},
                 # val L_wp of predictors that ignore the images: a model that has learnt nothing but
                 # the mean motion sits at "mean" (or "stage_mean" if it knows the stage)
@@ -1011,6 +1033,10 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--aux-heads", action="store_true",
                    help="auxiliary target heads on E_T (visible, bearing, distance; needs labelled data)")
     p.add_argument("--aux-weight", type=float, default=None, help="weight of the auxiliary loss (default 0.2)")
+    p.add_argument("--token-noise", type=float, default=0.0,
+                   help="--freeze-vision: Gaussian noise on the cached tokens, x each channel's std (training only)")
+    p.add_argument("--token-dropout", type=float, default=0.0,
+                   help="--freeze-vision: share of cached tokens zeroed per window (training only)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu | cuda (one GPU per rank under torchrun)")
     p.add_argument("--amp", choices=("auto", "bf16", "none"), default="auto")
@@ -1032,6 +1058,7 @@ def parse_args(argv=None) -> TrainConfig:
                            val_batches=a.val_batches, log_every=a.log_every, save_every=a.save_every, seed=a.seed,
                            device=a.device, amp=a.amp, threads=a.threads, resume=a.resume, init=a.init,
                            freeze_vision=a.freeze_vision, aux_heads=a.aux_heads, aux_weight=a.aux_weight,
+                           token_noise=a.token_noise, token_dropout=a.token_dropout,
                            grad_accum=a.grad_accum, global_batch=a.global_batch,
                            grad_checkpointing=a.grad_checkpointing, strategy=a.strategy,
                            dino_path=a.dino_path, siglip_path=a.siglip_path, qwen3_path=a.qwen3_path,
