@@ -12,7 +12,10 @@ names):
   p50 / p99 / max (goal: no tick later than 150 ms);
 - camera, scan and command rates;
 - messages recorded vs published: per stamped topic, the stamps this script
-  received after the bag's first one against the bag's count (goal: equal);
+  received after the bag's first one against the bag's count, and how many of
+  them the bag lacks (goal: none).  This script's own reliable subscriber is a
+  lower bound of what was published: under load a slow reader can lose samples
+  of the publishers' KEEP_LAST history, the recorder then holding more;
 - whether the bag opens afterwards.
 tests/test_soak.py runs a short version.
 """

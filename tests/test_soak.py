@@ -21,7 +21,9 @@ def test_short_soak_records_everything_and_stops_cleanly(repo_root, tmp_path):
     assert res["bag_opens"], res["bag_error"]
     assert res["exit_codes"] == {"bridge": 0, "policy": 0, "monitor": 0, "record": 0}
     for topic, c in res["recorded_vs_published"].items():
+        # every stamp a second, independent subscriber received is in the bag (that
+        # subscriber is the lower bound: a slow reader can lose KEEP_LAST samples)
         assert c["published"] > 0 and c["missing"] == 0, (topic, c)
-        assert c["recorded"] == c["published"], (topic, c)
+        assert c["recorded"] >= c["published"], (topic, c)
     assert res["tick_ms"]["n"] > 0                       # the policy drove through the monitor
     assert res["rates_hz"]["/cmd_vel"] > 0
