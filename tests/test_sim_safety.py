@@ -12,6 +12,7 @@ import pytest
 pytestmark = [pytest.mark.ros, pytest.mark.sim]
 
 SEEK_BUDGET, FOLLOW_STEPS = 12, 5
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 
 
 def test_safety_puts_the_monitor_between_policy_and_base(rclpy_node, tmp_path):
@@ -19,12 +20,16 @@ def test_safety_puts_the_monitor_between_policy_and_base(rclpy_node, tmp_path):
 
     assert shutil.which("ros2"), "source ros2_ws/install/setup.bash first"
     publishers: dict[str, set] = {"/cmd_vel": set(), "/cmd_vel_in": set()}
+    most = {"/cmd_vel": 0, "/cmd_vel_in": 0}       # publishers seen at once
     stop = threading.Event()
 
     def watch_graph():
         while not stop.is_set():
             for topic, names in publishers.items():
-                names.update(i.node_name for i in rclpy_node.get_publishers_info_by_topic(topic))
+                infos = rclpy_node.get_publishers_info_by_topic(topic)
+                most[topic] = max(most[topic], len(infos))
+                # an endpoint discovered before its node's name reads _NODE_NAME_UNKNOWN_
+                names.update(i.node_name for i in infos if i.node_name != UNKNOWN_NODE)
             time.sleep(0.05)
 
     watcher = threading.Thread(target=watch_graph, daemon=True)
@@ -40,8 +45,8 @@ def test_safety_puts_the_monitor_between_policy_and_base(rclpy_node, tmp_path):
     assert [e["episode_id"] for e in events] == ["test-single-0001"]
     assert events[0]["metrics"]["steps"] >= 1
     # the graph: policy -> /cmd_vel_in -> monitor -> /cmd_vel, nobody else on /cmd_vel
-    assert publishers["/cmd_vel"] == {"collision_monitor"}
-    assert publishers["/cmd_vel_in"] == {"uesf_policy"}
+    assert publishers["/cmd_vel"] == {"collision_monitor"} and most["/cmd_vel"] == 1
+    assert publishers["/cmd_vel_in"] == {"uesf_policy"} and most["/cmd_vel_in"] == 1
     log = (tmp_path / "monitor.log").read_text()
     assert "/cmd_vel_in -> /cmd_vel" in log
     assert "shutdown: published zero velocity" in log
