@@ -195,6 +195,13 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     assert towers and all(np.array_equal(before[k].numpy(), after[k].numpy()) for k in towers)
     assert any(not np.array_equal(before[k].numpy(), after[k].numpy()) for k in before if k.startswith("projector."))
 
+    # the loss split reads the same cache and sets each group beside the image-blind baseline
+    from uesf_policy_node.analysis import format_table, loss_split
+    split = loss_split(out, [labelled], [labelled], stride=3)
+    assert split["source"] == "feature cache" and "follow/visible" in split["groups"]
+    assert all(r["entries"] > 0 and r["l_wp"] >= 0 and r["ratio"] > 0 for r in split["groups"].values())
+    assert "| all |" in format_table(split)
+
     # a cache of another encoder is refused with one line
     other = tmp_path / "other"
     assert train.main(["--head", "dual-td", "--data", str(labelled), "--out", str(other), "--freeze-vision",
