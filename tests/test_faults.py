@@ -18,7 +18,7 @@ import pytest
 
 from conftest import Proc
 
-pytestmark = [pytest.mark.ros, pytest.mark.sim]
+pytestmark = [pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]
 
 READY_TIMEOUT_S = 180.0         # model load on a busy 2-core CPU
 WAIT_S = 20.0

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-pytestmark = [pytest.mark.ros, pytest.mark.sim]
+pytestmark = [pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]
 
 
 def test_short_soak_records_everything_and_stops_cleanly(repo_root, tmp_path):
