@@ -103,8 +103,10 @@ def test_sim_bag_closed_zero_last_and_replay_check(sim_run, ros2_cmd):
 def test_sim_sigint_stops_everything_and_closes_the_bag(tmp_path, ros2_cmd):
     _world_available()
     token = uuid.uuid4().hex
+    # A seek budget far past the spec's 500 steps: the episode is still running when the SIGINT
+    # comes, however fast or loaded the machine (at 500 steps a loaded run could end first).
     proc = _sim(ros2_cmd, ["--episodes", "test-single-0001", "--record", tmp_path / "bags",
-                           "--log-dir", tmp_path / "logs"], token)
+                           "--log-dir", tmp_path / "logs", "--seek-budget", "5000"], token)
     deadline = time.monotonic() + 180
     policy_log = tmp_path / "logs" / "policy.log"
     record_log = tmp_path / "logs" / "record.log"
