@@ -5,7 +5,9 @@
 #   3. feature caches of every frame with the frozen towers (episodes already cached are skipped)
 #   4. the policy (projector, backbone, heads) on the cached tokens (--resume continues)
 # Every stage resumes after an interruption: run the same command again.  Scale with the
-# environment variables below (defaults: the run of docs/results.md).
+# environment variables below (defaults: the sizes and settings of run B in docs/results.md, whose
+# stages ran one by one on 2026-12-15, not yet as this one command; one thread per process: on a
+# loaded 2-core machine two OpenMP threads made perception 6x slower).
 #   bash scripts/train_default.sh            # then: bench --policy runs/default-dual-td
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -14,17 +16,18 @@ cd "$root"
 source .venv/bin/activate && source ros2_ws/install/setup.bash
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 
-DATA=${DATA:-data/t12}             # training episodes
-VAL=${VAL:-data/v12}               # validation episodes (val split: unseen scenes)
+DATA=${DATA:-data/train}           # training episodes
+VAL=${VAL:-data/val}               # validation episodes (val split: unseen scenes)
 RUNS=${RUNS:-runs}
 HEAD=${HEAD:-dual-td}
 WORKERS=${WORKERS:-2}
-TRAIN_SINGLE=${TRAIN_SINGLE:-20}   # seek-and-follow episodes per setting, and follow-only ones
-TRAIN_MULTI=${TRAIN_MULTI:-0}
-TRAIN_FOLLOW=${TRAIN_FOLLOW:-4}
+TRAIN_SINGLE=${TRAIN_SINGLE:-60}   # seek-and-follow episodes per setting, and follow-only ones
+TRAIN_MULTI=${TRAIN_MULTI:-40}
+TRAIN_FOLLOW=${TRAIN_FOLLOW:-24}
+TRAIN_FOLLOW_MULTI=${TRAIN_FOLLOW_MULTI:-13}
 VAL_EPISODES=${VAL_EPISODES:-8}
-PERCEPTION_STEPS=${PERCEPTION_STEPS:-1500}
-POLICY_STEPS=${POLICY_STEPS:-3000}
+PERCEPTION_STEPS=${PERCEPTION_STEPS:-1100}
+POLICY_STEPS=${POLICY_STEPS:-2500}
 NICE="nice -n 10"
 stage() { printf '\n[train_default] %s  (%s)\n' "$*" "$(date -u +%H:%M:%S)"; }
 
@@ -36,20 +39,22 @@ gen --split val --setting single --episodes 6 --out "$VAL" --mode follow
 gen --split train --setting single --episodes "$TRAIN_SINGLE" --out "$DATA"
 [ "$TRAIN_MULTI" -gt 0 ] && gen --split train --setting multi --episodes "$TRAIN_MULTI" --out "$DATA"
 [ "$TRAIN_FOLLOW" -gt 0 ] && gen --split train --setting single --episodes "$TRAIN_FOLLOW" --out "$DATA" --mode follow
+[ "$TRAIN_FOLLOW_MULTI" -gt 0 ] && gen --split train --setting multi --episodes "$TRAIN_FOLLOW_MULTI" --out "$DATA" --mode follow
 
 stage "2/4 perception pretraining -> $RUNS/perception"
 resume=(); [ -f "$RUNS/perception/last/state.json" ] && resume=(--resume)
 $NICE python -m uesf_policy_node.perception --data "$DATA" --val "$VAL" --out "$RUNS/perception" \
-  --head "$HEAD" --steps "$PERCEPTION_STEPS" --threads 2 --no-progress "${resume[@]}"
+  --head "$HEAD" --steps "$PERCEPTION_STEPS" --threads 1 --no-progress "${resume[@]}"
 
 stage "3/4 feature caches (frozen towers)"
 $NICE python -m uesf_policy_node.feature_cache --checkpoint "$RUNS/perception" --data "$DATA" "$VAL" \
-  --threads 2 --no-progress
+  --threads 1 --no-progress
 
 stage "4/4 policy on cached tokens -> $RUNS/default-$HEAD"
 resume=(); [ -f "$RUNS/default-$HEAD/last/trainer_state.json" ] && resume=(--resume)
 init=(--init "$RUNS/perception"); [ ${#resume[@]} -gt 0 ] && init=()
 $NICE python -m uesf_policy_node.train --preset tiny --head "$HEAD" --data "$DATA" --val "$VAL" \
   --out "$RUNS/default-$HEAD" "${init[@]}" "${resume[@]}" --freeze-vision --aux-heads \
-  --steps "$POLICY_STEPS" --lr 1e-3 --chunk-len 1 --val-every 250 --val-batches 40 --threads 2 --no-progress
+  --steps "$POLICY_STEPS" --lr 3e-4 --weight-decay 0.1 --token-noise 0.5 --token-dropout 0.2 --chunk-len 1 \
+  --val-every 250 --val-batches 40 --patience 6 --threads 1 --no-progress
 stage "done: $RUNS/default-$HEAD"
