@@ -21,21 +21,17 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import sys
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
 
@@ -45,6 +41,7 @@ from uesf_policy_node.collision_monitor import (
     DEFAULT_TIME_BEFORE_COLLISION_S, NO_INPUT, SHAPE_TYPES, CollisionMonitor,
     CollisionMonitorConfig, CollisionMonitorConfigError, MonitorState, PolygonConfig,
     points_from_scan)
+from uesf_policy_node.ros_main import StartupError, run
 
 try:  # a ROS 2 install's, or the workspace's src/tf2_msgs
     from tf2_msgs.msg import TFMessage
@@ -53,7 +50,6 @@ except ImportError:  # pragma: no cover - depends on the install
 
 NODE_NAME = "collision_monitor"             # Nav2's node name: one YAML section for both
 DIAG_STATUS_NAME = "uesf_collision_monitor"
-EXIT_STARTUP_ERROR = 2
 LOG_THROTTLE_S = 2.0
 STOP_ACK_TIMEOUT_S = 0.5
 DIAG_PERIOD_S = 1.0
@@ -71,14 +67,6 @@ QOS_TF_STATIC = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 # (docs/safety.md).
 DEFAULT_POLYGONS = ["PolygonStop"]
 DEFAULT_POLYGON_POINTS = "[[0.33, 0.2], [0.33, -0.2], [0.0, -0.2], [0.0, 0.2]]"
-
-
-class StartupError(Exception):
-    """Start-up cannot go on; the message is the one line the user sees."""
-
-
-class ShutdownRequested(BaseException):
-    """Raised by our SIGINT/SIGTERM handler so that main's finally path runs."""
 
 
 class BadScan(ValueError):
@@ -318,41 +306,8 @@ class CollisionMonitorNode(Node):
         self.get_logger().info("shutdown: published zero velocity")
 
 
-def _install_signal_handlers() -> None:
-    """SIGINT and SIGTERM raise ShutdownRequested (once), so the final zero still goes out."""
-    def handler(signum, _frame):
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        raise ShutdownRequested(signal.Signals(signum).name)
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
-
-
 def main(args=None) -> int:
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    _install_signal_handlers()
-    node = None
-    try:
-        node = CollisionMonitorNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except StartupError as exc:
-        print(f"[{NODE_NAME}] start-up failed: {exc}", file=sys.stderr, flush=True)
-        return EXIT_STARTUP_ERROR
-    except (ShutdownRequested, KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            try:
-                node.publish_stop()
-            except ShutdownRequested:
-                pass
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run(args, CollisionMonitorNode, NODE_NAME)
 
 
 if __name__ == "__main__":

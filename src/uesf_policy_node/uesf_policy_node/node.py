@@ -24,7 +24,6 @@ and exit code 2.  See docs/policy_node.md.
 from __future__ import annotations
 
 import math
-import signal
 import statistics
 import sys
 from collections import deque
@@ -39,20 +38,18 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension, String
 
 from uesf_policy_node.configuration_seekfollow import SPEC_MAX_ANGULAR, SPEC_MAX_LINEAR, SPEC_MIN_LINEAR
 from uesf_policy_node.controller import clamp_command
+from uesf_policy_node.ros_main import EXIT_STARTUP_ERROR, ShutdownRequested, StartupError, run  # noqa: F401
 
 NODE_NAME = "uesf_policy"
 DIAG_STATUS_NAME = "uesf_policy"            # the DiagnosticStatus.name other tools look for
-EXIT_STARTUP_ERROR = 2                      # exit code for a bad checkpoint or parameter
 
 # Images.  Channels per accepted raw encoding (ros-interfaces.md).
 ENCODING_CHANNELS = {"rgb8": 3, "bgr8": 3, "mono8": 1, "rgba8": 4}
@@ -84,18 +81,6 @@ PHASE_IDLE = "idle"
 
 # DiagnosticStatus levels as ints (the message constants are bytes).
 DIAG_OK, DIAG_WARN, DIAG_ERROR = 0, 1, 2
-
-
-class StartupError(Exception):
-    """A bad parameter or checkpoint: printed as one line, exit code 2."""
-
-
-class ShutdownRequested(BaseException):
-    """Raised by our SIGINT/SIGTERM handler so that main's finally path runs.
-
-    A BaseException (like KeyboardInterrupt) so that no ``except Exception``
-    in a callback swallows it.
-    """
 
 
 class BadImage(ValueError):
@@ -603,46 +588,14 @@ class PolicyNode(Node):
 
 
 # ---------------------------------------------------------------- entry point
-def _install_signal_handlers() -> None:
-    """SIGINT and SIGTERM raise ShutdownRequested (once) in the main thread.
-
-    rclpy's own handlers would shut the context down first, and a publisher of a
-    shut-down context cannot send the final zero command.
-    """
-    def handler(signum, _frame):
-        signal.signal(signal.SIGINT, signal.SIG_IGN)    # a second signal must not cut the stop short
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        raise ShutdownRequested(signal.Signals(signum).name)
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+def _configured_node() -> PolicyNode:
+    node = PolicyNode()
+    node.configure()
+    return node
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    _install_signal_handlers()
-    node = None
-    try:
-        node = PolicyNode()
-        node.configure()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except StartupError as exc:
-        print(f"[{NODE_NAME}] start-up failed: {exc}", file=sys.stderr, flush=True)
-        return EXIT_STARTUP_ERROR
-    except (ShutdownRequested, KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            try:
-                node.publish_stop()
-            except ShutdownRequested:
-                pass
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run(args, _configured_node, NODE_NAME)
 
 
 if __name__ == "__main__":
