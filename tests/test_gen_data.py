@@ -184,3 +184,38 @@ def test_bad_arguments_fail_with_a_message(tmp_path):
                            "single", "--episodes", "1", "--out", str(tmp_path), "--image-size", "8"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "--image-size" in proc.stderr
+
+
+def test_a_dead_worker_ends_the_run_with_one_line_and_resume_makes_the_rest(tmp_path):
+    """SIGKILL one pool worker mid-run: gen_data ends within a bounded time (it used to wait on
+    imap_unordered forever) with one line and exit 2; the same command then completes the set."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    out = tmp_path / "d"
+    cmd = [sys.executable, "-m", "uesf_sim_bridge.gen_data", "--split", "train", "--setting", "single",
+           "--episodes", "4", "--out", str(out), "--workers", "2", "--no-progress", "--seek-budget", "40",
+           "--follow-steps", "10", "--no-labels"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    victim = None
+    while time.monotonic() < deadline and victim is None and proc.poll() is None:
+        kids = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", "spawn_main"], capture_output=True, text=True)
+        pids = [int(p) for p in kids.stdout.split()]
+        if pids:
+            victim = pids[0]
+        time.sleep(0.1)
+    assert victim is not None, "no worker process appeared"
+    time.sleep(1.0)                                  # the worker has imported and started an episode
+    import os
+    os.kill(victim, signal.SIGKILL)
+    _, err = proc.communicate(timeout=120)           # bounded: the run ends by itself
+    if proc.returncode == 0:
+        pytest.skip("the run finished before the worker was killed")
+    lines = [ln for ln in err.strip().splitlines() if ln.startswith("gen_data:")]
+    assert proc.returncode == 2 and len(lines) == 1 and "worker process died" in lines[0], err
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    from uesf_policy_node import dataset as ds
+    assert len(ds.ExpertDataset([out]).episodes) == 4

@@ -84,6 +84,54 @@ def test_resume_continues_exactly_where_it_stopped(data_dir, tmp_path):
     assert all(r["router_acc"] == "" and r["ce"] == "" for r in _rows(split))  # single head: no router
 
 
+@pytest.mark.parametrize("left", ["tmp_and_old", "old_only"])
+def test_resume_after_a_kill_inside_the_state_swap(data_dir, tmp_path, left):
+    """save_last writes last.tmp, moves last -> last.old, then last.tmp -> last: a kill between the
+    two renames leaves no last/; --resume takes the newest complete state and goes on."""
+    args = ["--head", "single", "--data", str(data_dir), "--steps", "4", "--lr", "5e-4", "--warmup", "2", *FAST]
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    assert train.main([*args, "--out", str(full)]) == 0
+    assert train.main([*args, "--out", str(cut), "--stop-after", "2"]) == 0
+    import shutil
+    if left == "tmp_and_old":      # killed after the first rename: the new state complete in last.tmp
+        shutil.copytree(cut / "last", cut / "last.tmp")
+    (cut / "last").rename(cut / "last.old")
+    rows_before = _rows(cut)
+    assert train.main([*args, "--out", str(cut), "--resume"]) == 0
+    state = json.loads((cut / "last" / "trainer_state.json").read_text())["state"]
+    assert state["step"] == 4 and not (cut / "last.old").exists() and not (cut / "last.tmp").exists()
+    assert _rows(cut)[:len(rows_before)] == rows_before          # metrics.csv kept, then appended
+    a, b = _weights(full / "last"), _weights(cut / "last")
+    for k in a:
+        np.testing.assert_allclose(a[k].numpy(), b[k].numpy(), atol=1e-6, err_msg=k)
+
+
+def test_ctrl_c_saves_the_state_and_resume_continues(data_dir, tmp_path):
+    """SIGINT in the middle of training: exit 130 with one line, the last state on disk, and the
+    same command with --resume finishes the schedule."""
+    import signal
+    import time
+    out = tmp_path / "ckpt"
+    cmd = [sys.executable, "-m", "uesf_policy_node.train", "--head", "single", "--data", str(data_dir),
+           "--out", str(out), "--steps", "400", "--save-every", "1000", *FAST]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None:
+        if (out / "metrics.csv").is_file() and len(_rows(out)) >= 2:
+            break
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted at step" in err and "--resume" in err
+    state = json.loads((out / "last" / "trainer_state.json").read_text())["state"]
+    assert 4 <= state["step"] < 400 and state["stopped"] == "interrupted"
+    done = subprocess.run([*cmd[:cmd.index("--steps") + 1], str(state["step"] + 2), *FAST, "--resume"],
+                          capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr
+    assert json.loads((out / "last" / "trainer_state.json").read_text())["state"]["step"] == state["step"] + 2
+
+
 def test_bad_input_is_one_line_error(tmp_path, capsys):
     assert train.main(["--head", "dual-pa", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "o"),
                        "--threads", "1"]) == 2

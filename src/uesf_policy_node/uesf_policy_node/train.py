@@ -62,6 +62,7 @@ METRICS_FILE = "metrics.csv"
 TRAINING_FILE = "training.json"
 OPTIMIZER_FILE = "optimizer.safetensors"
 STATE_FILE = "trainer_state.json"
+BEST_TMP_DIR = ".best.tmp"
 METRIC_FIELDS = ("step", "epoch", "phase", "loss", "l_wp", "ce", "router_acc", "lr", "val_loss",
                  "samples_per_s", "unique_frames", "wall_s")
 TRAINER_STATE_VERSION = 1
@@ -495,6 +496,11 @@ class Trainer:
 
         self.state = {"step": 0, "epoch": 0, "batch_in_epoch": 0, "best_val": None, "best_step": None,
                       "bad_validations": 0, "stopped": None, "train_seconds": 0.0, "samples_seen": 0}
+        if cfg.resume and self.dist.main:
+            self._recover_last()   # a kill inside save_last
+        if cfg.resume and self.dist.enabled:
+            import torch.distributed as dist
+            dist.barrier()
         self.model, self.tokenizer = self._build_model()
         self.config = self.model.config
         self.model.to(self.device).train()
@@ -699,22 +705,46 @@ class Trainer:
             _rmtree(old)
 
     def save_best(self) -> None:
+        """The best checkpoint's files, each written to OUT/.best.tmp and replaced into OUT (a kill
+        mid-save keeps the previous best file by file; training.json goes last)."""
         state = self._full_state()  # collective under FSDP
         if self.dist.main:
-            self._save_model(self.out, state)
-            (self.out / TRAINING_FILE).write_text(json.dumps(self._metadata(), indent=1) + "\n")
+            tmp = self.out / BEST_TMP_DIR
+            _rmtree(tmp)
+            self._save_model(tmp, state)
+            (tmp / TRAINING_FILE).write_text(json.dumps(self._metadata(), indent=1) + "\n")
+            names = sorted(p.name for p in tmp.iterdir() if p.name != TRAINING_FILE) + [TRAINING_FILE]
+            for name in names:
+                os.replace(tmp / name, self.out / name)
+            _rmtree(tmp)
+
+    def _recover_last(self) -> None:
+        """After a kill inside save_last: OUT/last missing, the new state complete in last.tmp
+        (its trainer_state.json is written last) or the previous one in last.old -> last."""
+        if self.last.exists():
+            return
+        for candidate in (self.out / (LAST_DIR + ".tmp"), self.out / (LAST_DIR + ".old")):
+            if (candidate / STATE_FILE).is_file() and (candidate / "model.safetensors").is_file():
+                os.replace(candidate, self.last)
+                return
 
     # ---------------------------------------------------------------- logging
     def _open_log(self):
         path = self.out / METRICS_FILE
-        rows = []
         if self.cfg.resume and path.is_file():  # drop rows logged after the state we resume from
             with open(path, newline="") as fh:
                 rows = [r for r in csv.DictReader(fh) if int(r["step"]) <= self.state["step"]]
+            tmp = path.with_name(METRICS_FILE + ".tmp")   # rewritten aside and swapped: never truncated
+            with open(tmp, "w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=METRIC_FIELDS)
+                w.writeheader()
+                w.writerows(rows)
+            os.replace(tmp, path)
+            fh = open(path, "a", newline="")
+            return fh, csv.DictWriter(fh, fieldnames=METRIC_FIELDS)
         fh = open(path, "w", newline="")
         writer = csv.DictWriter(fh, fieldnames=METRIC_FIELDS)
         writer.writeheader()
-        writer.writerows(rows)
         fh.flush()
         return fh, writer
 
@@ -851,55 +881,69 @@ class Trainer:
         t_log = time.time()
         n_log = 0
         stop = None
-        while stop is None:
-            if st["step"] >= self.total_steps:
-                stop = "steps"
-                break
-            if st["epoch"] >= self.hp.max_epochs:
-                stop = "max_epochs"
-                break
-            batches = self.sampler.epoch(st["epoch"])  # this rank's micro-batches
-            a = self.grad_accum
-            steps = [batches[i:i + a] for i in range(st["batch_in_epoch"], len(batches) - a + 1, a)]
-            for group in steps:
-                m = self.train_step(group)
-                windows = sum(len(samples) for samples in group)
-                st["step"] += 1
-                st["batch_in_epoch"] += a
-                st["samples_seen"] += windows * self.dist.world_size
-                run_steps += 1
-                n_log += windows
-                for k, v in m.items():
-                    acc.setdefault(k, []).append(v)
-                bar.update(1)
-                if st["step"] % cfg.log_every == 0 and self.dist.main:
-                    rate = n_log * self.dist.world_size / max(time.time() - t_log, 1e-9)
-                    mean = {k: float(np.nanmean(v)) if not all(x != x for x in v) else float("nan")
-                            for k, v in acc.items()}
-                    writer.writerow(_row(st["step"], st["epoch"], "train", mean, lr=m["lr"], val_loss=None,
-                                         wall=time.time() - wall0, rate=rate, frames=mean["unique_frames"]))
-                    fh.flush()
-                    bar.set_postfix(loss=f"{mean['loss']:.4f}", l_wp=f"{mean['l_wp']:.4f}",
-                                    sps=f"{rate:.1f}", best=st["best_val"])
-                    acc, t_log, n_log = {}, time.time(), 0
-                st["train_seconds"] = time.time() - wall0
-                if self.val_set is not None and st["step"] % self.hp.val_every == 0:
-                    if self._validation(writer, fh, wall0):
-                        stop = "early_stopping"
-                    self.save_last()
-                elif st["step"] % cfg.save_every == 0:
-                    self.save_last()
-                if stop is None and st["step"] >= self.total_steps:
+        try:
+            while stop is None:
+                if st["step"] >= self.total_steps:
                     stop = "steps"
-                if stop is None and cfg.stop_after and run_steps >= cfg.stop_after:
-                    stop = "stop_after"
-                if stop is None and cfg.time_limit and time.time() - run_start >= cfg.time_limit:
-                    stop = "time_limit"
-                if stop is not None:
                     break
-            else:
-                st["epoch"] += 1
-                st["batch_in_epoch"] = 0
+                if st["epoch"] >= self.hp.max_epochs:
+                    stop = "max_epochs"
+                    break
+                batches = self.sampler.epoch(st["epoch"])  # this rank's micro-batches
+                a = self.grad_accum
+                steps = [batches[i:i + a] for i in range(st["batch_in_epoch"], len(batches) - a + 1, a)]
+                for group in steps:
+                    m = self.train_step(group)
+                    windows = sum(len(samples) for samples in group)
+                    st["step"] += 1
+                    st["batch_in_epoch"] += a
+                    st["samples_seen"] += windows * self.dist.world_size
+                    run_steps += 1
+                    n_log += windows
+                    for k, v in m.items():
+                        acc.setdefault(k, []).append(v)
+                    bar.update(1)
+                    if st["step"] % cfg.log_every == 0 and self.dist.main:
+                        rate = n_log * self.dist.world_size / max(time.time() - t_log, 1e-9)
+                        mean = {k: float(np.nanmean(v)) if not all(x != x for x in v) else float("nan")
+                                for k, v in acc.items()}
+                        writer.writerow(_row(st["step"], st["epoch"], "train", mean, lr=m["lr"], val_loss=None,
+                                             wall=time.time() - wall0, rate=rate, frames=mean["unique_frames"]))
+                        fh.flush()
+                        bar.set_postfix(loss=f"{mean['loss']:.4f}", l_wp=f"{mean['l_wp']:.4f}",
+                                        sps=f"{rate:.1f}", best=st["best_val"])
+                        acc, t_log, n_log = {}, time.time(), 0
+                    st["train_seconds"] = time.time() - wall0
+                    if self.val_set is not None and st["step"] % self.hp.val_every == 0:
+                        if self._validation(writer, fh, wall0):
+                            stop = "early_stopping"
+                        self.save_last()
+                    elif st["step"] % cfg.save_every == 0:
+                        self.save_last()
+                    if stop is None and st["step"] >= self.total_steps:
+                        stop = "steps"
+                    if stop is None and cfg.stop_after and run_steps >= cfg.stop_after:
+                        stop = "stop_after"
+                    if stop is None and cfg.time_limit and time.time() - run_start >= cfg.time_limit:
+                        stop = "time_limit"
+                    if stop is not None:
+                        break
+                else:
+                    st["epoch"] += 1
+                    st["batch_in_epoch"] = 0
+        except BaseException:
+            # Ctrl-C, SIGTERM-as-exception or an error: keep what was trained.  The state is the
+            # one after the last complete step (at most the step in progress is done again).
+            bar.close()
+            if self.dist.main and not self.dist.enabled:   # a save is collective under torchrun
+                st["train_seconds"] = time.time() - wall0
+                st["stopped"] = "interrupted"
+                self.save_last()
+                print(f"train: interrupted at step {st['step']}: state saved in {self.last}; the same command "
+                      "with --resume continues", file=sys.stderr, flush=True)
+            if fh is not None:
+                fh.close()
+            raise
         bar.close()
         st["train_seconds"] = time.time() - wall0
         # time_limit also validates at the end and guarantees a checkpoint in OUT (a run that is
@@ -1076,6 +1120,8 @@ def main(argv=None) -> int:
     except (ds.DatasetError, CheckpointError, FloatingPointError, ValueError) as e:
         print(f"train: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return 130   # the state was saved (Trainer.fit says where)
     if trainer.dist.main:
         print(f"train: stopped ({state['stopped']}) at step {state['step']} / {trainer.total_steps}, epoch "
               f"{state['epoch']}, best val {state['best_val']} at step {state['best_step']}, "

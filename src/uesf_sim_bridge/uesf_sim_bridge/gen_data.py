@@ -350,10 +350,22 @@ def main(argv=None) -> int:
             done(_work(task))
     else:
         ctx = mp.get_context("spawn")  # a fresh process per worker: its own MuJoCo/EGL context
+        # concurrent.futures, not multiprocessing.Pool: a worker that dies (SIGKILL, out of
+        # memory) breaks the pool at once instead of leaving imap_unordered waiting forever.
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures.process import BrokenProcessPool
         try:
-            with ctx.Pool(min(args.workers, len(tasks)), initializer=_worker_init, initargs=(digest,)) as pool:
-                for entry in pool.imap_unordered(_work, tasks):
-                    done(entry)
+            with ProcessPoolExecutor(min(args.workers, len(tasks)), mp_context=ctx, initializer=_worker_init,
+                                     initargs=(digest,)) as pool:
+                for fut in as_completed([pool.submit(_work, t) for t in tasks]):
+                    done(fut.result())
+        except BrokenProcessPool:   # a RuntimeError too: caught first
+            finished = bar.n
+            bar.close()
+            print(f"gen_data: a worker process died (killed, or out of memory): the {finished} episode(s) "
+                  f"finished in this run are kept in {out}; run the same command again to make the rest",
+                  file=sys.stderr)
+            return 2
         except RuntimeError as e:   # the episodes done so far are complete and kept
             bar.close()
             print(f"gen_data: {e}", file=sys.stderr)
