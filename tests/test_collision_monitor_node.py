@@ -257,8 +257,14 @@ def test_stamped_commands_keep_their_stamp(rclpy_node, ros2_cmd, repo_root, tmp_
         deadline = time.monotonic() + WAIT_S
         while rclpy_node.count_subscribers("/cmd_vel_in") == 0 and time.monotonic() < deadline:
             time.sleep(0.05)
-        time.sleep(0.5)                                   # a few scans in
-        out, state = side.answer(0.3, 0.1)                # stamped 42.000000500 s
+        # Until the monitor has a fresh scan it holds zero (stale source = stop): ask again until the
+        # command passes (event-driven, so a loaded machine only makes it wait longer).
+        deadline = time.monotonic() + WAIT_S
+        while True:
+            out, state = side.answer(0.3, 0.1)            # stamped 42.000000500 s
+            if out.twist.linear.x != 0.0 or time.monotonic() > deadline:
+                break
+            time.sleep(0.1)
         assert (out.header.stamp.sec, out.header.stamp.nanosec) == (42, 500)
         assert out.header.frame_id == "base_link"
         assert (out.twist.linear.x, out.twist.angular.z) == pytest.approx((0.3, 0.1))

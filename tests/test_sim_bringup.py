@@ -108,14 +108,14 @@ def test_sim_sigint_stops_everything_and_closes_the_bag(tmp_path, ros2_cmd):
     proc = _sim(ros2_cmd, ["--episodes", "test-single-0001", "--record", tmp_path / "bags",
                            "--log-dir", tmp_path / "logs", "--seek-budget", "5000"], token)
     deadline = time.monotonic() + 180
-    policy_log = tmp_path / "logs" / "policy.log"
-    record_log = tmp_path / "logs" / "record.log"
-    while time.monotonic() < deadline:       # wait until the episode runs and is recorded
-        if policy_log.exists() and "episode 1:" in policy_log.read_text(errors="replace") \
-                and "subscribed /camera/image_raw" in record_log.read_text(errors="replace"):
+    # Wait on the bag itself (the children's logs are block-buffered into files, so a line can
+    # appear only when the episode is over): frames are being recorded once it grows.
+    while time.monotonic() < deadline and proc.poll() is None:
+        sizes = [p.stat().st_size for p in (tmp_path / "bags").rglob("*.mcap")] \
+            if (tmp_path / "bags").is_dir() else []
+        if sizes and max(sizes) > 300_000:
             break
         time.sleep(0.2)
-    time.sleep(2.0)
     os.killpg(proc.pid, signal.SIGINT)
     out, _ = proc.communicate(timeout=120)
     assert proc.returncode != 0 and "interrupted" in out, out

@@ -113,7 +113,7 @@ def test_ctrl_c_saves_the_state_and_resume_continues(data_dir, tmp_path):
     import time
     out = tmp_path / "ckpt"
     cmd = [sys.executable, "-m", "uesf_policy_node.train", "--head", "single", "--data", str(data_dir),
-           "--out", str(out), "--steps", "400", "--save-every", "1000", *FAST]
+           "--out", str(out), "--steps", "100000", "--save-every", "100000", *FAST]   # still running at the SIGINT
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and proc.poll() is None:
@@ -125,7 +125,7 @@ def test_ctrl_c_saves_the_state_and_resume_continues(data_dir, tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted at step" in err and "--resume" in err
     state = json.loads((out / "last" / "trainer_state.json").read_text())["state"]
-    assert 4 <= state["step"] < 400 and state["stopped"] == "interrupted"
+    assert 4 <= state["step"] < 100000 and state["stopped"] == "interrupted"
     done = subprocess.run([*cmd[:cmd.index("--steps") + 1], str(state["step"] + 2), *FAST, "--resume"],
                           capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr
