@@ -568,3 +568,16 @@ def test_record_split_and_sigkill_recovery(rclpy_node, spawn, ros2_cmd, tmp_path
     r = BagReader(out / "episode_002")
     assert [m.decode().header.stamp.sec for m in r.messages(["/camera/image_raw"])] == \
         list(range(10, 15))
+
+
+def test_bag_recover_ctrl_c_is_one_line_not_a_traceback(tmp_path, monkeypatch, capsys):
+    """Ctrl-C during a recovery: one line saying the input is kept and how to finish, exit 130."""
+    from uesf_bringup import bag_recover
+
+    def interrupted(*_a, **_k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bag_recover, "recover_bag", interrupted)
+    assert bag_recover.main([str(tmp_path / "some_bag")]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "interrupted" in err[0] and "again" in err[0]

@@ -31,6 +31,11 @@ def main(argv: list[str] | None = None) -> int:
     except BagError as exc:
         print(f"bag_recover: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # Every step of the recovery is a rename or a new file, and the input is never deleted.
+        print(f"bag_recover: interrupted: {args.bag} is untouched or kept as .damaged; run the same command "
+              "again to finish", file=sys.stderr)
+        return 130
     print(report.summary())
     return 0
 
