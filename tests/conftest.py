@@ -91,6 +91,13 @@ def rclpy_node():
         rclpy.try_shutdown(context=ctx)
 
 
+def default_sigint() -> None:
+    """preexec_fn for children a test stops with SIGINT: a run started as a background job of a
+    non-interactive shell inherits SIGINT ignored (POSIX), and so would every child."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Proc:
     """A child process with its combined output captured to a file."""
 

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import default_sigint
 from uesf_bringup.bagio import BagReader
 
 
@@ -47,7 +48,7 @@ def _sim(ros2_cmd, args, token, timeout=400):
     env = {**os.environ, "UESF_SIM_TEST_TOKEN": token}
     return subprocess.Popen([ros2_cmd, "run", "uesf_bringup", "sim", *map(str, args)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=default_sigint)
 
 
 @pytest.fixture(scope="module")

@@ -114,7 +114,9 @@ def test_ctrl_c_saves_the_state_and_resume_continues(data_dir, tmp_path):
     out = tmp_path / "ckpt"
     cmd = [sys.executable, "-m", "uesf_policy_node.train", "--head", "single", "--data", str(data_dir),
            "--out", str(out), "--steps", "100000", "--save-every", "100000", *FAST]   # still running at the SIGINT
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    from conftest import default_sigint
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=default_sigint)
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and proc.poll() is None:
         if (out / "metrics.csv").is_file() and len(_rows(out)) >= 2:
