@@ -66,6 +66,17 @@ class TeacherPolicy(ExpertPolicy):
         return Teacher(world, spec, follow_steps=limits.follow_steps, found_at=0 if limits.follow_only else None)
 
 
+class ServoTeacherPolicy(ExpertPolicy):
+    """The teacher with the visual-servo follower (teacher.ServoTeacher)."""
+
+    name = "teacher-servo"
+
+    def _make(self, world, spec, limits: EpisodeLimits):
+        from .teacher import ServoTeacher
+        return ServoTeacher(world, spec, follow_steps=limits.follow_steps,
+                            found_at=0 if limits.follow_only else None)
+
+
 class RandomPolicy:
     name = "random"
     needs_frames = False
@@ -146,11 +157,13 @@ def make_policy(name: str, device: str = "cpu", seed: int = BENCH_SEED):
         return ExpertPolicy()
     if name == "teacher":
         return TeacherPolicy()
+    if name == "teacher-servo":
+        return ServoTeacherPolicy()
     if name == "random":
         return RandomPolicy(seed)
     if name != "default" and not Path(name).is_dir():
-        _exit_bad_input(f"--policy {name!r} is not expert, teacher, random, default or a checkpoint "
-                        "directory")
+        _exit_bad_input(f"--policy {name!r} is not expert, teacher, teacher-servo, random, default or a "
+                        "checkpoint directory")
     from uesf_policy_node.checkpoint import CheckpointError
     try:
         return RuntimePolicy(None if name == "default" else name, device)
@@ -281,7 +294,7 @@ def run_ros(specs, policy_name: str, opts: RunOptions, device: str = "cpu",
     runner = getattr(ros_runner, "run_episodes_ros", None)
     if runner is None:
         raise SystemExit("bench --ros is not yet available: ros_runner has no run_episodes_ros")
-    if policy_name in ("expert", "teacher", "random"):
+    if policy_name in ("expert", "teacher", "teacher-servo", "random"):
         raise SystemExit("bench --ros runs checkpoint policies only (default or a directory)")
     cfg = ros_runner.RosRunConfig(checkpoint=None if policy_name == "default" else policy_name,
                                   image_size=tuple(opts.image_size), device=device,
@@ -305,7 +318,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--setting", choices=ep.SETTINGS, default="single")
     p.add_argument("--episodes", type=int, default=10, help="number of episodes")
     p.add_argument("--start", type=int, default=0, help="first episode index")
-    p.add_argument("--policy", default="default", help="expert | teacher | random | default | CHECKPOINT_DIR")
+    p.add_argument("--policy", default="default",
+                   help="expert | teacher | teacher-servo | random | default | CHECKPOINT_DIR")
     p.add_argument("--mode", choices=modes.MODES, default=modes.DEFAULT_MODE,
                    help="seek-follow (the task) or follow (target in view at 1.5-3 m, found at step 0)")
     p.add_argument("--instructions", help="file of phrasings (one per line, {description} {room} {pronoun})")
@@ -367,7 +381,7 @@ def main(argv=None) -> int:
         results = run_in_process(specs, policy, opts, progress=not args.no_progress,
                                  done=partial.done if partial else None,
                                  on_result=partial.add if partial else None)
-        policy_name = args.policy if args.policy in ("expert", "teacher", "random", "default") else policy.name
+        policy_name = args.policy if args.policy in ("expert", "teacher", "teacher-servo", "random", "default") else policy.name
         checkpoint = str(getattr(getattr(policy, "rt", None), "checkpoint_dir", None) or "") or None
     out = summary(results, args, policy_name, checkpoint)
     out["episode_list_digest"] = ep.list_digest(specs)

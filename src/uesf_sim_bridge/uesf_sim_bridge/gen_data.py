@@ -43,7 +43,7 @@ from .expert import NUM_WAYPOINTS, Expert, future_waypoints
 from .labels import CLASS_NAMES, FrameLabeler, stack_labels
 from .metrics import EpisodeEvaluator, EpisodeLimits
 from .people import ATTRIBUTE_SPACE
-from .teacher import Teacher
+from .teacher import ServoTeacher, Teacher
 
 DEFAULT_IMAGE_SIZE = 128  # px, square: the tiny preset's input size (render at the checkpoint's size)
 CARD_VERSION = 1
@@ -55,7 +55,7 @@ SIM_SOURCES = ("episodes.py", "expert.py", "teacher.py", "world.py", "robot.py",
                "gen_data.py")
 # Who drives the data: the camera-imitable teacher (the default: what the policy learns) or the
 # privileged expert (the benchmark's ceiling; its seek uses the hidden target's position).
-TEACHERS = {"teacher": Teacher, "expert": Expert}
+TEACHERS = {"teacher": Teacher, "teacher-servo": ServoTeacher, "expert": Expert}
 DEFAULT_TEACHER = "teacher"
 
 

@@ -209,3 +209,33 @@ class Teacher(Expert):
         v, omega = float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
         v, omega = self._safe_command(pose, v, omega, self.visible)
         return float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
+
+
+class ServoTeacher(Teacher):
+    """The teacher with a visual-servo follower (issue 12's alternative to the follow planner).
+
+    Seek as ``Teacher``.  From the found step on, while the target is in view
+    (``in_camera_view``) every command is explained by the camera: face the target and
+    hold the Expert's follow distance, with the target's speed away from the robot as
+    feed-forward (what the change of its apparent size shows), like the ground-truth box
+    servo of the EVT-Bench reference agent.  No forecast of where people will walk, no
+    planner.  When the target is out of view it regains it as the Expert does (the
+    nearest place that sees it past the walls), which the spec allows once the target
+    has been seen; these steps are a small share of the data.  The people-safety filter
+    stays on.
+    """
+
+    def act(self) -> tuple[float, float]:
+        pose = tuple(float(x) for x in self.world.robot_pose())
+        self._update_stage(pose)
+        if self.stage == 0:
+            return super().act()     # the tour (found(t) does not hold at this state)
+        obs = observe(self.world)
+        self.visible = in_camera_view(self.world, pose, obs.target_torso, obs.line_of_sight, self.tcfg.see_range)
+        self.seen = True
+        target_pose = np.asarray(self.world.people_poses(), dtype=float)[0]
+        speed = self._target_speed(target_pose, pose)
+        v, omega = self._follow(pose, target_pose, obs.line_of_sight, speed)
+        v, omega = float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
+        v, omega = self._safe_command(pose, v, omega, self.visible)
+        return float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
