@@ -13,7 +13,9 @@ set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
 # shellcheck disable=SC1091
+set +u   # colcon's setup.bash reads unset variables (COLCON_TRACE)
 source .venv/bin/activate && source ros2_ws/install/setup.bash
+set -u
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 
 DATA=${DATA:-data/train}           # training episodes

@@ -74,6 +74,21 @@ def test_teacher_finds_and_follows_a_single_person():
     assert res["found"] and res["outcome"] == "success", res
 
 
+def test_servo_teacher_follows_without_the_planner(monkeypatch):
+    """The visual-servo teacher follows a single person (follow-only) with its reactive law
+    alone: the follow planner, which forecasts where people will walk, is never asked."""
+    from uesf_sim_bridge import follow_planner
+    from uesf_sim_bridge.bench import RunOptions, ServoTeacherPolicy, run_episode
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the servo teacher asked the follow planner")
+    monkeypatch.setattr(follow_planner.FollowPlanner, "act", refuse)
+    spec = modes.follow_variant(ep.generate_episode("test", "single", 0))
+    res = run_episode(spec, ServoTeacherPolicy(), RunOptions(image_size=(32, 32), limits=modes.limits_for(
+        "follow", EpisodeLimits(follow_steps=60))))
+    assert res["found_step"] == 0 and res["outcome"] == "success", res
+
+
 def test_follow_variant_starts_in_view_and_counts_from_step_zero():
     spec = ep.generate_episode("test", "multi", 1)
     fol = modes.follow_variant(spec)
