@@ -89,6 +89,33 @@ def test_servo_teacher_follows_without_the_planner(monkeypatch):
     assert res["found_step"] == 0 and res["outcome"] == "success", res
 
 
+def test_on_policy_round_labels_the_drivers_states_with_the_teacher(tmp_path):
+    """gen_data --driver: the checkpoint drives (beta 0) or the teacher does (beta 1); either way
+    the teacher's command at each visited state is the label, as waypoints the controller inverts."""
+    from uesf_policy_node.checkpoint import DEFAULT_CHECKPOINT_DIR
+    from uesf_policy_node.controller import waypoints_to_velocity
+    from uesf_policy_node.dataset import ExpertDataset
+    from uesf_sim_bridge.gen_data import main
+    common = ["--split", "train", "--setting", "single", "--episodes", "1", "--mode", "follow",
+              "--teacher", "teacher-servo", "--follow-steps", "15", "--no-progress", "--no-labels"]
+    runs = {}
+    for name, extra in (("teacher", []), ("beta1", ["--driver", str(DEFAULT_CHECKPOINT_DIR), "--beta", "1"]),
+                        ("beta0", ["--driver", str(DEFAULT_CHECKPOINT_DIR), "--beta", "0", "--round", "3"])):
+        assert main(common + ["--out", str(tmp_path / name)] + extra) == 0
+        runs[name] = ExpertDataset([tmp_path / name]).episodes[0]
+    assert runs["teacher"].episode_id == "train-single-0000-follow"
+    assert runs["beta1"].episode_id == "train-single-0000-follow-d1"
+    assert runs["beta0"].episode_id == "train-single-0000-follow-d3"
+    np.testing.assert_allclose(runs["beta1"].poses, runs["teacher"].poses, atol=1e-9)   # the teacher drove
+    n = min(len(runs["beta0"]), len(runs["teacher"]))
+    assert not np.allclose(runs["beta0"].poses[:n + 1], runs["teacher"].poses[:n + 1], atol=1e-3)
+    for e in (runs["beta1"], runs["beta0"]):
+        assert e.entry["driver"] == str(DEFAULT_CHECKPOINT_DIR) and e.waypoint_mask.all()
+        for t in range(len(e)):
+            np.testing.assert_allclose(waypoints_to_velocity(e.waypoints[t]), e.actions[t], atol=1e-5)
+    assert main(common + ["--out", str(tmp_path / "bad"), "--driver", str(tmp_path / "nowhere")]) == 2
+
+
 def test_follow_variant_starts_in_view_and_counts_from_step_zero():
     spec = ep.generate_episode("test", "multi", 1)
     fol = modes.follow_variant(spec)

@@ -451,3 +451,18 @@ def future_waypoints(poses: np.ndarray, t: int, m: int = NUM_WAYPOINTS) -> tuple
         out[i - 1] = (c * dx + s * dy, -s * dx + c * dy, wrap_angle(poses[t + i, 2] - th0))
         mask[i - 1] = True
     return out, mask
+
+
+def command_waypoints(v: float, omega: float, dt: float, m: int = NUM_WAYPOINTS) -> np.ndarray:
+    """Waypoint i = the pose after driving the constant command (v, omega) for i * dt from the
+    origin (a unicycle arc), in that frame: (m, 3) x fwd, y left, theta ccw.  The label of an
+    on-policy state (gen_data --driver): the teacher's command there, held for the horizon;
+    ``waypoints_to_velocity`` inverts it to (v, omega) exactly."""
+    t = np.arange(1, m + 1) * float(dt)
+    theta = float(omega) * t
+    if abs(omega) < 1e-9:
+        x, y = float(v) * t, np.zeros(m)
+    else:
+        r = float(v) / float(omega)
+        x, y = r * np.sin(theta), r * (1.0 - np.cos(theta))
+    return np.stack([x, y, theta], axis=1)

@@ -11,6 +11,11 @@ frame at the checkpoint's image size, the pose, the action and z_t; the labels
 are the M = 10 future expert poses in the robot frame at t
 (expert.future_waypoints) with a validity mask, False past the episode's end.
 
+On-policy rounds (DAgger): ``--driver CHECKPOINT [--beta B] [--round N]`` lets the
+checkpoint drive (the teacher's command executed on a share B of the steps), the
+teacher acting on every visited state; its command, held for the horizon
+(expert.command_waypoints), is each step's label, and episode ids get "-dN".
+
 Stored per episode (uesf_policy_node.dataset): episodes/<id>.npz (PNG frames
 concatenated + arrays) and episodes/<id>.json (index entry, written last).
 Episodes already complete are skipped, so a killed run resumes where it
@@ -39,7 +44,7 @@ from uesf_policy_node import dataset as ds
 
 from . import episodes as ep
 from . import modes
-from .expert import NUM_WAYPOINTS, Expert, future_waypoints
+from .expert import NUM_WAYPOINTS, Expert, command_waypoints, future_waypoints
 from .labels import CLASS_NAMES, FrameLabeler, stack_labels
 from .metrics import EpisodeEvaluator, EpisodeLimits
 from .people import ATTRIBUTE_SPACE
@@ -57,6 +62,7 @@ SIM_SOURCES = ("episodes.py", "expert.py", "teacher.py", "world.py", "robot.py",
 # privileged expert (the benchmark's ceiling; its seek uses the hidden target's position).
 TEACHERS = {"teacher": Teacher, "teacher-servo": ServoTeacher, "expert": Expert}
 DEFAULT_TEACHER = "teacher"
+DAGGER_SEED = 5  # mixes the on-policy round's teacher/policy coin with the episode seed
 
 
 def code_digest() -> str:
@@ -98,6 +104,9 @@ class GenOptions:
     teacher: str = DEFAULT_TEACHER
     mode: str = modes.DEFAULT_MODE
     labels: bool = True  # store the simulator's per-frame labels (uesf_sim_bridge.labels)
+    driver: str | None = None  # on-policy round: this checkpoint drives, the teacher labels (DAgger)
+    beta: float = 0.0  # with a driver: the share of steps on which the teacher's command is executed
+    round: int = 1  # with a driver: the round number, the episode id's -dN suffix
 
     def __post_init__(self):
         if self.teacher not in TEACHERS:
@@ -109,6 +118,12 @@ class GenOptions:
             raise ValueError(f"--codec {self.codec!r} unknown: use one of {ds.CODECS}")
         if not 1 <= self.quality <= 100:
             raise ValueError(f"--jpeg-quality {self.quality} must be in 1..100")
+        if not 0.0 <= self.beta <= 1.0:
+            raise ValueError(f"--beta {self.beta} must be in [0, 1] (the teacher's share of the driving)")
+        if not 1 <= self.round <= 999:
+            raise ValueError(f"--round {self.round} must be in 1..999")
+        if self.driver is not None and not Path(self.driver).is_dir():
+            raise ValueError(f"--driver {self.driver} is not a checkpoint directory")
 
     def limits(self) -> EpisodeLimits:
         kw = {k: v for k, v in (("seek_budget", self.seek_budget), ("follow_steps", self.follow_steps))
@@ -116,15 +131,39 @@ class GenOptions:
         return modes.limits_for(self.mode, EpisodeLimits(**kw))
 
 
-def dataset_episode_id(spec, mode: str) -> str:
+def dataset_episode_id(spec, mode: str, driver_round: int | None = None) -> str:
     """The file name of an episode in a dataset: follow-only twins get a '-follow' suffix, so
-    both modes of one episode can share a directory."""
-    return spec.episode_id if mode == modes.DEFAULT_MODE else f"{spec.episode_id}-follow"
+    both modes of one episode can share a directory; on-policy rounds a '-dN' suffix, so they
+    can be trained on beside the teacher's own episodes."""
+    base = spec.episode_id if mode == modes.DEFAULT_MODE else f"{spec.episode_id}-follow"
+    return base if driver_round is None else f"{base}-d{int(driver_round)}"
+
+
+_DRIVERS: dict[str, object] = {}   # checkpoint dir -> PolicyRuntime, one per process
+
+
+def _driver(path: str, image_size: int):
+    """The on-policy round's PolicyRuntime (loaded once per process)."""
+    if path not in _DRIVERS:
+        from uesf_policy_node.runtime import PolicyRuntime
+        rt = PolicyRuntime.from_checkpoint(path)
+        if int(rt.config.image_size) != int(image_size):
+            raise ValueError(f"--driver {path} takes {rt.config.image_size} px frames, the data is {image_size} px: "
+                             f"pass --image-size {rt.config.image_size}")
+        _DRIVERS[path] = rt
+    return _DRIVERS[path]
 
 
 # --------------------------------------------------------------------------- one episode
 def rollout(spec, opts: GenOptions) -> ds.EpisodeRecord:
-    """Run the teacher (or expert) on one episode and turn the trajectory into an EpisodeRecord."""
+    """Run the teacher (or expert) on one episode and turn the trajectory into an EpisodeRecord.
+
+    With ``opts.driver`` (an on-policy round, DAgger): the checkpoint sees every frame and its
+    command is executed, except on a share ``opts.beta`` of the steps (drawn from the episode's
+    seed) where the teacher's is; the teacher acts on every state and its command is the label.
+    The robot's future poses are then the policy's, not the teacher's, so each step's waypoints
+    are the teacher's command held for the horizon (expert.command_waypoints), all valid.
+    """
     t0 = time.perf_counter()
     world = ep.build_world(spec, image_size=(opts.image_size, opts.image_size))
     limits = opts.limits()
@@ -132,28 +171,44 @@ def rollout(spec, opts: GenOptions) -> ds.EpisodeRecord:
                                     found_at=0 if limits.follow_only else None)
     evaluator = EpisodeEvaluator(spec, world, limits=limits)
     labeler = FrameLabeler(world) if opts.labels else None
+    driver = None
+    if opts.driver is not None:
+        driver = _driver(opts.driver, opts.image_size)
+        driver.reset(spec.instruction)
+        coin = np.random.default_rng([int(spec.seed), opts.round, DAGGER_SEED])
     frames, actions, stages, frame_labels = [], [], [], []
     poses = [tuple(float(x) for x in world.robot_pose())]
     done = False
     while not done:
-        frames.append(world.render())  # (S, S, 3) uint8 RGB, the state at step t
+        frame = world.render()  # (S, S, 3) uint8 RGB, the state at step t
+        frames.append(frame)
         if labeler is not None:
             frame_labels.append(labeler())
         v, omega = expert.act()
         stages.append(expert.stage)  # z_t: found(t) already held at this state (or earlier)
         actions.append((v, omega))
+        if driver is not None:
+            res = driver.step(frame)          # every frame enters the policy's window
+            if coin.random() >= opts.beta:
+                v, omega = res.v, res.omega
         world.step(v, omega)
         poses.append(tuple(float(x) for x in world.robot_pose()))
         done = evaluator.update()
     poses_arr = np.asarray(poses, dtype=np.float64)  # (T + 1, 3)
-    labels = [future_waypoints(poses_arr, t, NUM_WAYPOINTS) for t in range(len(frames))]
+    if driver is None:
+        labels = [future_waypoints(poses_arr, t, NUM_WAYPOINTS) for t in range(len(frames))]
+    else:
+        labels = [(command_waypoints(a[0], a[1], world.dt, NUM_WAYPOINTS), np.ones(NUM_WAYPOINTS, dtype=bool))
+                  for a in actions]
     result = evaluator.result()
-    meta = {"episode_id": dataset_episode_id(spec, opts.mode), "spec_episode_id": spec.episode_id,
+    meta = {"episode_id": dataset_episode_id(spec, opts.mode, opts.round if driver is not None else None),
+            "spec_episode_id": spec.episode_id,
             "mode": opts.mode, "teacher": opts.teacher, "split": spec.split, "setting": spec.setting, "index": spec.index,
             "instruction": spec.instruction, "scene_seed": spec.scene_seed, "seed": spec.seed,
             "episode_version": spec.version, "spec_digest": spec.digest(),
             "n_distractors": spec.n_distractors, "outcome": result["outcome"], "success": result["success"],
             "found_step": result["found_step"], "dt": float(world.dt), "seconds": 0.0,
+            "driver": opts.driver, "beta": opts.beta if driver is not None else None,
             "code_digest": loaded_code_digest(),
             "spec": spec.to_dict()}
     if opts.labels:   # the label vocabularies, so a reader needs no simulator import
@@ -282,6 +337,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--mode", choices=modes.MODES, default=modes.DEFAULT_MODE,
                    help="seek-follow (the task) or follow (target in view at 1.5-3 m from the start)")
     p.add_argument("--no-labels", action="store_true", help="do not store the per-frame simulator labels")
+    p.add_argument("--driver", default=None, metavar="CHECKPOINT",
+                   help="on-policy round (DAgger): this checkpoint drives, the teacher labels every state")
+    p.add_argument("--beta", type=float, default=0.0,
+                   help="with --driver: share of steps on which the teacher's command is executed instead")
+    p.add_argument("--round", type=int, default=1, help="with --driver: round number (episode ids get -dN)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--allow-mixed-code", action="store_true",
                    help="resume into DIR even if its episodes were made by other simulator code")
@@ -313,7 +373,7 @@ def main(argv=None) -> int:
         opts = GenOptions(out=str(Path(args.out)), image_size=args.image_size, codec=args.codec,
                           quality=args.jpeg_quality, seek_budget=args.seek_budget,
                           follow_steps=args.follow_steps, teacher=args.teacher, mode=args.mode,
-                          labels=not args.no_labels)
+                          labels=not args.no_labels, driver=args.driver, beta=args.beta, round=args.round)
     except ValueError as e:
         print(f"gen_data: {e}", file=sys.stderr)
         return 2
@@ -326,7 +386,7 @@ def main(argv=None) -> int:
               "use a new --out (or --allow-mixed-code to add to it anyway)", file=sys.stderr)
         return 2
     indices = range(args.start, args.start + args.episodes)
-    suffix = "" if args.mode == modes.DEFAULT_MODE else "-follow"
+    suffix = ("" if args.mode == modes.DEFAULT_MODE else "-follow") + (f"-d{args.round}" if args.driver else "")
     todo = [i for i in indices
             if not ds.episode_complete(out, ep.episode_id(args.split, args.setting, i) + suffix)]
     skipped = args.episodes - len(todo)
@@ -375,6 +435,8 @@ def main(argv=None) -> int:
            "generated": len(tasks), "skipped": skipped, "samples": steps, "workers": args.workers,
            "wall_seconds": round(time.time() - t0, 1), "image_size": args.image_size, "codec": args.codec,
            "teacher": args.teacher, "mode": args.mode, "labels": not args.no_labels,
+           "driver": args.driver, "beta": args.beta if args.driver else None,
+           "round": args.round if args.driver else None,
            "command": " ".join(sys.argv),
            "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     card = write_index_and_card(out, run)
