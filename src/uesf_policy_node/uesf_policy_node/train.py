@@ -12,6 +12,9 @@ windows from the same episodes (dataset.ChunkBatchSampler); every frame the
 batch needs is encoded ONCE with model.encode_frames and the windows gather
 their fine / coarse tokens from it (model.window_tokens), instead of encoding
 32 frames per window.  Gradients flow through the towers as usual.
+--loader-workers N: N DataLoader worker processes decode and pre-process
+those batches ahead of the step (BatchLoader; the same batches, in the same
+order, as in-process).
 
 Output directory OUT:
     OUT/config.json, model.safetensors, tokenizer.json   the BEST checkpoint (lowest validation loss;
@@ -41,6 +44,7 @@ import os
 import platform
 import sys
 import time
+from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -67,6 +71,7 @@ METRIC_FIELDS = ("step", "epoch", "phase", "loss", "l_wp", "ce", "router_acc", "
                  "samples_per_s", "unique_frames", "wall_s")
 TRAINER_STATE_VERSION = 1
 STRATEGIES = ("ddp", "fsdp")
+LOADER_PREFETCH = 2  # batches in flight per loader worker (--loader-workers; DataLoader's prefetch_factor)
 
 
 # --------------------------------------------------------------------------- hyper-parameters
@@ -185,12 +190,17 @@ class WindowBatchLoss(nn.Module):
 
 
 class BatchMaker:
-    """Samples (episode, step) -> model inputs on the device (pre-processing as PolicyRuntime does)."""
+    """Samples (episode, step) -> model inputs on the device (pre-processing as PolicyRuntime does).
+
+    Two halves: `host` (CPU only: frames decoded, resized and, for a CPU device, normalised; what a
+    loader worker runs, --loader-workers) and `to_device`; `maker(samples)` runs both here."""
 
     def __init__(self, dataset: ds.ExpertDataset, tokenizer, config, device: str):
         self.dataset = dataset
         self.pre = FramePreprocessor(config, device)
+        self.host_pre = FramePreprocessor(config, "cpu")   # never touches the GPU (a worker may run it)
         self.device = device
+        self.normalise_on_host = torch.device(device).type == "cpu"
         self.pad_id = int(config.pad_token_id)
         self.config = config
         # One token list per episode: the instruction exactly as PolicyRuntime.reset encodes it.
@@ -198,13 +208,34 @@ class BatchMaker:
                                        config.eos_token)[0].tolist() for e in dataset.episodes]
 
     def __call__(self, samples) -> tuple[dict, int]:
+        return self.to_device(self.host(samples))
+
+    def prefetch(self, batches) -> None:
+        """The batches about to be asked for, in order: a BatchLoader makes them ahead; here, nothing."""
+
+    def host(self, samples) -> tuple[dict, int]:
+        """The batch on the CPU: the unique frames decoded and resized; normalised as well when the
+        device is the CPU ("dino", "siglip" (N, 3, S, S) float32), else left uint8 ("pixels" (N, S, S, 3),
+        a quarter of the bytes to copy) for to_device to normalise on the GPU, as in-process."""
         frames, index = ds.batch_frames(self.dataset, samples)  # (N, S, S, 3) uint8, (B, T)
-        dino, siglip = self.pre(frames)  # (N, 3, S, S) each
-        batch = {"dino": dino, "siglip": siglip, "frame_index": torch.from_numpy(index).to(self.device),
-                 **self.targets(samples)}
+        if self.normalise_on_host:
+            dino, siglip = self.host_pre(frames)  # (N, 3, S, S) each
+            pixels = {"dino": dino, "siglip": siglip}
+        else:
+            pixels = {"pixels": torch.from_numpy(np.stack([self.host_pre.resize(f) for f in frames]))}
+        batch = {**pixels, "frame_index": torch.from_numpy(index), **self.targets(samples, "cpu")}
         return batch, len(frames)
 
-    def text(self, samples) -> dict[str, torch.Tensor]:
+    def to_device(self, made: tuple[dict, int]) -> tuple[dict, int]:
+        batch, n_frames = made
+        dev = self.device
+        out = {k: v.to(dev, non_blocking=True) for k, v in batch.items() if k != "pixels"}
+        if "pixels" in batch:  # (N, S, S, 3) uint8 -> [0, 1] -> per tower, on the device (FramePreprocessor)
+            unit = batch["pixels"].to(dev, non_blocking=True).permute(0, 3, 1, 2).to(torch.float32).div_(255.0)
+            out["dino"], out["siglip"] = self.pre.normalise(unit)
+        return out, n_frames
+
+    def text(self, samples, device: str | None = None) -> dict[str, torch.Tensor]:
         """input_ids and attention_mask (B, L), right-padded."""
         ids = [self.ids[ep] for ep, _ in samples]
         width = max(len(x) for x in ids)
@@ -213,17 +244,18 @@ class BatchMaker:
         for b, x in enumerate(ids):  # right padding: E_T is read at the last real token (EOS)
             input_ids[b, :len(x)] = torch.tensor(x)
             attn[b, :len(x)] = 1
-        return {"input_ids": input_ids.to(self.device), "attention_mask": attn.to(self.device)}
+        dev = device or self.device
+        return {"input_ids": input_ids.to(dev), "attention_mask": attn.to(dev)}
 
-    def targets(self, samples) -> dict[str, torch.Tensor]:
+    def targets(self, samples, device: str | None = None) -> dict[str, torch.Tensor]:
         """The instruction tokens, waypoints (B, M, 3) metric, mask (B, M), stage (B,) and, where the
         episodes hold simulator labels and the model has auxiliary heads, the target labels."""
         eps = self.dataset.episodes
         wp = np.stack([eps[ep].waypoints[t] for ep, t in samples])  # (B, M, 3) metric
         mask = np.stack([eps[ep].waypoint_mask[t] for ep, t in samples])  # (B, M)
         stage = np.asarray([eps[ep].stages[t] for ep, t in samples], dtype=np.int64)  # (B,)
-        dev = self.device
-        out = {**self.text(samples), "waypoints": torch.from_numpy(wp).to(dev),
+        dev = device or self.device
+        out = {**self.text(samples, dev), "waypoints": torch.from_numpy(wp).to(dev),
                "waypoint_mask": torch.from_numpy(mask).to(dev), "stage": torch.from_numpy(stage).to(dev)}
         if self.config.aux_heads and all("target_visible" in eps[ep].labels for ep, _ in samples):
             out.update({k: torch.from_numpy(v).to(dev) for k, v in aux_targets(eps, samples, self.config).items()})
@@ -285,6 +317,128 @@ class FeatureBatchMaker(BatchMaker):
             keep = torch.rand(tokens.shape[:-1] + (1,), device=tokens.device) >= self.token_dropout
             tokens = tokens * keep
         return tokens
+
+
+class _LoaderFailure:
+    """What a loader worker returns instead of a batch it could not make (a DatasetError's line)."""
+
+    def __init__(self, message: str):
+        self.message = message
+
+
+class _BatchDataset(torch.utils.data.Dataset):
+    """Index = (pass, one sampler batch [(episode, step), ...]) -> (the index, that whole batch made on
+    the CPU by the pass's BatchMaker.host): one batch per index (DataLoader batch_size=None)."""
+
+    def __init__(self, makers: dict[str, BatchMaker]):
+        self.makers = makers
+
+    def __getitem__(self, key):
+        name, samples = key
+        try:
+            return key, self.makers[name].host(samples)
+        except ds.DatasetError as e:  # a bad episode file: one line in the trainer, not a worker traceback
+            return key, _LoaderFailure(str(e))
+
+
+class _KeySampler(torch.utils.data.Sampler):
+    """The indices of the pass in progress (set by BatchLoader before each pass)."""
+
+    def __init__(self):
+        self.keys: list = []
+
+    def __iter__(self):
+        return iter(self.keys)
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+
+def _same_batch(key, samples) -> bool:
+    return [tuple(s) for s in key] == [tuple(s) for s in samples]
+
+
+def _identity(x):
+    return x
+
+
+def _loader_worker_init(_worker_id: int) -> None:
+    """The workers are the parallelism: one torch (and OpenCV) thread each."""
+    import cv2
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+
+
+class BatchLoader:
+    """--loader-workers N: a torch DataLoader whose N persistent worker processes make whole batches
+    (BatchMaker.host: decode, resize, normalise) ahead of the training loop, LOADER_PREFETCH each.
+
+    One DataLoader serves every pass (the rest of a training epoch, a validation): `prefetch(name,
+    batches)` names a pass's batches in order and `next(name, samples)` returns the next one on the
+    device, checked to be `samples`.  Switching passes (a validation inside an epoch) drops the batches
+    in flight and the training pass restarts at the batch it had reached, so the batches and their
+    order are exactly those of the in-process path (and of --resume).  The workers draw no random
+    numbers and the DataLoader's seed comes from its own generator, so the training RNG stream is
+    untouched."""
+
+    def __init__(self, makers: dict[str, BatchMaker], workers: int, device: str, seed: int = 0):
+        self.makers = makers
+        self.workers = workers
+        self._sampler = _KeySampler()
+        self.loader = torch.utils.data.DataLoader(
+            _BatchDataset(makers), batch_size=None, sampler=self._sampler, num_workers=workers,
+            collate_fn=_identity, pin_memory=device.startswith("cuda"), persistent_workers=True,
+            prefetch_factor=LOADER_PREFETCH, worker_init_fn=_loader_worker_init,
+            generator=torch.Generator().manual_seed(seed))
+        self._pending: dict[str, deque] = {}
+        self._active: str | None = None
+        self._it = None
+
+    def prefetch(self, name: str, batches) -> None:
+        self._pending[name] = deque(list(b) for b in batches)
+        if self._active == name:
+            self._active = None   # a new pass of the same name: start it afresh
+
+    def next(self, name: str, samples) -> tuple[dict, int]:
+        pending = self._pending.get(name)
+        if not pending or not _same_batch(pending[0], samples):
+            raise RuntimeError(f"BatchLoader: a {name} batch was asked for that prefetch did not announce next")
+        if self._active != name:
+            self._sampler.keys = [(name, b) for b in pending]
+            self._it = iter(self.loader)
+            self._active = name
+        (_, made_for), made = next(self._it)
+        pending.popleft()
+        if isinstance(made, _LoaderFailure):
+            raise ds.DatasetError(made.message)
+        if not _same_batch(made_for, samples):
+            raise RuntimeError(f"BatchLoader: the loader made another {name} batch than the one asked for")
+        return self.makers[name].to_device(made)
+
+    def close(self) -> None:
+        """Stop the workers (also done when the loader is garbage-collected)."""
+        self._it = None
+        self._active = None
+        it = getattr(self.loader, "_iterator", None)
+        if it is not None:
+            it._shutdown_workers()
+            self.loader._iterator = None
+
+
+class LoaderBatchMaker:
+    """Trainer.make_train / make_val when a BatchLoader makes the batches; otherwise the BatchMaker's."""
+
+    def __init__(self, loader: BatchLoader, name: str):
+        self.loader, self.name, self.maker = loader, name, loader.makers[name]
+
+    def __call__(self, samples) -> tuple[dict, int]:
+        return self.loader.next(self.name, samples)
+
+    def prefetch(self, batches) -> None:
+        self.loader.prefetch(self.name, batches)
+
+    def __getattr__(self, attr):
+        return getattr(self.maker, attr)
 
 
 def waypoint_baselines(train: ds.ExpertDataset, val: ds.ExpertDataset, samples, scale) -> dict[str, float]:
@@ -420,6 +574,7 @@ class TrainConfig:
     global_batch: int | None = None  # windows per optimiser step over all ranks: picks grad_accum
     grad_checkpointing: bool = False  # transformers' own activation checkpointing (backbone, trained towers)
     strategy: str = "ddp"  # ddp | fsdp (torch.distributed.fsdp.fully_shard), under torchrun
+    loader_workers: int = 0  # DataLoader worker processes making the batches (0: in this process)
     aux_heads: bool = False  # add the auxiliary target heads on E_T (needs data with simulator labels)
     aux_weight: float | None = None  # None: the checkpoint config's (0.2)
     token_noise: float = 0.0  # --freeze-vision: Gaussian noise on cached tokens (x channel std), training only
@@ -451,6 +606,8 @@ class TrainConfig:
             raise ValueError("--grad-accum must be >= 1")
         if self.global_batch is not None and self.global_batch < 1:
             raise ValueError("--global-batch must be >= 1")
+        if self.loader_workers < 0:
+            raise ValueError("--loader-workers must be >= 0 (0: batches made in the training process)")
         if self.resume and self.init:
             raise ValueError("--resume continues OUT/last; --init starts from another checkpoint: pick one")
 
@@ -537,6 +694,15 @@ class Trainer:
         self.make_train = maker(self.train_set, True)
         self.make_val = maker(self.val_set) if self.val_set \
             else None
+        # --loader-workers: decoding and pre-processing in DataLoader workers.  Cached tokens (frozen
+        # towers) need no decoding: FeatureBatchMaker stays in this process.
+        self.loader_workers = 0 if cfg.freeze_vision else cfg.loader_workers
+        self.loader: BatchLoader | None = None
+        if self.loader_workers:
+            makers = {"train": self.make_train, **({"val": self.make_val} if self.make_val else {})}
+            self.loader = BatchLoader(makers, self.loader_workers, self.device, cfg.seed)
+            self.make_train = LoaderBatchMaker(self.loader, "train")
+            self.make_val = LoaderBatchMaker(self.loader, "val") if self.make_val else None
 
         self.loss_module = WindowBatchLoss(self.model)
         self.step_module: nn.Module = self.loss_module
@@ -666,6 +832,7 @@ class Trainer:
                 "steps_per_epoch": self.steps_per_epoch, "world_size": self.dist.world_size,
                 "grad_accum": self.grad_accum, "global_batch": self.global_batch,
                 "grad_checkpointing": self.cfg.grad_checkpointing, "strategy": self.cfg.strategy,
+                "loader_workers": self.loader_workers,
                 "device": self.device, "amp_bf16": self.amp, "seed": self.cfg.seed,
                 "freeze_vision": self.cfg.freeze_vision, "encoder_hash": self.encoder,
                 "aux_heads": bool(self.config.aux_heads), "aux_weight": float(self.config.aux_weight),
@@ -821,11 +988,12 @@ class Trainer:
         every = self._val_batches()
         batches = every[self.dist.rank::self.dist.world_size]
         sums = torch.zeros(5, dtype=torch.float64)  # loss, l_wp, ce, correct router, windows
-        if self.fsdp:
-            # Every forward of an FSDP model gathers parameters with all ranks: the ranks with fewer
-            # batches run the first one again, uncounted, so that all make the same number of calls.
-            for _ in range(math.ceil(len(every) / self.dist.world_size) - len(batches)):
-                self._forward(self.loss_module, self.make_val(every[0])[0])
+        # Every forward of an FSDP model gathers parameters with all ranks: the ranks with fewer
+        # batches run the first one again, uncounted, so that all make the same number of calls.
+        pad = math.ceil(len(every) / self.dist.world_size) - len(batches) if self.fsdp else 0
+        self.make_val.prefetch([every[0]] * pad + batches)
+        for _ in range(pad):
+            self._forward(self.loss_module, self.make_val(every[0])[0])
         for samples in batches:
             batch, _ = self.make_val(samples)
             _, logits, d = self._forward(self.loss_module, batch)
@@ -875,6 +1043,12 @@ class Trainer:
         if self.dist.main:
             print(f"train: global batch {self.global_batch} = {self.hp.batch} per rank x {self.dist.world_size} "
                   f"rank(s) x {self.grad_accum} accumulated", flush=True)
+            if self.loader_workers:
+                print(f"train: batches made by {self.loader_workers} loader worker process(es) per rank, "
+                      f"{LOADER_PREFETCH} ahead each", flush=True)
+            elif cfg.loader_workers:
+                print("train: --loader-workers ignored with --freeze-vision (cached tokens need no decoding: "
+                      "batches made in this process)", flush=True)
         bar = tqdm(total=self.total_steps, initial=st["step"], desc=f"train {cfg.preset}/{cfg.head}", unit="step",
                    disable=not (cfg.progress and self.dist.main))
         acc: dict[str, list] = {}
@@ -892,6 +1066,7 @@ class Trainer:
                 batches = self.sampler.epoch(st["epoch"])  # this rank's micro-batches
                 a = self.grad_accum
                 steps = [batches[i:i + a] for i in range(st["batch_in_epoch"], len(batches) - a + 1, a)]
+                self.make_train.prefetch([b for group in steps for b in group])
                 for group in steps:
                     m = self.train_step(group)
                     windows = sum(len(samples) for samples in group)
@@ -943,6 +1118,8 @@ class Trainer:
                       "with --resume continues", file=sys.stderr, flush=True)
             if fh is not None:
                 fh.close()
+            if self.loader is not None:
+                self.loader.close()
             raise
         bar.close()
         st["train_seconds"] = time.time() - wall0
@@ -961,6 +1138,8 @@ class Trainer:
             st["best_step"] = st["step"]
             self.save_best()
         self.save_last()
+        if self.loader is not None:
+            self.loader.close()
         if self.dist.main:
             if (self.out / "config.json").is_file():  # refresh the metadata with the final state
                 meta = self._metadata()
@@ -1072,6 +1251,10 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--strategy", choices=STRATEGIES, default="ddp",
                    help="under torchrun: ddp (replicated) or fsdp (fully_shard: weights, gradients and AdamW "
                         "state sharded over the ranks)")
+    p.add_argument("--loader-workers", type=int, default=0,
+                   help="DataLoader worker processes (per rank) that decode and pre-process the frames ahead "
+                        "of the training step (default 0: in the training process; not used with "
+                        "--freeze-vision)")
     p.add_argument("--grad-checkpointing", action="store_true",
                    help="activation checkpointing of the backbone's layers (and the towers' when trained)")
     p.add_argument("--aux-heads", action="store_true",
@@ -1105,6 +1288,7 @@ def parse_args(argv=None) -> TrainConfig:
                            token_noise=a.token_noise, token_dropout=a.token_dropout,
                            grad_accum=a.grad_accum, global_batch=a.global_batch,
                            grad_checkpointing=a.grad_checkpointing, strategy=a.strategy,
+                           loader_workers=a.loader_workers,
                            dino_path=a.dino_path, siglip_path=a.siglip_path, qwen3_path=a.qwen3_path,
                            progress=not a.no_progress,
                            command="train " + " ".join(argv if argv is not None else sys.argv[1:]))
