@@ -638,11 +638,22 @@ def recover_bag(src: Path | str, dst: Path | str | None = None) -> RecoverReport
     # so a damaged first chunk does not lose the topics it defined.
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
-    for rec in _mcap_records(mcap_file):
+    scan = RecoverReport(source=mcap_file, output=out)
+    seen: set[int] = set()            # channel ids of the messages found
+    for rec in _mcap_records(mcap_file, scan):
         if isinstance(rec, Schema):
             schemas.setdefault(rec.id, rec)
         elif isinstance(rec, Channel):
             channels.setdefault(rec.id, rec)
+        elif isinstance(rec, Message):
+            seen.add(rec.channel_id)
+    # Nothing readable (not an MCAP file, its header damaged, no message left): refuse
+    # before anything is written, rather than leave an empty bag that looks recovered.
+    if not any(c in channels and channels[c].schema_id in schemas for c in seen):
+        why = scan.stopped_at or (f"{len(scan.skipped_chunks)} of {scan.chunks} chunks damaged"
+                                  if scan.skipped_chunks else "it holds no message")
+        raise BagError(f"no message can be read from {mcap_file} ({why}): nothing to recover; "
+                       "the input is untouched")
 
     custom = _read_sidecar(bag_dir)
     custom["recovered_from"] = mcap_file.name
