@@ -211,8 +211,8 @@ def save_episode(directory: str | Path, record: EpisodeRecord, codec: str = DEFA
 
 def read_entry(path: Path) -> dict:
     try:
-        entry = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as e:
+        entry = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:   # ValueError: not JSON, or bytes that are not UTF-8
         raise DatasetError(f"{path} cannot be read ({e}): delete it and re-run gen_data") from None
     if not isinstance(entry, dict):
         raise DatasetError(f"{path} must hold a JSON object (an index entry), not {type(entry).__name__}: "
@@ -222,6 +222,34 @@ def read_entry(path: Path) -> dict:
                            f"this code reads {DATASET_FORMAT!r} v{DATASET_FORMAT_VERSION}: regenerate the "
                            "dataset with gen_data")
     return entry
+
+
+def _count(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+# The index entry fields the trainer and gen_data's card read: (test, what it must be).
+_ENTRY_FIELDS = {
+    "instruction": (lambda v: isinstance(v, str) and bool(v.strip()), "a non-empty string"),
+    "image_size": (lambda v: isinstance(v, list) and len(v) == 2 and all(_count(x) and x > 0 for x in v),
+                   "[height, width] in pixels"),
+    **{k: (lambda v: isinstance(v, str), "a string") for k in ("split", "setting", "outcome", "codec")},
+    "success": (lambda v: isinstance(v, bool), "true or false"),
+    **{k: (_count, "a count (integer >= 0)") for k in ("steps", "samples", "follow_samples", "bytes")},
+    "seconds": (lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0,
+                "a finite number of seconds"),
+}
+
+
+def _check_entry(meta: Path, entry: dict) -> None:
+    """DatasetError naming the file and the field when an entry field is missing or of a wrong
+    type (found when the dataset is opened, not when a batch or the card needs it)."""
+    for key, (ok, what) in _ENTRY_FIELDS.items():
+        if key not in entry:
+            raise DatasetError(f"{meta} has no {key!r}: delete it and re-run gen_data")
+        if not ok(entry[key]):
+            raise DatasetError(f"{meta}: {key!r} must be {what}, got {json.dumps(entry[key])[:60]}: "
+                               "delete it and re-run gen_data")
 
 
 def scan_entries(directory: str | Path) -> list[dict]:
@@ -236,9 +264,7 @@ def scan_entries(directory: str | Path) -> list[dict]:
             eid = check_episode_id(entry.get("episode_id"))
             if eid != meta.stem:
                 raise DatasetError(f"{meta} names episode {eid!r}, not its file name: delete it and re-run gen_data")
-            for key in ("instruction", "image_size"):
-                if key not in entry:
-                    raise DatasetError(f"{meta} has no {key!r}: delete it and re-run gen_data")
+            _check_entry(meta, entry)
             out.append(entry)
     return out
 
@@ -273,6 +299,10 @@ class EpisodeData:
     def _check(self) -> None:
         """Every array readable as the trainer will read it (fails at load, not hours into training)."""
         fix = "delete it (and its .json) and re-run gen_data"
+        for name, want in EPISODE_ARRAYS.items():      # numbers, as written (no strings, no objects)
+            got = getattr(self, name).dtype
+            if got.kind not in "biuf":
+                raise DatasetError(f"{self.path}: array {name!r} holds {got}, not {np.dtype(want)}: {fix}")
         off = self.frame_offsets
         if len(off) < 2 or off[0] != 0 or off[-1] != len(self.frame_data) or np.any(np.diff(off) <= 0):
             raise DatasetError(f"{self.path}: frame_offsets do not index frame_data (corrupt file): {fix}")
@@ -287,7 +317,10 @@ class EpisodeData:
                 not np.isfinite(self.waypoints[valid]).all():
             raise DatasetError(f"{self.path}: waypoints are not finite (T, M, 3): {fix}")
         for i in sorted({0, len(self.stages) // 2, len(self.stages) - 1}):   # the codec decodes at all
-            self.frame(i)
+            size = list(self.frame(i).shape[:2])
+            if size != list(self.entry["image_size"]):
+                raise DatasetError(f"{self.path}: frame {i} is {size[1]}x{size[0]} px, the index entry says "
+                                   f"image_size {self.entry['image_size']}: {fix}")
 
     @property
     def episode_id(self) -> str:

@@ -378,9 +378,13 @@ def main(argv=None) -> int:
         print(f"gen_data: {e}", file=sys.stderr)
         return 2
     out = Path(args.out)
-    ds.episodes_dir(out).mkdir(parents=True, exist_ok=True)
     digest = loaded_code_digest()
-    stale = sorted({e.get("code_digest") for e in ds.scan_entries(out)} - {digest})
+    try:   # --out a file, or holding a bad episode file: one line before any episode runs
+        ds.episodes_dir(out).mkdir(parents=True, exist_ok=True)
+        stale = sorted({e.get("code_digest") for e in ds.scan_entries(out)} - {digest})
+    except (OSError, ds.DatasetError) as e:
+        print(f"gen_data: --out {out}: {e}", file=sys.stderr)
+        return 2
     if stale and not args.allow_mixed_code:
         print(f"gen_data: {out} holds episodes made by other simulator code (digest {stale[0]}, now {digest}): "
               "use a new --out (or --allow-mixed-code to add to it anyway)", file=sys.stderr)
