@@ -40,6 +40,55 @@ def default_checkpoint_dir() -> Path:
     return DEFAULT_CHECKPOINT_DIR
 
 
+# --------------------------------------------------------------------------- saved run state
+# What reading a run's saved state (optimizer / RNG safetensors, the state JSON) raises when a file
+# is truncated, bit-flipped or holds other keys: train and perception --resume turn each into one
+# CheckpointError naming the file.
+STATE_READ_ERRORS = (SafetensorError, OSError, ValueError, KeyError, TypeError, AttributeError, IndexError)
+RESUME_FIX = "delete that state folder to start over, or use a new --out"
+
+
+_KIND_TEXT = {"count": "an integer >= 0", "number": "a finite number", "str": "a string"}
+
+
+def _kind_ok(value, kind: str) -> bool:
+    if kind.endswith("?"):
+        if value is None:
+            return True
+        kind = kind[:-1]
+    if kind == "str":
+        return isinstance(value, str)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    if kind == "count":
+        return isinstance(value, int) and value >= 0
+    return math.isfinite(value)            # "number"
+
+
+def read_state_json(path: str | Path, kinds: dict[str, str]) -> dict:
+    """The JSON object of a saved run state; each key of `kinds` that it holds checked
+    ("count": integer >= 0, "number": finite, "str", a trailing "?" allows null).
+    CheckpointError naming the file (and the field) when it cannot be used."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise CheckpointError(f"{path} cannot be read ({_first_line(e, 100)}): {RESUME_FIX}") from None
+    if not isinstance(data, dict):
+        raise CheckpointError(f"{path} must hold a JSON object, not {type(data).__name__}: {RESUME_FIX}")
+    check_state_fields(path, data, kinds)
+    return data
+
+
+def check_state_fields(path: str | Path, data: dict, kinds: dict[str, str]) -> None:
+    """CheckpointError naming `path` and the field when a key of `kinds` in `data` is of another kind."""
+    for key, kind in kinds.items():
+        if key in data and not _kind_ok(data[key], kind):
+            raise CheckpointError(f"{path}: field {key!r} must be {_KIND_TEXT[kind.rstrip('?')]}"
+                                  f"{' or null' if kind.endswith('?') else ''}, got "
+                                  f"{json.dumps(data[key])[:40]}: {RESUME_FIX}")
+
+
 def _fix_hint(directory: Path) -> str:
     if directory.resolve() == DEFAULT_CHECKPOINT_DIR:
         return FIX_DEFAULT

@@ -38,7 +38,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from . import dataset as ds
-from .checkpoint import CheckpointError, build_random_model, load_checkpoint, save_checkpoint
+from .checkpoint import (RESUME_FIX, STATE_READ_ERRORS, CheckpointError, build_random_model, load_checkpoint,
+                         read_state_json, save_checkpoint)
 from .modeling_seekfollow import grid_pool
 from .preprocessing import FramePreprocessor
 
@@ -180,15 +181,22 @@ class PerceptionTrainer:
         params = list(self.model.vision.parameters()) + list(self.heads.parameters())
         self.optimizer = torch.optim.AdamW(params, lr=self.cfg.lr, weight_decay=self.cfg.weight_decay)
         self.state = {"step": 0, "seconds": 0.0, "best": None}
-        if init and not resume and (Path(init) / HEADS_FILE).is_file():
-            from safetensors.torch import load_file
-            self.heads.load_state_dict(load_file(str(Path(init) / HEADS_FILE)))
+        from safetensors.torch import load_file
+        where = Path(init) if init and not resume else state_dir
+        try:   # truncated, bit-flipped, other heads or parameters: one CheckpointError naming the folder
+            if init and not resume and (Path(init) / HEADS_FILE).is_file():
+                self.heads.load_state_dict(load_file(str(Path(init) / HEADS_FILE)))
+            if resume:
+                self.heads.load_state_dict(load_file(str(state_dir / HEADS_FILE)))
+                opt = load_file(str(state_dir / "optimizer.safetensors"))
+                self._load_optimizer(opt)
+        except (*STATE_READ_ERRORS, RuntimeError) as e:
+            raise CheckpointError(f"{where}: {HEADS_FILE} or optimizer.safetensors cannot be read "
+                                  f"({type(e).__name__}: {(str(e).strip().splitlines() or [''])[0][:100]}): "
+                                  f"{RESUME_FIX}") from None
         if resume:
-            from safetensors.torch import load_file
-            self.heads.load_state_dict(load_file(str(state_dir / HEADS_FILE)))
-            opt = load_file(str(state_dir / "optimizer.safetensors"))
-            self._load_optimizer(opt)
-            self.state.update(json.loads((state_dir / "state.json").read_text()))
+            self.state.update(read_state_json(state_dir / "state.json",
+                                              {"step": "count", "seconds": "number", "best": "number?"}))
 
     # -- optimizer state without pickle: moments by parameter position
     def _params(self):

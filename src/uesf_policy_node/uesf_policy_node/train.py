@@ -54,7 +54,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from . import dataset as ds
-from .checkpoint import CheckpointError, build_random_model, load_checkpoint, save_checkpoint
+from .checkpoint import (RESUME_FIX, STATE_READ_ERRORS, CheckpointError, build_random_model, check_state_fields,
+                         load_checkpoint, read_state_json, save_checkpoint)
 from .configuration_seekfollow import HEADS
 from .modeling_seekfollow import SeekFollowVLA, masked_waypoint_mse
 from .preprocessing import FramePreprocessor
@@ -527,6 +528,12 @@ class _StateView:
         return self._state
 
 
+# trainer_state.json's state fields (checkpoint.read_state_json kinds): a wrong type is refused at --resume.
+STATE_KINDS = {"step": "count", "epoch": "count", "batch_in_epoch": "count", "best_val": "number?",
+               "best_step": "count?", "bad_validations": "count", "stopped": "str?", "train_seconds": "number",
+               "samples_seen": "count"}
+
+
 def load_optimizer(opt: torch.optim.Optimizer, names: list[str], path: Path) -> None:
     from safetensors import safe_open
     from safetensors.torch import load_file
@@ -807,22 +814,32 @@ class Trainer:
         path = self.last / STATE_FILE
         if not path.is_file():
             raise CheckpointError(f"{path} is missing: the last state is incomplete; start a new --out")
-        saved = json.loads(path.read_text())
+        saved = read_state_json(path, {})
         if saved.get("version") != TRAINER_STATE_VERSION:
             raise CheckpointError(f"{path} has version {saved.get('version')}, expected {TRAINER_STATE_VERSION}")
+        if not isinstance(saved.get("state"), dict):
+            raise CheckpointError(f"{path} has no \"state\" object: {RESUME_FIX}")
+        check_state_fields(path, saved["state"], STATE_KINDS)
         self.state.update(saved["state"])
-        if self.fsdp:
-            from torch.distributed.checkpoint.state_dict import StateDictOptions, set_optimizer_state_dict
-            # strict=False: a parameter that never had a gradient (DINOv3's mask_token) has no AdamW state
-            # to restore, exactly as in the optimiser that saved it.
-            set_optimizer_state_dict(self.model, self.optimizer, read_optimizer(self.last / OPTIMIZER_FILE),
-                                     options=StateDictOptions(full_state_dict=True, strict=False))
-        else:
-            load_optimizer(self.optimizer, self.param_names, self.last / OPTIMIZER_FILE)
         rng = self.last / "rng.safetensors"
-        if rng.is_file():
-            from safetensors.torch import load_file
-            torch.set_rng_state(load_file(str(rng))["torch"])
+        try:
+            if self.fsdp:
+                from torch.distributed.checkpoint.state_dict import StateDictOptions, set_optimizer_state_dict
+                # strict=False: a parameter that never had a gradient (DINOv3's mask_token) has no AdamW state
+                # to restore, exactly as in the optimiser that saved it.
+                set_optimizer_state_dict(self.model, self.optimizer, read_optimizer(self.last / OPTIMIZER_FILE),
+                                         options=StateDictOptions(full_state_dict=True, strict=False))
+            else:
+                load_optimizer(self.optimizer, self.param_names, self.last / OPTIMIZER_FILE)
+            if rng.is_file():
+                from safetensors.torch import load_file
+                torch.set_rng_state(load_file(str(rng))["torch"])
+        except CheckpointError:
+            raise
+        except (*STATE_READ_ERRORS, RuntimeError) as e:   # truncated, bit-flipped, other keys or shapes
+            why = (str(e).strip().splitlines() or [""])[0][:100]
+            raise CheckpointError(f"{self.last}: {OPTIMIZER_FILE} or {rng.name} cannot be read "
+                                  f"({type(e).__name__}: {why}): {RESUME_FIX}") from None
 
     # ---------------------------------------------------------------- saving
     def _metadata(self) -> dict:
@@ -899,8 +916,13 @@ class Trainer:
     def _open_log(self):
         path = self.out / METRICS_FILE
         if self.cfg.resume and path.is_file():  # drop rows logged after the state we resume from
-            with open(path, newline="") as fh:
-                rows = [r for r in csv.DictReader(fh) if int(r["step"]) <= self.state["step"]]
+            try:
+                with open(path, newline="", encoding="utf-8") as fh:
+                    rows = [r for r in csv.DictReader(fh) if int(r["step"]) <= self.state["step"]]
+            except (KeyError, ValueError, TypeError, csv.Error) as e:   # not our log, or damaged
+                why = (str(e).splitlines() or [""])[0][:80]
+                raise CheckpointError(f"{path} cannot be read ({type(e).__name__}: {why}): move it "
+                                      "away to resume with a new log, or use a new --out") from None
             tmp = path.with_name(METRICS_FILE + ".tmp")   # rewritten aside and swapped: never truncated
             with open(tmp, "w", newline="") as fh:
                 w = csv.DictWriter(fh, fieldnames=METRIC_FIELDS)
