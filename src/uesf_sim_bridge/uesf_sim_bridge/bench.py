@@ -28,7 +28,7 @@ import numpy as np
 
 from . import episodes as ep
 from . import modes
-from .instructions import PhrasingSet, load_phrasings, make_instruction
+from .instructions import InstructionFileError, PhrasingSet, load_phrasings, make_instruction
 from .metrics import EpisodeEvaluator, EpisodeLimits, aggregate, format_row, table_header
 
 V_LIMITS = (-0.3, 1.2)        # m/s, the spec
@@ -247,6 +247,11 @@ def run_in_process(specs, policy, opts: RunOptions, progress: bool = True, done:
     return results
 
 
+# What a per-episode result must hold to be aggregated (metrics.TrajectoryEvaluator.result()).
+RESULT_KEYS = frozenset(("episode_id", "outcome", "success", "found", "follow_steps_planned", "follow_successes",
+                         "follow_collision", "seek_collision_steps", "spl"))
+
+
 class PartialResults:
     """Per-episode results appended (and fsynced) to ``<json>.partial.jsonl`` as episodes finish, so
     a crash at episode 99 of 100 keeps 98; the first line names the run, and --resume accepts
@@ -257,18 +262,24 @@ class PartialResults:
         self.run = run
         self.done: dict[str, dict] = {}
         if resume and self.path.is_file():
-            lines = self.path.read_text(encoding="utf-8").splitlines()
+            try:
+                lines = self.path.read_text(encoding="utf-8").splitlines()
+            except UnicodeDecodeError as exc:
+                _exit_bad_input(f"{self.path} is not a bench results file ({exc}): drop --resume or delete it")
             try:
                 head = json.loads(lines[0]) if lines else None
             except json.JSONDecodeError:
                 head = None
             if head != {"run": run}:
-                raise SystemExit(f"bench: {self.path} is of another run ({head}); drop --resume or use another --json")
-            for line in lines[1:]:
+                _exit_bad_input(f"{self.path} is of another run ({head}); drop --resume or use another --json")
+            for n, line in enumerate(lines[1:], start=2):
                 try:
                     r = json.loads(line)
                 except json.JSONDecodeError:   # a line cut by the crash: that episode runs again
                     continue
+                if not isinstance(r, dict) or not RESULT_KEYS <= r.keys():
+                    _exit_bad_input(f"{self.path}:{n} is not an episode result ({line[:60]!r}): drop --resume "
+                                    "or delete the file")
                 self.done[r["episode_id"]] = r
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -341,6 +352,11 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error("--resume continues the run of a --json file: give --json")
     if args.episodes < 1 or args.start < 0:
         p.error("--episodes must be >= 1 and --start >= 0")
+    for flag, path, is_dir in (("--json", args.json, False), ("--video", args.video, True)):
+        if path and ((Path(path).is_file() if is_dir else Path(path).is_dir())
+                     or any(q.is_file() for q in Path(path).parents)):   # found now, not after the run
+            _exit_bad_input(f"{flag} {path} cannot be written: {'a file' if is_dir else 'a directory'} is there, "
+                            "or a folder on its path is a file")
     if args.ros and args.mode != modes.DEFAULT_MODE:
         p.error("--ros runs the seek-follow task only (the bridge starts episodes as the spec does); "
                 "run --mode follow in-process")
@@ -357,7 +373,10 @@ def _options(args, policy) -> RunOptions:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    phrasings = load_phrasings(args.instructions) if args.instructions else None
+    try:
+        phrasings = load_phrasings(args.instructions) if args.instructions else None
+    except InstructionFileError as exc:
+        _exit_bad_input(str(exc))
     specs = modes.specs_for(args.mode, select_specs(args.split, args.setting, args.episodes, args.start,
                                                     phrasings))
     if args.ros:

@@ -161,8 +161,12 @@ def load_phrasings(path: str | Path) -> PhrasingSet:
     path = Path(path)
     if not path.is_file():
         raise InstructionFileError(f"{path}: no such instruction file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InstructionFileError(f"{path}: cannot be read as UTF-8 text ({exc})") from None
     phrasings = []
-    for lineno, raw in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+    for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
         if not line or line.startswith("#"):
             continue
