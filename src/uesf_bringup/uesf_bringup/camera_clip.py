@@ -153,9 +153,10 @@ def run_clip(opts: argparse.Namespace) -> int:
     from sensor_msgs.msg import CompressedImage, Image
     from std_msgs.msg import String
 
-    if opts.rate <= 0:
-        print(f"camera_clip: --rate {opts.rate} must be > 0", file=sys.stderr)
-        return 2
+    for flag, value in (("--rate", opts.rate), ("--seconds", opts.seconds)):
+        if not (math.isfinite(value) and value > 0):      # NaN, inf, <= 0: one line, not a traceback
+            print(f"camera_clip: {flag} {value} must be a finite number > 0", file=sys.stderr)
+            return 2
     scene = CorridorScene(*opts.size, opts.seconds)
     node = rclpy.create_node("uesf_camera_clip")
     log = node.get_logger()

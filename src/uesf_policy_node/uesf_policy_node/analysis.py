@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -100,6 +101,8 @@ def main(argv=None) -> int:
     p.add_argument("--stride", type=int, default=4, help="every N-th validation window")
     p.add_argument("--json", help="write the result here")
     args = p.parse_args(argv)
+    if args.json and Path(args.json).is_dir():
+        p.error(f"--json {args.json} is a directory: give a file name")
     torch.set_num_threads(1)
     try:
         result = loss_split(args.checkpoint, args.train, args.val, max(1, args.stride))

@@ -352,6 +352,10 @@ def parse_args(argv=None) -> tuple[argparse.Namespace, PlanConfig | None]:
     p.add_argument("--json", action="store_true", help="print the plan as JSON")
     p.add_argument("--sweep", action="store_true", help="print the docs/training.md table and exit")
     a = p.parse_args(argv)
+    if not (math.isfinite(a.gpu_gb) and a.gpu_gb > 0):
+        p.error(f"--gpu-gb {a.gpu_gb}: give the card's memory, a finite number of GB > 0")
+    if a.frames is not None and a.frames < 1:
+        p.error(f"--frames {a.frames}: give 1 or more")
     if a.sweep:
         return a, None
     try:

@@ -163,7 +163,11 @@ def _episode_overlays(ref: str):
     from . import episodes
     p = Path(ref)
     if p.suffix == ".json" and p.exists():
-        spec = episodes.EpisodeSpec.from_json(p.read_text())
+        try:   # validated as the bridge does at start-up: finite, in range, buildable
+            spec = episodes.EpisodeSpec.from_json(p.read_text(encoding="utf-8"))
+            episodes.validate_episode(spec)
+        except (OSError, ValueError) as exc:   # EpisodeError, UnicodeDecodeError are ValueErrors
+            raise ValueError(f"{p}: {exc}") from None
     else:
         parts = ref.split("/")
         if len(parts) != 3 or not parts[2].isdigit():
@@ -201,7 +205,11 @@ def main(argv=None) -> int:
         img = np.vstack([bar, img])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(out), cv2.cvtColor(img, cv2.COLOR_RGB2BGR)):
+    try:
+        ok = cv2.imwrite(str(out), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    except cv2.error:   # no writer for the name's extension (a directory, no .png)
+        ok = False
+    if not ok:
         print(f"draw_apartment: could not write {out} (use a .png path in a writable folder)", file=sys.stderr)
         return 2
     kinds = ", ".join(r.kind for r in apt.rooms)

@@ -749,6 +749,9 @@ def main(argv=None) -> int:
         return 0
     if not args.out:
         p.error("--out FILE is required (or --publish)")
+    if Path(args.out).is_dir() or any(q.is_file() for q in Path(args.out).parents):
+        print(f"make_episodes: --out {args.out} is a directory or below a file: give a file path", file=sys.stderr)
+        return 2
     from tqdm import tqdm
     try:
         specs = [generate_episode(args.split, args.setting, i)
@@ -756,7 +759,12 @@ def main(argv=None) -> int:
     except EpisodeError as exc:
         print(f"make_episodes: {exc}", file=sys.stderr)
         return 2
-    write_jsonl(specs, args.out)
+    try:
+        write_jsonl(specs, args.out)
+    except OSError as exc:
+        print(f"make_episodes: cannot write --out {args.out} ({exc.strerror}): give a file path in a writable "
+              "folder", file=sys.stderr)
+        return 2
     print(f"wrote {len(specs)} episodes to {args.out} (version {EPISODE_VERSION}, "
           f"list digest {list_digest(specs)})")
     return 0
