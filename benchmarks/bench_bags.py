@@ -73,7 +73,7 @@ def bench_recorder(seconds: float, reliable: bool, shm: bool = False) -> None:
     if shm:
         # The bridge's Fast DDS profile (16 MiB shared-memory segment): 640x480
         # frames then travel through shared memory instead of UDP fragments.
-        from uesf_sim_bridge.bridge_node import use_bridge_fastdds_profile
+        from uesf_sim_bridge.ros.bridge_node import use_bridge_fastdds_profile
         use_bridge_fastdds_profile()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))

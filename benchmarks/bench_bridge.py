@@ -126,9 +126,10 @@ def realtime_rate(ros2: str, width: int, height: int, seconds: float, work: Path
 
 
 def ros_vs_in_process(n_episodes: int, seek_budget: int, work: Path) -> None:
-    from uesf_sim_bridge import bench, ros_runner
-    from uesf_sim_bridge.episodes import episode_list
-    from uesf_sim_bridge.metrics import EpisodeLimits
+    from uesf_sim_bridge.cli import bench
+    from uesf_sim_bridge.ros import ros_runner
+    from uesf_sim_bridge.task.episodes import episode_list
+    from uesf_sim_bridge.task.metrics import EpisodeLimits
 
     specs = episode_list("test", "single", n_episodes)
     policy = bench.make_policy("default")

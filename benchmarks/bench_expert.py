@@ -21,9 +21,9 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from uesf_sim_bridge import episodes as ep  # noqa: E402
-from uesf_sim_bridge.bench import RunOptions, make_policy, run_episode  # noqa: E402
-from uesf_sim_bridge.metrics import aggregate, format_row, table_header  # noqa: E402
+from uesf_sim_bridge.task import episodes as ep  # noqa: E402
+from uesf_sim_bridge.cli.bench import RunOptions, make_policy, run_episode  # noqa: E402
+from uesf_sim_bridge.task.metrics import aggregate, format_row, table_header  # noqa: E402
 
 
 def run_one(setting: str, policy_name: str, n: int, start: int, partial: Path | None = None) -> dict:

@@ -46,8 +46,8 @@ def percentile(xs: list[float], q: float) -> float:
 
 def bench_core(n: int) -> list[float]:
     from uesf_policy_node.collision_monitor import CollisionMonitor, load_params_file, points_from_scan
-    from uesf_sim_bridge.episodes import build_world, generate_episode
-    from uesf_sim_bridge.scan import LaserScanner
+    from uesf_sim_bridge.task.episodes import build_world, generate_episode
+    from uesf_sim_bridge.world.scan import LaserScanner
 
     world = build_world(generate_episode("test", "multi", 0))
     scanner = LaserScanner(world)

@@ -27,9 +27,9 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from uesf_sim_bridge.layout import generate_apartment  # noqa: E402
-from uesf_sim_bridge.people import sample_attributes  # noqa: E402
-from uesf_sim_bridge.world import PEOPLE_CLEARANCE, PersonSpec, World  # noqa: E402
+from uesf_sim_bridge.world.layout import generate_apartment  # noqa: E402
+from uesf_sim_bridge.world.people import sample_attributes  # noqa: E402
+from uesf_sim_bridge.world.world import PEOPLE_CLEARANCE, PersonSpec, World  # noqa: E402
 
 SCENE_SEED0 = 1000       # scenes measured: SCENE_SEED0 .. SCENE_SEED0 + scenes - 1
 

@@ -24,7 +24,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from uesf_sim_bridge.metrics import aggregate, format_row, table_header
+from uesf_sim_bridge.task.metrics import aggregate, format_row, table_header
 
 SETTINGS = ("single", "multi")
 
@@ -55,7 +55,7 @@ def run_job(job) -> tuple[str, float, int]:
     name, path, setting, start, n, dest = job
     t0 = time.perf_counter()
     tmp = dest.with_suffix(".json.tmp")
-    cmd = [sys.executable, "-m", "uesf_sim_bridge.bench", "--policy", path, "--split", "test",
+    cmd = [sys.executable, "-m", "uesf_sim_bridge.cli.bench", "--policy", path, "--split", "test",
            "--setting", setting, "--start", str(start), "--episodes", str(n), "--json", str(tmp),
            "--mode", MODE, "--no-progress"]
     log = dest.with_suffix(".log")

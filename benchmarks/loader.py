@@ -29,7 +29,7 @@ import numpy as np
 
 
 def _make_data(out: Path, image_size: int, follow_steps: int, seek_budget: int) -> None:
-    from uesf_sim_bridge.gen_data import main
+    from uesf_sim_bridge.cli.gen_data import main
     t = time.perf_counter()
     rc = main(["--split", "train", "--setting", "single", "--episodes", "1", "--out", str(out), "--no-progress",
                "--image-size", str(image_size), "--follow-steps", str(follow_steps),

@@ -33,7 +33,7 @@ POLICY_STEPS=${POLICY_STEPS:-2500}
 NICE="nice -n 10"
 stage() { printf '\n[train_default] %s  (%s)\n' "$*" "$(date -u +%H:%M:%S)"; }
 
-gen() { $NICE python -m uesf_sim_bridge.gen_data --workers "$WORKERS" --no-progress "$@"; }
+gen() { $NICE python -m uesf_sim_bridge.cli.gen_data --workers "$WORKERS" --no-progress "$@"; }
 stage "1/4 teacher data -> $DATA, $VAL"
 gen --split val --setting single --episodes "$VAL_EPISODES" --out "$VAL"
 gen --split val --setting multi --episodes "$VAL_EPISODES" --out "$VAL"

@@ -86,7 +86,7 @@ class Corpus:
 
     # -- gen_data directories
     def _data(self) -> None:
-        from uesf_sim_bridge.gen_data import main
+        from uesf_sim_bridge.cli.gen_data import main
         good = self.root / "data-good"
         assert main(["--split", "val", "--setting", "single", "--episodes", "1", "--out", str(good),
                      "--no-progress", "--seek-budget", "6", "--follow-steps", "4"]) == 0
@@ -156,7 +156,7 @@ class Corpus:
 
     # -- episode spec files (draw_apartment --episode)
     def _episode_files(self) -> None:
-        from uesf_sim_bridge import episodes
+        from uesf_sim_bridge.task import episodes
         spec = episodes.generate_episode("test", "single", 0).to_dict()
         text = json.dumps(spec)
         files = {
@@ -322,48 +322,48 @@ CASES: list[Case] = [
         ("metadata empty", "bag_metadata_empty"), ("mcap is JSON", "bag_mcap_is_json"), ("JSON file", "file"),
         ("missing", "missing"))],
     # ---- bench
-    Case("uesf_sim_bridge.bench", "instructions not UTF-8", lambda c, t: [*_BENCH, "--instructions", c["binary"]],
+    Case("uesf_sim_bridge.cli.bench", "instructions not UTF-8", lambda c, t: [*_BENCH, "--instructions", c["binary"]],
          _c("binary"), subprocess=True),
-    *[Case("uesf_sim_bridge.bench", f"instructions {bad}", (lambda k: lambda c, t: [*_BENCH, "--instructions", c[k]])(
+    *[Case("uesf_sim_bridge.cli.bench", f"instructions {bad}", (lambda k: lambda c, t: [*_BENCH, "--instructions", c[k]])(
         key), _c(key)) for bad, key in (("empty", "empty"), ("missing", "missing"), ("a directory", "empty_dir"),
                                         ("JSON", "file"))],
-    *[Case("uesf_sim_bridge.bench", f"checkpoint {f}", (lambda k: lambda c, t: [*_BENCH[2:], "--policy", c[k]])(
+    *[Case("uesf_sim_bridge.cli.bench", f"checkpoint {f}", (lambda k: lambda c, t: [*_BENCH[2:], "--policy", c[k]])(
         f"ckpt_{f}"), _c(f"ckpt_{f}")) for f in ("config_nan", "config_wrong_type", "config_huge", "config_list",
                                                  "weights_truncated")],
-    Case("uesf_sim_bridge.bench", "--json a directory", lambda c, t: [*_BENCH, "--json", c["empty_dir"]],
+    Case("uesf_sim_bridge.cli.bench", "--json a directory", lambda c, t: [*_BENCH, "--json", c["empty_dir"]],
          _c("empty_dir")),
-    Case("uesf_sim_bridge.bench", "--json below a file", lambda c, t: [*_BENCH, "--json", c["file"] + "/x.json"],
+    Case("uesf_sim_bridge.cli.bench", "--json below a file", lambda c, t: [*_BENCH, "--json", c["file"] + "/x.json"],
          _c("file")),
-    Case("uesf_sim_bridge.bench", "--video a file", lambda c, t: [*_BENCH, "--video", c["file"]], _c("file")),
-    *[Case("uesf_sim_bridge.bench", f"--resume partial {bad}",
+    Case("uesf_sim_bridge.cli.bench", "--video a file", lambda c, t: [*_BENCH, "--video", c["file"]], _c("file")),
+    *[Case("uesf_sim_bridge.cli.bench", f"--resume partial {bad}",
            (lambda k: lambda c, t: [*_BENCH, "--json", c[k], "--resume"])(f"partial_{bad}"),
            (lambda k: lambda c: c[k] + ".partial.jsonl")(f"partial_{bad}")) for bad in ("list", "nan", "binary",
                                                                                            "other_run")],
     # ---- gen_data
-    Case("uesf_sim_bridge.gen_data", "--out holds a bad entry",
+    Case("uesf_sim_bridge.cli.gen_data", "--out holds a bad entry",
          lambda c, t: ["--split", "val", "--setting", "single", "--episodes", "1", "--out", c["data_entry_wrong_types"],
                        "--no-progress"], _c("data_entry_wrong_types_file"), subprocess=True),
-    *[Case("uesf_sim_bridge.gen_data", f"--out {bad}", (lambda k: lambda c, t: [
+    *[Case("uesf_sim_bridge.cli.gen_data", f"--out {bad}", (lambda k: lambda c, t: [
         "--split", "val", "--setting", "single", "--episodes", "1", "--out", c[k], "--no-progress"])(key),
         _c(f"{key}_file" if key.startswith("data") else key)) for bad, key in (
         ("a file", "file"), ("entry truncated", "data_entry_truncated"), ("entry not UTF-8", "data_entry_bitflip"),
         ("entry a list", "data_entry_list"))],
-    *[Case("uesf_sim_bridge.gen_data", f"--reindex {bad}", (lambda k: lambda c, t: ["--reindex", c[k]])(key),
+    *[Case("uesf_sim_bridge.cli.gen_data", f"--reindex {bad}", (lambda k: lambda c, t: ["--reindex", c[k]])(key),
            _c(f"{key}_file" if key.startswith("data") else key)) for bad, key in (
         ("entry wrong types", "data_entry_wrong_types"), ("entry NaN", "data_entry_nan"), ("missing", "missing"))],
     # ---- make_episodes
-    Case("uesf_sim_bridge.episodes", "--out a directory", lambda c, t: ["--n", "1", "--out", c["empty_dir"]],
+    Case("uesf_sim_bridge.task.episodes", "--out a directory", lambda c, t: ["--n", "1", "--out", c["empty_dir"]],
          _c("empty_dir"), subprocess=True),
-    Case("uesf_sim_bridge.episodes", "--out below a file", lambda c, t: ["--n", "1", "--out", c["file"] + "/x.jsonl"],
+    Case("uesf_sim_bridge.task.episodes", "--out below a file", lambda c, t: ["--n", "1", "--out", c["file"] + "/x.jsonl"],
          _c("file")),
     # ---- draw_apartment --episode FILE
-    Case("uesf_sim_bridge.draw", "episode huge start", lambda c, t: ["--episode", c["episode_huge"], "--out",
+    Case("uesf_sim_bridge.viz.draw", "episode huge start", lambda c, t: ["--episode", c["episode_huge"], "--out",
                                                                      str(t / "a.png")],
          _c("episode_huge"), subprocess=True),
-    *[Case("uesf_sim_bridge.draw", f"episode {bad}", (lambda k: lambda c, t: ["--episode", c[k], "--out",
+    *[Case("uesf_sim_bridge.viz.draw", f"episode {bad}", (lambda k: lambda c, t: ["--episode", c[k], "--out",
                                                                               str(t / "a.png")])(f"episode_{bad}"),
            _c(f"episode_{bad}")) for bad in ("truncated", "bitflip", "wrong_types", "nan", "list", "bag", "dir")],
-    Case("uesf_sim_bridge.draw", "--out a directory", lambda c, t: ["--out", c["empty_dir"]], _c("empty_dir")),
+    Case("uesf_sim_bridge.viz.draw", "--out a directory", lambda c, t: ["--out", c["empty_dir"]], _c("empty_dir")),
     # ---- train
     _data(_train, "npz_truncated", subprocess=True),
     *[_data(_train, f) for f in DATA_FAULTS[1:] if f not in ("npz_empty", "entry_truncated", "entry_list")],

@@ -7,7 +7,7 @@ import subprocess
 import cv2
 import pytest
 
-from uesf_sim_bridge import bench
+from uesf_sim_bridge.cli import bench
 
 KEYS = {"tsr", "cr", "fr", "spl", "episodes", "seek_collisions", "tsr_ci95", "per_episode",
         "episode_ids", "checkpoint", "policy"}
@@ -75,7 +75,7 @@ def test_bench_json_survives_a_kill_and_resume_continues(tmp_path):
     import subprocess
     import sys
     import time
-    args = [sys.executable, "-m", "uesf_sim_bridge.bench", "--split", "test", "--setting", "single",
+    args = [sys.executable, "-m", "uesf_sim_bridge.cli.bench", "--split", "test", "--setting", "single",
             "--episodes", "3", "--policy", "random", "--seek-budget", "40", "--no-progress"]
     clean = tmp_path / "clean.json"
     assert subprocess.run(args + ["--json", str(clean)], capture_output=True).returncode == 0

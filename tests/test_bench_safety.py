@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from uesf_sim_bridge import bench
+from uesf_sim_bridge.cli import bench
 
 pytestmark = pytest.mark.sim
 SHORT = ["--seek-budget", "40", "--follow-steps", "20", "--no-progress"]

@@ -11,8 +11,8 @@ import pytest
 from geometry_msgs.msg import Twist, TwistStamped
 from std_msgs.msg import String
 
-from uesf_sim_bridge import conversions as conv
-from uesf_sim_bridge.bridge_core import (BridgeConfig, BridgeConfigError, CommandWatchdog,
+from uesf_sim_bridge.ros import conversions as conv
+from uesf_sim_bridge.ros.bridge_core import (BridgeConfig, BridgeConfigError, CommandWatchdog,
                                          LockstepGate)
 
 

@@ -124,7 +124,7 @@ def yaw_of(q) -> float:
 # ------------------------------------------------------------------ lockstep
 def test_lockstep_run_publishes_everything_and_steps_once_per_command(rclpy_node, spawn, ros2_cmd):
     """Two short multi-person episodes in lockstep, answered with TwistStamped."""
-    from uesf_sim_bridge.episodes import build_world, generate_episode
+    from uesf_sim_bridge.task.episodes import build_world, generate_episode
 
     seek_budget = 6
     rec = Recorder(rclpy_node, stamped=True)
@@ -292,7 +292,7 @@ def test_unknown_episode_id_is_one_line(spawn, ros2_cmd):
 
 
 def test_malformed_episode_file_is_one_line(spawn, ros2_cmd, tmp_path):
-    from uesf_sim_bridge.episodes import generate_episode
+    from uesf_sim_bridge.task.episodes import generate_episode
 
     good = generate_episode(SPLIT, "single", 0).to_json().replace("\n", " ")
     bad = tmp_path / "episodes.jsonl"
@@ -309,7 +309,7 @@ def test_episode_file_with_a_bad_later_episode_is_refused_at_start_up(rclpy_node
                                                                        ros2_cmd, tmp_path):
     """A NaN start in the second episode stops the bridge before the first one runs
     (it used to load, run episode 1 and crash when episode 2 was built)."""
-    from uesf_sim_bridge.episodes import generate_episode
+    from uesf_sim_bridge.task.episodes import generate_episode
     rec = Recorder(rclpy_node)
     good = generate_episode(SPLIT, "single", 0).to_dict()
     bad = json.loads(json.dumps(good))
@@ -375,9 +375,9 @@ def test_lockstep_expert_over_dds_reaches_follow_and_matches_in_process(rclpy_no
     the world in step (lockstep is deterministic), asks the expert on the copy and
     sends its command.  The episode is found and followed, and the end event's
     metrics equal those of an evaluator on the copy."""
-    from uesf_sim_bridge.episodes import build_world, generate_episode
-    from uesf_sim_bridge.expert import Expert
-    from uesf_sim_bridge.metrics import EpisodeEvaluator, EpisodeLimits
+    from uesf_sim_bridge.task.episodes import build_world, generate_episode
+    from uesf_sim_bridge.expert.expert import Expert
+    from uesf_sim_bridge.task.metrics import EpisodeEvaluator, EpisodeLimits
 
     index, follow_steps = 2, 10
     spec = generate_episode(SPLIT, "single", index)

@@ -18,9 +18,10 @@ NOT_COMPARED = {"wall_s"}
 
 
 def test_ros_run_matches_in_process(ros2_cmd, tmp_path):
-    from uesf_sim_bridge import bench, ros_runner
-    from uesf_sim_bridge.episodes import episode_list
-    from uesf_sim_bridge.metrics import EpisodeLimits
+    from uesf_sim_bridge.cli import bench
+    from uesf_sim_bridge.ros import ros_runner
+    from uesf_sim_bridge.task.episodes import episode_list
+    from uesf_sim_bridge.task.metrics import EpisodeLimits
 
     specs = episode_list("test", "single", 1) + episode_list("test", "multi", 1)
     policy = bench.make_policy("default")
@@ -47,8 +48,8 @@ def test_ros_run_matches_in_process(ros2_cmd, tmp_path):
 
 
 def test_ros_run_reports_a_failing_node(ros2_cmd, tmp_path):
-    from uesf_sim_bridge import ros_runner
-    from uesf_sim_bridge.episodes import episode_list
+    from uesf_sim_bridge.ros import ros_runner
+    from uesf_sim_bridge.task.episodes import episode_list
 
     cfg = ros_runner.RosRunConfig(checkpoint=str(tmp_path / "no_such_checkpoint"),
                                   seek_budget=5, follow_steps=5, timeout_s=120)

@@ -19,8 +19,8 @@ def test_scan_matches_the_world_and_the_mounts_are_latched(rclpy_node, spawn, ro
     from sensor_msgs.msg import LaserScan
     from tf2_msgs.msg import TFMessage
 
-    from uesf_sim_bridge.episodes import build_world, generate_episode
-    from uesf_sim_bridge.scan import LaserScanner
+    from uesf_sim_bridge.task.episodes import build_world, generate_episode
+    from uesf_sim_bridge.world.scan import LaserScanner
 
     rec = Recorder(rclpy_node)
     scans, static, tf = [], [], []

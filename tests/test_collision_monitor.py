@@ -205,9 +205,9 @@ def test_on_the_simulated_lidar_the_robot_never_runs_into_a_slower_person():
     at 1 m/s behind a person walking the same way at 0.6 m/s (people_step_aside off);
     through the monitor it slows to the person's pace and never touches them."""
     from test_scan import _room
-    from uesf_sim_bridge.people import PersonAttributes
-    from uesf_sim_bridge.scan import LaserScanner
-    from uesf_sim_bridge.world import PersonSpec, World
+    from uesf_sim_bridge.world.people import PersonAttributes
+    from uesf_sim_bridge.world.scan import LaserScanner
+    from uesf_sim_bridge.world.world import PersonSpec, World
 
     def run(with_monitor: bool):
         attrs = PersonAttributes(gender="woman", body_size="average", skin_tone="light",

@@ -13,7 +13,7 @@ from uesf_policy_node import dataset as ds
 @pytest.fixture(scope="module")
 def episode_dir(tmp_path_factory):
     """One short real expert episode (MuJoCo), at most 45 seek + 40 follow steps."""
-    from uesf_sim_bridge.gen_data import main
+    from uesf_sim_bridge.cli.gen_data import main
     out = tmp_path_factory.mktemp("ds") / "d"
     assert main(["--split", "val", "--setting", "multi", "--episodes", "1", "--out", str(out), "--no-progress",
                  "--seek-budget", "45", "--follow-steps", "40"]) == 0

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from uesf_sim_bridge import episodes as ep
-from uesf_sim_bridge.episodes import EpisodeError, EpisodeSpec
+from uesf_sim_bridge.task import episodes as ep
+from uesf_sim_bridge.task.episodes import EpisodeError, EpisodeSpec
 
 
 # ----------------------------------------------------------------- pure parts
@@ -182,7 +182,7 @@ def _set(d: dict, path: tuple, value) -> dict:
 def test_a_bad_episode_file_is_refused_at_load_with_line_and_field(tmp_path, good_multi, path,
                                                                    value, words):
     """What the bridge loads at start-up: every field checked, the line and field named."""
-    from uesf_sim_bridge.bridge_core import EpisodeSelectionError, load_episode_file
+    from uesf_sim_bridge.ros.bridge_core import EpisodeSelectionError, load_episode_file
     f = tmp_path / "eps.jsonl"
     f.write_text(json.dumps(good_multi) + "\n" + json.dumps(_set(good_multi, path, value)) + "\n")
     with pytest.raises(EpisodeSelectionError) as exc:

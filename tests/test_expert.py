@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from uesf_sim_bridge import episodes as ep
-from uesf_sim_bridge.expert import Expert, ExpertConfig, future_waypoints
-from uesf_sim_bridge.metrics import EpisodeEvaluator
+from uesf_sim_bridge.task import episodes as ep
+from uesf_sim_bridge.expert.expert import Expert, ExpertConfig, future_waypoints
+from uesf_sim_bridge.task.metrics import EpisodeEvaluator
 
 
 def test_future_waypoints_in_the_robot_frame():

@@ -20,7 +20,7 @@ N_EPISODES = 2
 
 
 def _gen_cmd(out) -> list[str]:
-    return [sys.executable, "-m", "uesf_sim_bridge.gen_data", "--split", "train", "--setting", "single",
+    return [sys.executable, "-m", "uesf_sim_bridge.cli.gen_data", "--split", "train", "--setting", "single",
             "--episodes", str(N_EPISODES), "--out", str(out), "--workers", "2", "--no-progress",
             "--seek-budget", str(SEEK_BUDGET), "--follow-steps", str(FOLLOW_STEPS)]
 
@@ -51,7 +51,7 @@ def test_card_and_index_describe_the_files(data_dir):
     assert card["versions"]["episode_version"] >= 1 and card["versions"]["mujoco"]
     assert [e["episode_id"] for e in index] == ["train-single-0000", "train-single-0001"]
     # The instruction is the episode's own.
-    from uesf_sim_bridge.episodes import generate_episode
+    from uesf_sim_bridge.task.episodes import generate_episode
     assert index[0]["instruction"] == generate_episode("train", "single", 0).instruction
 
 
@@ -133,7 +133,7 @@ def test_digest_describes_the_code_loaded_not_the_files_now(data_dir, tmp_path, 
     """Entries record the digest of the sources the process imported; a worker that
     loaded other sources than the run started with refuses to work."""
     import pytest
-    from uesf_sim_bridge import gen_data
+    from uesf_sim_bridge.cli import gen_data
     entry = json.loads((data_dir / "episodes" / "train-single-0000.json").read_text())
     assert entry["code_digest"] == gen_data.loaded_code_digest()
     # the files on disk change while the process runs: what it records does not
@@ -148,10 +148,10 @@ def test_digest_describes_the_code_loaded_not_the_files_now(data_dir, tmp_path, 
     import sys
     from pathlib import Path
     run_digest = gen_data.loaded_code_digest()
-    worker = ("import sys; sys.path.insert(0, sys.argv[1]); from uesf_sim_bridge import gen_data; "
+    worker = ("import sys; sys.path.insert(0, sys.argv[1]); from uesf_sim_bridge.cli import gen_data; "
               "assert gen_data.__file__.startswith(sys.argv[1]), gen_data.__file__; "
               "gen_data.check_loaded_digest(sys.argv[2])")
-    pkg = Path(gen_data.__file__).resolve().parent
+    pkg = gen_data.PACKAGE_DIR
     for changed in (False, True):
         root = tmp_path / f"changed_{changed}"
         shutil.copytree(pkg, root / "uesf_sim_bridge", ignore=shutil.ignore_patterns("__pycache__"))
@@ -167,8 +167,8 @@ def test_digest_describes_the_code_loaded_not_the_files_now(data_dir, tmp_path, 
 
 
 def test_rollout_is_deterministic(data_dir):
-    from uesf_sim_bridge.episodes import generate_episode
-    from uesf_sim_bridge.gen_data import GenOptions, rollout
+    from uesf_sim_bridge.task.episodes import generate_episode
+    from uesf_sim_bridge.cli.gen_data import GenOptions, rollout
     rec = rollout(generate_episode("train", "single", 0),
                   GenOptions(out=str(data_dir), seek_budget=SEEK_BUDGET, follow_steps=FOLLOW_STEPS))
     stored = _episodes(data_dir).episodes[0]
@@ -180,7 +180,7 @@ def test_rollout_is_deterministic(data_dir):
 
 
 def test_bad_arguments_fail_with_a_message(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "uesf_sim_bridge.gen_data", "--split", "train", "--setting",
+    proc = subprocess.run([sys.executable, "-m", "uesf_sim_bridge.cli.gen_data", "--split", "train", "--setting",
                            "single", "--episodes", "1", "--out", str(tmp_path), "--image-size", "8"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "--image-size" in proc.stderr
@@ -194,7 +194,7 @@ def test_a_dead_worker_ends_the_run_with_one_line_and_resume_makes_the_rest(tmp_
     import sys
     import time
     out = tmp_path / "d"
-    cmd = [sys.executable, "-m", "uesf_sim_bridge.gen_data", "--split", "train", "--setting", "single",
+    cmd = [sys.executable, "-m", "uesf_sim_bridge.cli.gen_data", "--split", "train", "--setting", "single",
            "--episodes", "4", "--out", str(out), "--workers", "2", "--no-progress", "--seek-budget", "40",
            "--follow-steps", "10", "--no-labels"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

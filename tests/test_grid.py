@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from uesf_sim_bridge.grid import OccupancyGrid
+from uesf_sim_bridge.world.grid import OccupancyGrid
 
 
 def _wall_grid():

@@ -5,7 +5,7 @@ import random
 
 import pytest
 
-from uesf_sim_bridge.instructions import (PLACEHOLDERS, TEST_ONLY_PHRASINGS, TRAIN_PHRASINGS,
+from uesf_sim_bridge.task.instructions import (PLACEHOLDERS, TEST_ONLY_PHRASINGS, TRAIN_PHRASINGS,
                                           InstructionFileError, load_phrasings, make_instruction,
                                           placeholders_of, render)
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from uesf_sim_bridge.layout import (MAX_ROOMS, MIN_ROOMS, REQUIRED_FURNITURE, ROOM_TYPES,
+from uesf_sim_bridge.world.layout import (MAX_ROOMS, MIN_ROOMS, REQUIRED_FURNITURE, ROOM_TYPES,
                                     generate_apartment)
 
 SEEDS = range(0, 40)
@@ -92,7 +92,7 @@ def test_deterministic():
 
 
 def test_draw_apartment_png_and_topdown_overlays(tmp_path):
-    from uesf_sim_bridge.draw import TARGET_RGB, draw_topdown, main
+    from uesf_sim_bridge.viz.draw import TARGET_RGB, draw_topdown, main
     out = tmp_path / "apt.png"
     assert main(["--seed", "3", "--out", str(out), "--size", "400"]) == 0
     import cv2
@@ -110,7 +110,7 @@ def test_draw_apartment_png_and_topdown_overlays(tmp_path):
 
 
 def test_draw_apartment_command_draws_an_episode(tmp_path, capsys):
-    from uesf_sim_bridge.draw import main
+    from uesf_sim_bridge.viz.draw import main
     out = tmp_path / "ep.png"
     assert main(["--episode", "test/single/0", "--out", str(out), "--size", "300"]) == 0
     assert out.stat().st_size > 1000

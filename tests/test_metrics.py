@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from uesf_sim_bridge import metrics as M
-from uesf_sim_bridge.metrics import (EpisodeLimits, StepObservation, TrajectoryEvaluator,
+from uesf_sim_bridge.task import metrics as M
+from uesf_sim_bridge.task.metrics import (EpisodeLimits, StepObservation, TrajectoryEvaluator,
                                      aggregate, facing, format_row, found, wilson_interval)
 
 

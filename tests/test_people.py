@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from uesf_sim_bridge.people import (ATTRIBUTE_SPACE, PersonAttributes, describe, described_values,
+from uesf_sim_bridge.world.people import (ATTRIBUTE_SPACE, PersonAttributes, describe, described_values,
                                     n_combinations, pronoun, sample_attributes, visible_fields)
 
 PAPER_COMBINATIONS = 4859   # task-and-metrics.md: at least this many distinct combinations
@@ -69,7 +69,7 @@ def test_serialisation_and_validation():
 def test_every_attribute_value_builds_and_hair_shows_only_when_visible():
     import mujoco
 
-    from uesf_sim_bridge.people import HAIR_RGB, build_avatar, hair_visible
+    from uesf_sim_bridge.world.people import HAIR_RGB, build_avatar, hair_visible
     people = []
     n = max(len(v) for v in ATTRIBUTE_SPACE.values())
     for k in range(n):     # person k takes the k-th value of every field (wrapping)

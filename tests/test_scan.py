@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from uesf_sim_bridge.episodes import build_world, generate_episode
-from uesf_sim_bridge.layout import Apartment, FloorStyle, Furniture, Part, Room, Wall
-from uesf_sim_bridge.people import PersonAttributes
-from uesf_sim_bridge.scan import LaserScanConfig, LaserScanner
-from uesf_sim_bridge.world import PersonSpec, World
+from uesf_sim_bridge.task.episodes import build_world, generate_episode
+from uesf_sim_bridge.world.layout import Apartment, FloorStyle, Furniture, Part, Room, Wall
+from uesf_sim_bridge.world.people import PersonAttributes
+from uesf_sim_bridge.world.scan import LaserScanConfig, LaserScanner
+from uesf_sim_bridge.world.world import PersonSpec, World
 
 pytestmark = pytest.mark.sim
 T = 0.1   # wall thickness

@@ -24,8 +24,8 @@ SEEK_BUDGET, FOLLOW_STEPS = 25, 10
 
 def _world_available():
     try:
-        import uesf_sim_bridge.world  # noqa: F401
-        import uesf_sim_bridge.episodes  # noqa: F401
+        import uesf_sim_bridge.world.world  # noqa: F401
+        import uesf_sim_bridge.task.episodes  # noqa: F401
     except ImportError as exc:
         pytest.skip(f"the MuJoCo world is not importable yet ({exc})")
 

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from uesf_sim_bridge import episodes as ep
-from uesf_sim_bridge import modes
-from uesf_sim_bridge.metrics import EpisodeEvaluator, EpisodeLimits, observe
+from uesf_sim_bridge.task import episodes as ep
+from uesf_sim_bridge.task import modes
+from uesf_sim_bridge.task.metrics import EpisodeEvaluator, EpisodeLimits, observe
 
 pytestmark = pytest.mark.sim
 
@@ -34,7 +34,7 @@ def _hidden_elsewhere(spec, rng):
 
 
 def _seek_commands(spec, steps):
-    from uesf_sim_bridge.teacher import Teacher
+    from uesf_sim_bridge.expert.teacher import Teacher
     world = ep.build_world(spec, image_size=(32, 32))
     teacher = Teacher(world, spec)
     out = []
@@ -61,13 +61,13 @@ def test_teacher_seeks_without_the_hidden_targets_position():
             break
     assert n >= 30, (len(a), len(b))
     np.testing.assert_allclose(np.array(a[:n]), np.array(b[:n]), atol=1e-9)
-    from uesf_sim_bridge.expert import Expert
+    from uesf_sim_bridge.expert.expert import Expert
     w1, w2 = ep.build_world(spec, (32, 32)), ep.build_world(other, (32, 32))
     assert not np.allclose(Expert(w1, spec).act(), Expert(w2, other).act())
 
 
 def test_teacher_finds_and_follows_a_single_person():
-    from uesf_sim_bridge.bench import RunOptions, TeacherPolicy, run_episode
+    from uesf_sim_bridge.cli.bench import RunOptions, TeacherPolicy, run_episode
     spec = ep.generate_episode("test", "single", 2)
     res = run_episode(spec, TeacherPolicy(), RunOptions(image_size=(32, 32),
                                                         limits=EpisodeLimits(follow_steps=30)))
@@ -77,8 +77,8 @@ def test_teacher_finds_and_follows_a_single_person():
 def test_servo_teacher_follows_without_the_planner(monkeypatch):
     """The visual-servo teacher follows a single person (follow-only) with its reactive law
     alone: the follow planner, which forecasts where people will walk, is never asked."""
-    from uesf_sim_bridge import follow_planner
-    from uesf_sim_bridge.bench import RunOptions, ServoTeacherPolicy, run_episode
+    from uesf_sim_bridge.expert import follow_planner
+    from uesf_sim_bridge.cli.bench import RunOptions, ServoTeacherPolicy, run_episode
 
     def refuse(*args, **kwargs):
         raise AssertionError("the servo teacher asked the follow planner")
@@ -95,7 +95,7 @@ def test_on_policy_round_labels_the_drivers_states_with_the_teacher(tmp_path):
     from uesf_policy_node.checkpoint import DEFAULT_CHECKPOINT_DIR
     from uesf_policy_node.controller import waypoints_to_velocity
     from uesf_policy_node.dataset import ExpertDataset
-    from uesf_sim_bridge.gen_data import main
+    from uesf_sim_bridge.cli.gen_data import main
     common = ["--split", "train", "--setting", "single", "--episodes", "1", "--mode", "follow",
               "--teacher", "teacher-servo", "--follow-steps", "15", "--no-progress", "--no-labels"]
     runs = {}
@@ -137,7 +137,7 @@ def test_follow_variant_starts_in_view_and_counts_from_step_zero():
 
 
 def test_bench_follow_mode_json(tmp_path):
-    from uesf_sim_bridge.bench import main
+    from uesf_sim_bridge.cli.bench import main
     out = tmp_path / "f.json"
     assert main(["--split", "test", "--setting", "single", "--episodes", "1", "--policy", "expert",
                  "--mode", "follow", "--follow-steps", "20", "--json", str(out), "--no-progress"]) == 0
@@ -149,7 +149,7 @@ def test_bench_follow_mode_json(tmp_path):
 @pytest.fixture(scope="module")
 def labelled(tmp_path_factory):
     """Two short teacher episodes with labels: one seek-follow, one follow-only."""
-    from uesf_sim_bridge.gen_data import main
+    from uesf_sim_bridge.cli.gen_data import main
     out = tmp_path_factory.mktemp("labelled") / "data"
     for mode in ("seek-follow", "follow"):
         assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--out", str(out), "--mode", mode,

@@ -21,7 +21,7 @@ FAST = ["--threads", "1", "--batch", "8", "--chunk-len", "4", "--no-progress", "
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory):
     """One short real expert episode (MuJoCo), as tests/test_train.py makes it."""
-    from uesf_sim_bridge.gen_data import main
+    from uesf_sim_bridge.cli.gen_data import main
     out = tmp_path_factory.mktemp("loader") / "data"
     assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--out", str(out),
                  "--no-progress", "--seek-budget", "70", "--follow-steps", "15"]) == 0

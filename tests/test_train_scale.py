@@ -13,7 +13,7 @@ from uesf_policy_node import train
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory):
     """One short real expert episode (MuJoCo), as tests/test_train.py makes it."""
-    from uesf_sim_bridge.gen_data import main
+    from uesf_sim_bridge.cli.gen_data import main
     out = tmp_path_factory.mktemp("scale") / "data"
     assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--out", str(out),
                  "--no-progress", "--seek-budget", "70", "--follow-steps", "15"]) == 0
@@ -212,7 +212,7 @@ def test_shards_from_separate_directories_merge_into_one_index(data_dir, tmp_pat
     import shutil
 
     from uesf_policy_node.dataset import ExpertDataset
-    from uesf_sim_bridge.gen_data import main
+    from uesf_sim_bridge.cli.gen_data import main
     shard = tmp_path / "shard1"
     assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--start", "1", "--out", str(shard),
                  "--no-progress", "--seek-budget", "40", "--follow-steps", "10"]) == 0

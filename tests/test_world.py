@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from uesf_sim_bridge import robot as robot_mod
-from uesf_sim_bridge.layout import Apartment, FloorStyle, Room, Wall, generate_apartment
-from uesf_sim_bridge.people import COLOR_RGB, SIDESTEP_MAX, SPEED_RANGE, PersonAttributes
-from uesf_sim_bridge.world import DT, PersonSpec, World
+from uesf_sim_bridge.world import robot as robot_mod
+from uesf_sim_bridge.world.layout import Apartment, FloorStyle, Room, Wall, generate_apartment
+from uesf_sim_bridge.world.people import COLOR_RGB, SIDESTEP_MAX, SPEED_RANGE, PersonAttributes
+from uesf_sim_bridge.world.world import DT, PersonSpec, World
 
 pytestmark = pytest.mark.sim
 T = 0.1   # wall thickness
@@ -300,7 +300,7 @@ def test_planner_rollouts_with_the_servo_lag_track_the_simulated_base():
     # The follow planner rolls commands out with the base's first-order velocity lag
     # (robot.SERVO_TAU_*): in open floor its positions stay within a few cm of the
     # world's over 1.2 s of swerving at speed; the instant unicycle is further off.
-    from uesf_sim_bridge.follow_planner import FollowPlanner
+    from uesf_sim_bridge.expert.follow_planner import FollowPlanner
     w = World(_box_apartment(inner_wall=False), [], robot_start=(2.0, 4.0, 0.0))
     lag = FollowPlanner(None, None, None, None, DT, robot_mod.CAMERA_FORWARD,
                         servo_tau=(robot_mod.SERVO_TAU_LINEAR, robot_mod.SERVO_TAU_YAW))

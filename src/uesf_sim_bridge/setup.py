@@ -19,11 +19,11 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "bridge = uesf_sim_bridge.bridge_node:main",
-            "bench = uesf_sim_bridge.bench:main",
-            "gen_data = uesf_sim_bridge.gen_data:main",
-            "draw_apartment = uesf_sim_bridge.draw:main",
-            "make_episodes = uesf_sim_bridge.episodes:main",
+            "bridge = uesf_sim_bridge.ros.bridge_node:main",
+            "bench = uesf_sim_bridge.cli.bench:main",
+            "gen_data = uesf_sim_bridge.cli.gen_data:main",
+            "draw_apartment = uesf_sim_bridge.viz.draw:main",
+            "make_episodes = uesf_sim_bridge.task.episodes:main",
         ],
     },
 )

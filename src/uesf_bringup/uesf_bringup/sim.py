@@ -223,7 +223,7 @@ def _fmt(v):
 
 
 def format_aggregate(results: list[dict]) -> str:
-    from uesf_sim_bridge.metrics import aggregate
+    from uesf_sim_bridge.task.metrics import aggregate
     a = aggregate(results)
     lo, hi = a["tsr_ci95"]
     return (f"{a['episodes']} episode(s): TSR {a['tsr']:.2f} (95% CI {lo:.2f}-{hi:.2f}), "
@@ -435,7 +435,7 @@ def _name_bags(folder: Path, out) -> list[str]:
     any other keeps its episode_NNN name.  Returns the problems found (bags
     that do not open, or that the recorder closed after a write failure).
     """
-    from uesf_sim_bridge.episodes import is_episode_id
+    from uesf_sim_bridge.task.episodes import is_episode_id
     from .bagio import BagError, BagReader
     problems = []
     if not folder.is_dir():
@@ -601,9 +601,9 @@ class _TraceWorld:
 def write_video(tr: EpisodeTrace, path: Path) -> Path | None:
     """Camera beside a top-down map, one video frame per camera frame."""
     import bisect
-    from uesf_sim_bridge.episodes import generate_episode, parse_episode_id
-    from uesf_sim_bridge.layout import generate_apartment
-    from uesf_sim_bridge.video import EpisodeVideo
+    from uesf_sim_bridge.task.episodes import generate_episode, parse_episode_id
+    from uesf_sim_bridge.world.layout import generate_apartment
+    from uesf_sim_bridge.viz.video import EpisodeVideo
     spec = generate_episode(*parse_episode_id(tr.start["episode_id"]))
     world = _TraceWorld(generate_apartment(spec.scene_seed))
     video = EpisodeVideo(path, world)

@@ -28,16 +28,16 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import String
 
+from ..task.metrics import FOLLOW_STEPS, SEEK_BUDGET
+from ..world.robot import CAMERA_FORWARD, CAMERA_HEIGHT, HFOV_DEG
+from ..world.scan import SCAN_PERIOD_S, LaserScanConfig
+from ..world.world import MAX_RENDER_SIZE
 from . import conversions as conv
 from .bridge_core import (DEFAULT_CMD_TIMEOUT_S, DEFAULT_IMAGE_HEIGHT, DEFAULT_IMAGE_WIDTH,
                           DEFAULT_INSTRUCTION_SETTLE_S, DEFAULT_LOCKSTEP_TIMEOUT_S,
                           DEFAULT_POLICY_TIMEOUT_S, BridgeConfig, BridgeConfigError,
                           CommandWatchdog, EpisodeSelectionError, LockstepGate, SimEpisode,
                           select_episodes)
-from .metrics import FOLLOW_STEPS, SEEK_BUDGET
-from .robot import CAMERA_FORWARD, CAMERA_HEIGHT, HFOV_DEG
-from .scan import SCAN_PERIOD_S, LaserScanConfig
-from .world import MAX_RENDER_SIZE
 
 try:  # a ROS 2 install's, or the workspace's src/tf2_msgs (built by scripts/setup.sh)
     from geometry_msgs.msg import TransformStamped

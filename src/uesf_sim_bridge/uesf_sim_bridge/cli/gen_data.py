@@ -42,22 +42,24 @@ import numpy as np
 
 from uesf_policy_node import dataset as ds
 
-from . import episodes as ep
-from . import modes
-from .expert import NUM_WAYPOINTS, Expert, command_waypoints, future_waypoints
-from .labels import CLASS_NAMES, FrameLabeler, stack_labels
-from .metrics import EpisodeEvaluator, EpisodeLimits
-from .people import ATTRIBUTE_SPACE
-from .teacher import ServoTeacher, Teacher
+from ..expert.expert import NUM_WAYPOINTS, Expert, command_waypoints, future_waypoints
+from ..expert.labels import CLASS_NAMES, FrameLabeler, stack_labels
+from ..expert.teacher import ServoTeacher, Teacher
+from ..task import episodes as ep
+from ..task import modes
+from ..task.metrics import EpisodeEvaluator, EpisodeLimits
+from ..world.people import ATTRIBUTE_SPACE
 
 DEFAULT_IMAGE_SIZE = 128  # px, square: the tiny preset's input size (render at the checkpoint's size)
 CARD_VERSION = 1
 # Source files whose code decides what an episode's data is.  EPISODE_VERSION only
 # versions the specs; the expert and the world change the rollouts too, so every
 # entry records a digest of these files and a resumed run refuses to mix digests.
-SIM_SOURCES = ("episodes.py", "expert.py", "teacher.py", "world.py", "robot.py", "layout.py", "grid.py",
-               "people.py", "metrics.py", "instructions.py", "modes.py", "labels.py", "follow_planner.py",
-               "gen_data.py")
+# Paths are relative to PACKAGE_DIR.
+PACKAGE_DIR = Path(__file__).resolve().parents[1]   # uesf_sim_bridge/
+SIM_SOURCES = ("task/episodes.py", "expert/expert.py", "expert/teacher.py", "world/world.py", "world/robot.py",
+               "world/layout.py", "world/grid.py", "world/people.py", "task/metrics.py", "task/instructions.py",
+               "task/modes.py", "expert/labels.py", "expert/follow_planner.py", "cli/gen_data.py")
 # Who drives the data: the camera-imitable teacher (the default: what the policy learns) or the
 # privileged expert (the benchmark's ceiling; its seek uses the hidden target's position).
 TEACHERS = {"teacher": Teacher, "teacher-servo": ServoTeacher, "expert": Expert}
@@ -69,9 +71,8 @@ def code_digest() -> str:
     """sha256 (16 hex) over the simulator sources that shape the data."""
     import hashlib
     h = hashlib.sha256()
-    here = Path(__file__).resolve().parent
     for name in SIM_SOURCES:
-        path = here / name
+        path = PACKAGE_DIR / name
         h.update(name.encode())
         h.update(path.read_bytes() if path.is_file() else b"<missing>")
     return h.hexdigest()[:16]
@@ -87,7 +88,7 @@ def loaded_code_digest() -> str:
 # load every module of SIM_SOURCES now (several are imported lazily elsewhere), so that
 # the digest taken here describes the code this process runs
 for _source in SIM_SOURCES:
-    importlib.import_module(f".{Path(_source).stem}", __package__)
+    importlib.import_module("uesf_sim_bridge." + _source.removesuffix(".py").replace("/", "."))
 _LOADED_DIGEST = code_digest()
 
 
@@ -103,7 +104,7 @@ class GenOptions:
     follow_steps: int | None = None  # None = the spec's F
     teacher: str = DEFAULT_TEACHER
     mode: str = modes.DEFAULT_MODE
-    labels: bool = True  # store the simulator's per-frame labels (uesf_sim_bridge.labels)
+    labels: bool = True  # store the simulator's per-frame labels (uesf_sim_bridge.expert.labels)
     driver: str | None = None  # on-policy round: this checkpoint drives, the teacher labels (DAgger)
     beta: float = 0.0  # with a driver: the share of steps on which the teacher's command is executed
     round: int = 1  # with a driver: the round number, the episode id's -dN suffix

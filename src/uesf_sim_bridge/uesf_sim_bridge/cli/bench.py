@@ -7,12 +7,12 @@ uniform (v, omega) within the limits), ``default`` (the shipped checkpoint) or
 a checkpoint directory.  Checkpoint policies run through the very
 ``PolicyRuntime`` the ROS node uses: each step feeds ``world.render()`` to
 ``rt.step`` and applies its (v, omega).  ``--ros`` runs the same episodes
-through the real bridge and policy nodes (uesf_sim_bridge.ros_runner).
+through the real bridge and policy nodes (uesf_sim_bridge.ros.ros_runner).
 
 Order of one step (the bridge's too): observe / render frame k, the policy
 answers, ``world.step`` advances 0.1 s, the evaluator scores the new state.
 
-Plain Python; no rclpy (``--ros`` imports the ROS runner lazily).
+Plain Python; no rclpy (``ros_runner`` loads it only for ``--ros``).
 """
 from __future__ import annotations
 
@@ -26,10 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import episodes as ep
-from . import modes
-from .instructions import InstructionFileError, PhrasingSet, load_phrasings, make_instruction
-from .metrics import EpisodeEvaluator, EpisodeLimits, aggregate, format_row, table_header
+from ..expert.expert import Expert
+from ..expert.teacher import ServoTeacher, Teacher
+from ..ros import ros_runner
+from ..task import episodes as ep
+from ..task import modes
+from ..task.instructions import InstructionFileError, PhrasingSet, load_phrasings, make_instruction
+from ..task.metrics import EpisodeEvaluator, EpisodeLimits, aggregate, format_row, table_header
+from ..viz.video import EpisodeVideo
+from ..world.scan import LaserScanner
 
 V_LIMITS = (-0.3, 1.2)        # m/s, the spec
 OMEGA_LIMIT = 2.0             # rad/s, the spec
@@ -45,7 +50,6 @@ class ExpertPolicy:
     needs_frames = False
 
     def _make(self, world, spec, limits: EpisodeLimits):
-        from .expert import Expert
         return Expert(world, spec, follow_steps=limits.follow_steps, found_at=0 if limits.follow_only else None)
 
     def reset(self, spec, world, limits: EpisodeLimits) -> None:
@@ -62,7 +66,6 @@ class TeacherPolicy(ExpertPolicy):
     name = "teacher"
 
     def _make(self, world, spec, limits: EpisodeLimits):
-        from .teacher import Teacher
         return Teacher(world, spec, follow_steps=limits.follow_steps, found_at=0 if limits.follow_only else None)
 
 
@@ -72,7 +75,6 @@ class ServoTeacherPolicy(ExpertPolicy):
     name = "teacher-servo"
 
     def _make(self, world, spec, limits: EpisodeLimits):
-        from .teacher import ServoTeacher
         return ServoTeacher(world, spec, follow_steps=limits.follow_steps,
                             found_at=0 if limits.follow_only else None)
 
@@ -136,7 +138,6 @@ class SafePolicy:
 
     def reset(self, spec, world, limits: EpisodeLimits) -> None:
         from uesf_policy_node.collision_monitor import CollisionMonitor
-        from .scan import LaserScanner
         self.inner.reset(spec, world, limits)
         self.scanner, self.monitor = LaserScanner(world), CollisionMonitor(self.config)
 
@@ -208,7 +209,6 @@ def run_episode(spec, policy, opts: RunOptions) -> dict:
     policy.reset(spec, world, opts.limits)
     video = None
     if opts.video_dir is not None:
-        from .video import EpisodeVideo
         video = EpisodeVideo(Path(opts.video_dir) / f"{spec.episode_id}.mp4", world)
     render = policy.needs_frames or video is not None
     t0 = time.perf_counter()
@@ -298,20 +298,13 @@ class PartialResults:
 
 def run_ros(specs, policy_name: str, opts: RunOptions, device: str = "cpu",
             safety: bool = False) -> list[dict]:
-    try:
-        from . import ros_runner
-    except ImportError as exc:
-        raise SystemExit(f"bench --ros is not yet available: {exc}") from None
-    runner = getattr(ros_runner, "run_episodes_ros", None)
-    if runner is None:
-        raise SystemExit("bench --ros is not yet available: ros_runner has no run_episodes_ros")
     if policy_name in ("expert", "teacher", "teacher-servo", "random"):
         raise SystemExit("bench --ros runs checkpoint policies only (default or a directory)")
     cfg = ros_runner.RosRunConfig(checkpoint=None if policy_name == "default" else policy_name,
                                   image_size=tuple(opts.image_size), device=device,
                                   seek_budget=opts.limits.seek_budget,
                                   follow_steps=opts.limits.follow_steps, safety=safety)
-    return list(runner(specs, cfg))
+    return list(ros_runner.run_episodes_ros(specs, cfg))
 
 
 # --------------------------------------------------------------------------- report

@@ -29,7 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .metrics import COLLISION_DISTANCE_M, FACING_HALF_ANGLE_RAD, FOLLOW_MAX_M, FOLLOW_MIN_M
+from ..task.metrics import COLLISION_DISTANCE_M, FACING_HALF_ANGLE_RAD, FOLLOW_MAX_M, FOLLOW_MIN_M
+from ..world.grid import OccupancyGrid
+from ..world.layout import walls_grid
 
 V_MIN, V_MAX = -0.3, 1.2
 OMEGA_MAX = 2.0
@@ -95,8 +97,6 @@ def _lagged(cmd: np.ndarray, now: float, tau: float, dt: float) -> np.ndarray:
 def view_grid(apt, resolution: float = VIEW_GRID_RESOLUTION_M, block_height: float = VIEW_BLOCK_HEIGHT_M):
     """OccupancyGrid where walls, outside the rooms and furniture taller than
     ``block_height`` block the view (the planner's line-of-sight model)."""
-    from .episodes import walls_grid
-    from .grid import OccupancyGrid
     g = walls_grid(apt, resolution)
     free = g.free.copy()
     h, w = free.shape

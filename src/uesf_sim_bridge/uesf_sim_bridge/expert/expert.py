@@ -28,8 +28,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .metrics import (COLLISION_DISTANCE_M, FOLLOW_STEPS, GRID_RESOLUTION_M, ROBOT_RADIUS_M, bearing, found,
-                      observe, wrap_angle)
+from ..task.metrics import (COLLISION_DISTANCE_M, FOLLOW_STEPS, GRID_RESOLUTION_M, ROBOT_RADIUS_M, bearing, found,
+                            observe, wrap_angle)
+from ..world import robot as robot_mod
+from ..world.layout import walls_grid
+from .follow_planner import FollowPlanner, view_grid
 
 V_MIN, V_MAX = -0.3, 1.2       # m/s, the spec's limits
 OMEGA_MAX = 2.0                # rad/s, the spec's limit
@@ -128,7 +131,6 @@ class Expert:
         self._clearance = cv2.distanceTransform(free0.free.astype(np.uint8), cv2.DIST_L2, 5) \
             * free0.resolution
         self._clear_grid = free0
-        from .episodes import walls_grid
         self._walls = walls_grid(apt)        # line of sight past walls (viewpoints)
         self.stage = 0 if found_at is None else 1
         self.found_at = found_at         # world step count at which found first held
@@ -137,8 +139,6 @@ class Expert:
         self._forecast = None            # (step_count at t, PeopleForecast, (T, N, 2) standing-robot positions)
         self.planner = None
         if hasattr(world, "people_forecast"):
-            from . import robot as robot_mod
-            from .follow_planner import FollowPlanner, view_grid
             seed = int(getattr(spec, "seed", 0) or 0)
             fine = apt.occupancy(resolution=0.05, inflate=0.0)
             clearance = cv2.distanceTransform(fine.free.astype(np.uint8), cv2.DIST_L2, 5) * fine.resolution

@@ -337,7 +337,7 @@ GRID_RESOLUTION_M = 0.1  # SPL geodesic grid cell [m]
 
 
 def observe(world) -> StepObservation:
-    """Read one StepObservation from a World (uesf_sim_bridge.world API)."""
+    """Read one StepObservation from a World (uesf_sim_bridge.world.world API)."""
     pose = tuple(float(v) for v in world.robot_pose())
     torsos = np.asarray(world.torso_points(), dtype=float)     # (N, 3)
     cam_pose = world.camera_pose()                              # (position (3,), rotation (3, 3))

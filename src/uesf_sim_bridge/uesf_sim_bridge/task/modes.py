@@ -18,9 +18,10 @@ import random
 
 import numpy as np
 
+from ..world.layout import generate_apartment, walls_grid
 from . import episodes as ep
 from . import instructions as instr
-from .metrics import EpisodeLimits
+from .metrics import GRID_RESOLUTION_M, ROBOT_RADIUS_M, EpisodeLimits
 
 MODES = ("seek-follow", "follow")
 DEFAULT_MODE = "seek-follow"
@@ -46,12 +47,9 @@ def limits_for(mode: str, limits: EpisodeLimits | None = None) -> EpisodeLimits:
 def follow_variant(spec: ep.EpisodeSpec) -> ep.EpisodeSpec:
     """The follow-only twin of ``spec``: robot 1.5-3 m from the target's start, free space,
     line of sight past the walls, facing the target; follow-only instruction."""
-    from .layout import generate_apartment
-    from .metrics import GRID_RESOLUTION_M, ROBOT_RADIUS_M
-
     apt = generate_apartment(spec.scene_seed)
     grid = apt.occupancy(resolution=GRID_RESOLUTION_M, inflate=ROBOT_RADIUS_M)
-    walls = ep.walls_grid(apt)
+    walls = walls_grid(apt)
     target = np.asarray(spec.people[0].route[0], dtype=float)
     others = np.asarray([p.route[0] for p in spec.people[1:]], dtype=float).reshape(-1, 2)
     rng = np.random.default_rng([spec.seed, 7])

@@ -17,7 +17,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .layout import Apartment, generate_apartment
+from ..task import episodes
+from ..world.layout import Apartment, generate_apartment
 
 DEFAULT_SIZE = 480            # px, the longer side of the picture
 MARGIN_PX = 12
@@ -160,7 +161,6 @@ def draw_apartment(apt: Apartment, size: int = 900, **overlays) -> np.ndarray:
 
 def _episode_overlays(ref: str):
     """(apartment, overlays, title) of an episode given as split/setting/index or a JSON file."""
-    from . import episodes
     p = Path(ref)
     if p.suffix == ".json" and p.exists():
         try:   # validated as the bridge does at start-up: finite, in range, buildable

@@ -37,8 +37,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..world import people as people_mod
+from ..world.layout import ROOM_TYPES, generate_apartment, walls_grid
+from ..world.people import DESCRIBABLE_FIELDS, PersonAttributes
+from ..world.world import PersonSpec, World
 from . import instructions as instr
-from .metrics import ROBOT_RADIUS_M, GRID_RESOLUTION_M, bearing
+from .metrics import GRID_RESOLUTION_M, ROBOT_RADIUS_M, bearing, observe
 
 EPISODE_VERSION = 1
 SPLITS = ("train", "val", "test")
@@ -60,7 +64,7 @@ NAMED_MIN, NAMED_MAX = 3, 5    # attributes an instruction names
 ATTEMPTS_PER_SCENE = 40        # sampling attempts before moving to the next scene seed
 SCENE_ATTEMPTS = 10            # scenes tried per episode index
 ROUND_DIGITS = 3               # coordinates stored with mm precision (JSON stays compact)
-DATA_DIR = Path(__file__).resolve().parent / "data"
+DATA_DIR = Path(__file__).resolve().parents[1] / "data"   # uesf_sim_bridge/data
 MANIFEST_PATH = DATA_DIR / "test_manifest.json"
 
 _SPLIT_CODES = {"train": 1, "val": 2, "test": 3}
@@ -209,7 +213,6 @@ class EpisodeSpec:
             raise EpisodeError(f"robot_start must be [x, y, yaw] with finite numbers, got "
                                f"{_show(self.robot_start)}")
         self.robot_start = [float(v) for v in self.robot_start]
-        from .people import DESCRIBABLE_FIELDS
         if not (isinstance(self.named_attributes, (list, tuple))
                 and all(a in DESCRIBABLE_FIELDS for a in self.named_attributes)):
             raise EpisodeError(f"named_attributes {_show(self.named_attributes)} must list fields of "
@@ -218,7 +221,6 @@ class EpisodeSpec:
             value = getattr(self, name)
             if not isinstance(value, str) or not value.strip():
                 raise EpisodeError(f"{name} must be a non-empty string, got {_show(value)}")
-        from .layout import ROOM_TYPES
         for name in ("target_room", "target_start_room"):
             value = getattr(self, name)
             if value is not None and value not in ROOM_TYPES:
@@ -290,33 +292,26 @@ def split_of_scene(scene_seed: int) -> str | None:
 ALWAYS_NAMED = ("gender", "top_color")   # every instruction says man/woman and a top colour
 
 
-def _people():
-    from . import people
-    return people
-
-
 def _attrs(d: dict):
-    return _people().PersonAttributes.from_dict(d)
+    return people_mod.PersonAttributes.from_dict(d)
 
 
 def choose_named(rng: np.random.Generator, attrs: dict) -> list[str]:
     """The attribute fields the instruction names: ALWAYS_NAMED + a few more salient ones
     (visible on the target, no 'average' height, no absent accessory; people.salient_fields)."""
-    people = _people()
-    salient = people.salient_fields(_attrs(attrs))
-    pool = [f for f in people.DESCRIBABLE_FIELDS if f in salient and f not in ALWAYS_NAMED]
+    salient = people_mod.salient_fields(_attrs(attrs))
+    pool = [f for f in DESCRIBABLE_FIELDS if f in salient and f not in ALWAYS_NAMED]
     k = int(rng.integers(NAMED_MIN, NAMED_MAX + 1)) - len(ALWAYS_NAMED)
     extra = {pool[i] for i in rng.choice(len(pool), size=min(k, len(pool)), replace=False)}
-    return [f for f in people.DESCRIBABLE_FIELDS if f in ALWAYS_NAMED or f in extra]
+    return [f for f in DESCRIBABLE_FIELDS if f in ALWAYS_NAMED or f in extra]
 
 
 def differs_in(a: dict, b: dict, fields) -> list[str]:
     """Named fields in which a and b visibly differ (the field can be seen on both)."""
     vis = None
     try:
-        people = _people()
-        vis = people.visible_fields(_attrs(a)) & people.visible_fields(_attrs(b))
-    except (ValueError, TypeError, KeyError, ImportError):
+        vis = people_mod.visible_fields(_attrs(a)) & people_mod.visible_fields(_attrs(b))
+    except (ValueError, TypeError, KeyError):
         vis = None   # partial dicts (unit tests): compare the raw values
     return [f for f in fields if a.get(f) != b.get(f) and (vis is None or f in vis)]
 
@@ -326,12 +321,12 @@ def shared_in(a: dict, b: dict, fields) -> list[str]:
 
 
 def sample_attribute_dict(rng: np.random.Generator) -> dict:
-    return _people().sample_attributes(rng).to_dict()
+    return people_mod.sample_attributes(rng).to_dict()
 
 
 def _valid_attributes(d: dict) -> bool:
     try:
-        _people().PersonAttributes.from_dict(d)
+        PersonAttributes.from_dict(d)
     except (ValueError, KeyError, TypeError):
         return False
     return True
@@ -413,7 +408,6 @@ class _Scene:
 
 
 def _load_scene(scene_seed: int) -> _Scene:
-    from .layout import generate_apartment
     apt = generate_apartment(scene_seed)
     return _Scene(scene_seed, apt, apt.occupancy(resolution=GRID_RESOLUTION_M, inflate=ROBOT_RADIUS_M))
 
@@ -497,30 +491,6 @@ def _distractors(rng, scene: _Scene, target_attrs, named, target_route, robot_xy
     return out
 
 
-WALL_LOS_RESOLUTION_M = 0.05   # walls-only grid for the step-0 line-of-sight test
-
-
-def walls_grid(apt, resolution: float = WALL_LOS_RESOLUTION_M):
-    """OccupancyGrid where only walls (and outside the rooms) block: furniture may be low,
-    so only walls are trusted to hide the target at step 0."""
-    from .grid import OccupancyGrid
-    x0, y0, x1, y1 = apt.bounds
-    w = int(math.ceil((x1 - x0) / resolution)) + 1
-    h = int(math.ceil((y1 - y0) / resolution)) + 1
-    cx = x0 + (np.arange(w) + 0.5) * resolution                # (W,) cell centres
-    cy = y0 + (np.arange(h) + 0.5) * resolution                # (H,)
-    free = np.zeros((h, w), dtype=bool)
-    for room in apt.rooms:
-        rx0, ry0, rx1, ry1 = room.rect
-        free |= ((cy[:, None] >= ry0) & (cy[:, None] < ry1) & (cx[None, :] >= rx0) & (cx[None, :] < rx1))
-    half = 0.5 * resolution   # a cell touching a wall box is blocked
-    for wall in apt.walls:
-        wx0, wy0, wx1, wy1 = wall.rect
-        free &= ~((cy[:, None] + half > wy0) & (cy[:, None] - half < wy1)
-                  & (cx[None, :] + half > wx0) & (cx[None, :] - half < wx1))
-    return OccupancyGrid(free, (x0, y0), resolution)
-
-
 def _grid_line_of_sight(scene: _Scene):
     """Line of sight at step 0 for generation: blocked only by walls."""
     grid = walls_grid(scene.apartment)
@@ -528,7 +498,6 @@ def _grid_line_of_sight(scene: _Scene):
 
 
 def _sample_episode(rng, split: str, setting: str, index: int, scene: _Scene, los_fn) -> EpisodeSpec:
-    people_mod = _people()
     target_attrs = sample_attribute_dict(rng)
     named = choose_named(rng, target_attrs)
     description = people_mod.describe(people_mod.PersonAttributes.from_dict(target_attrs),
@@ -585,8 +554,6 @@ def episode_list(split: str, setting: str, n: int, start: int = 0) -> list[Episo
 # --------------------------------------------------------------------------- world and checks
 def person_specs(spec: EpisodeSpec) -> list:
     """The episode's people as world.PersonSpec (target first)."""
-    from .people import PersonAttributes
-    from .world import PersonSpec
     return [PersonSpec(attributes=PersonAttributes.from_dict(p.attributes),
                        route=[tuple(pt) for pt in p.route], speed=float(p.speed),
                        pause_seed=int(p.pause_seed)) for p in spec.people]
@@ -594,8 +561,6 @@ def person_specs(spec: EpisodeSpec) -> list:
 
 def build_world(spec: EpisodeSpec, image_size: tuple[int, int] = (128, 128)):
     """The MuJoCo World of an episode (compiled once)."""
-    from .layout import generate_apartment
-    from .world import World
     apt = generate_apartment(spec.scene_seed)
     return World(apt, person_specs(spec), robot_start=tuple(spec.robot_start),
                  image_size=tuple(image_size), seed=spec.seed)
@@ -612,7 +577,6 @@ def check_episode(spec: EpisodeSpec, world=None) -> list[str]:
     if scene.grid.geodesic_distance(spec.robot_start[:2], t_xy) < START_GEODESIC_MIN_M:
         problems.append("geodesic start distance < 3 m")
     if world is not None:
-        from .metrics import observe
         torso = np.asarray(world.torso_points(), dtype=float)[0]
         obs = observe(world)
         if not target_out_of_view(world.robot_pose(), torso[:2], obs.line_of_sight):
@@ -675,7 +639,6 @@ def validate_episode(spec: EpisodeSpec) -> None:
 
 @functools.lru_cache(maxsize=256)
 def _apartment(scene_seed: int):
-    from .layout import generate_apartment
     return generate_apartment(scene_seed)
 
 

@@ -4,8 +4,8 @@
     vid.add(world.render(), phase="seek")
     vid.close()
 
-The top-down map comes from the world engineer's ``draw_topdown`` when the
-world module provides one, otherwise from the occupancy grid drawn here.
+The top-down map is ``draw.draw_topdown``; a world it cannot draw (a TypeError)
+gets the occupancy grid drawn here (``TopDown``).
 
 Plain Python (cv2, numpy, Pillow); no rclpy.
 """
@@ -15,6 +15,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
+from .draw import draw_topdown
 
 FPS = 10                       # the control rate: one video frame per step
 MAP_PX = 256                   # height of the top-down panel [px]
@@ -66,19 +68,6 @@ class TopDown:
         return img
 
 
-def _world_topdown(world):
-    """The world engineer's draw_topdown(world) -> RGB, if there is one."""
-    for mod_name in ("world", "draw"):
-        try:
-            mod = __import__(f"uesf_sim_bridge.{mod_name}", fromlist=["draw_topdown"])
-        except ImportError:
-            continue
-        fn = getattr(mod, "draw_topdown", None)
-        if callable(fn):
-            return fn
-    return None
-
-
 class EpisodeVideo:
     """Camera view | top-down map, one frame per control step, written on close()."""
 
@@ -88,8 +77,8 @@ class EpisodeVideo:
             raise ValueError(f"video path must end in .mp4 or .gif, got {self.path.name}")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.world = world
-        self._external = _world_topdown(world)
-        self._topdown = None if self._external else TopDown(world)
+        self._external = draw_topdown
+        self._topdown = None
         self.frames: list[np.ndarray] = []
 
     def _map(self, phase: str = "") -> np.ndarray:

@@ -23,8 +23,8 @@ import math
 
 import numpy as np
 
-from .layout import FOOTPRINT
-from .metrics import bearing, observe
+from ..task.metrics import bearing, observe
+from ..world.layout import FOOTPRINT
 from .teacher import TeacherConfig, in_camera_view
 
 GRID = 8  # patches per side: the tiny preset's 8 x 8 aligned grid

@@ -36,9 +36,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import robot as robot_mod
+from ..task.metrics import FOLLOW_STEPS, bearing, observe
+from ..world import robot as robot_mod
 from .expert import OMEGA_MAX, V_MAX, V_MIN, Expert, ExpertConfig
-from .metrics import FOLLOW_STEPS, bearing, observe
 
 HALF_HFOV_RAD = math.radians(robot_mod.HFOV_DEG / 2.0)
 UNSEEN_FAR_M = 1e6   # where the safety filter places a target that has not been seen yet

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
-from .metrics import FOLLOW_STEPS, SEEK_BUDGET
+from ..task.metrics import FOLLOW_STEPS, SEEK_BUDGET
 
 # Wall seconds allowed for both nodes to start (torch + checkpoint, MuJoCo).
 STARTUP_BUDGET_S = 120.0
@@ -173,7 +173,7 @@ def run_episodes_ros(specs: Sequence, cfg: RosRunConfig | None = None,
     ``progress`` is called with each end event as it arrives.  Raises
     RosRunError (with the nodes' log tails) if a node fails or time runs out.
     """
-    import rclpy
+    import rclpy   # rclpy and the message modules: loaded only when episodes run over DDS
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

@@ -1,7 +1,8 @@
 """Procedural apartments: rooms, walls with doors, furniture, per-scene materials.
 
-Plain data (no MuJoCo): ``world.py`` turns an ``Apartment`` into MjSpec geoms,
-``draw.py`` into a top-down picture, ``occupancy()`` into an ``OccupancyGrid``.
+Plain data (no MuJoCo): ``world.World`` turns an ``Apartment`` into MjSpec geoms,
+``viz.draw`` into a top-down picture, ``occupancy()`` and ``walls_grid()`` into an
+``OccupancyGrid``.
 
 Floor plan (our choice; the paper uses HM3D scans): a hub room (a hallway or a
 living room) runs along x; the other rooms sit in a row above it and a row below
@@ -232,6 +233,29 @@ class Apartment:
 
 
 # ---------------------------------------------------------------------- colours
+WALL_LOS_RESOLUTION_M = 0.05   # walls-only grid for the step-0 line-of-sight test
+
+
+def walls_grid(apt, resolution: float = WALL_LOS_RESOLUTION_M):
+    """OccupancyGrid where only walls (and outside the rooms) block: furniture may be low,
+    so only walls are trusted to hide the target at step 0."""
+    x0, y0, x1, y1 = apt.bounds
+    w = int(math.ceil((x1 - x0) / resolution)) + 1
+    h = int(math.ceil((y1 - y0) / resolution)) + 1
+    cx = x0 + (np.arange(w) + 0.5) * resolution                # (W,) cell centres
+    cy = y0 + (np.arange(h) + 0.5) * resolution                # (H,)
+    free = np.zeros((h, w), dtype=bool)
+    for room in apt.rooms:
+        rx0, ry0, rx1, ry1 = room.rect
+        free |= ((cy[:, None] >= ry0) & (cy[:, None] < ry1) & (cx[None, :] >= rx0) & (cx[None, :] < rx1))
+    half = 0.5 * resolution   # a cell touching a wall box is blocked
+    for wall in apt.walls:
+        wx0, wy0, wx1, wy1 = wall.rect
+        free &= ~((cy[:, None] + half > wy0) & (cy[:, None] - half < wy1)
+                  & (cx[None, :] + half > wx0) & (cx[None, :] - half < wx1))
+    return OccupancyGrid(free, (x0, y0), resolution)
+
+
 def _hsv(h: float, s: float, v: float) -> tuple[float, float, float]:
     return tuple(float(c) for c in colorsys.hsv_to_rgb(h % 1.0, s, v))
 

@@ -12,7 +12,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .metrics import FOLLOW_STEPS, SEEK_BUDGET
+from ..task import episodes
+from ..task.episodes import build_world
+from ..task.metrics import FOLLOW_STEPS, SEEK_BUDGET, EpisodeEvaluator, EpisodeLimits
+from ..world.scan import LaserScanner
+from ..world.world import MAX_RENDER_SIZE   # (H, W); World accepts up to twice it
 
 MODES = ("realtime", "lockstep")
 SPLITS = ("train", "val", "test")
@@ -101,7 +105,6 @@ class BridgeConfig:
         for name in ("seek_budget", "follow_steps"):
             if int(getattr(self, name)) < 1:
                 raise BridgeConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
-        from .world import MAX_RENDER_SIZE      # (H, W); World accepts up to twice it
         for name, most in (("image_height", 2 * MAX_RENDER_SIZE[0]),
                            ("image_width", 2 * MAX_RENDER_SIZE[1])):
             value = int(getattr(self, name))
@@ -114,14 +117,8 @@ class BridgeConfig:
 
 # --- episode selection ---------------------------------------------------------
 
-def _episodes_module():
-    from . import episodes  # the episodes engineer's module (plain Python)
-    return episodes
-
-
 def load_episode_file(path: str | Path) -> list:
     """JSONL (one EpisodeSpec JSON per line) or JSON (a list of specs, or one spec)."""
-    episodes = _episodes_module()
     p = Path(path).expanduser()
     if not p.is_file():
         raise EpisodeSelectionError(f"episode_file {str(p)!r} does not exist or is not a file")
@@ -171,7 +168,6 @@ def load_episode_file(path: str | Path) -> list:
 
 def resolve_episode_id(episode_id: str):
     """An id as ``EpisodeSpec.episode_id`` prints it (SPLIT-SETTING-INDEX) -> the EpisodeSpec."""
-    episodes = _episodes_module()
     try:
         split, setting, index = episodes.parse_episode_id(episode_id)
         return episodes.generate_episode(split, setting, index)
@@ -186,7 +182,6 @@ def select_episodes(cfg: BridgeConfig) -> list:
         return load_episode_file(cfg.episode_file)
     if cfg.episode_ids:
         return [resolve_episode_id(e) for e in cfg.episode_ids]
-    episodes = _episodes_module()
     specs = []
     for index in range(cfg.episode_index, cfg.episode_index + cfg.num_episodes):
         try:
@@ -302,13 +297,10 @@ class SimEpisode:
     evaluator: Any = field(init=False)
 
     def __post_init__(self):
-        from .episodes import build_world
-        from .metrics import EpisodeEvaluator, EpisodeLimits
         self.world = build_world(self.spec, image_size=tuple(self.image_size))
         self.evaluator = EpisodeEvaluator(
             self.spec, self.world,
             limits=EpisodeLimits(seek_budget=self.seek_budget, follow_steps=self.follow_steps))
-        from .scan import LaserScanner
         self.scanner = LaserScanner(self.world, self.scan_config)
         self.start_pose = tuple(float(v) for v in self.world.robot_pose())
         self.steps = 0

@@ -1,0 +1,13 @@
+"""The task: deterministic episodes and how they are scored.
+
+* ``episodes``     - ``EpisodeSpec``, ``generate_episode``, ``episode_list``,
+  ``build_world``, ``validate_episode``; the ``make_episodes`` command;
+* ``instructions`` - ``make_instruction``, ``PhrasingSet``, ``load_phrasings``;
+* ``modes``        - ``MODES`` and ``follow_variant`` (the follow-only twin);
+* ``metrics``      - ``EpisodeEvaluator``, ``EpisodeLimits``, ``aggregate``, the
+  constants of the spec (``SEEK_BUDGET``, ``FOLLOW_STEPS``, ...).
+
+Depends on ``world`` only.  No rclpy.
+"""
+
+__all__ = ["episodes", "instructions", "metrics", "modes"]

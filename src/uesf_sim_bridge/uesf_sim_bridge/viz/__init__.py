@@ -1,0 +1,10 @@
+"""Pictures of the world.
+
+* ``draw``  - ``draw_topdown`` (the map panel), ``draw_apartment``; the
+  ``draw_apartment`` command;
+* ``video`` - ``EpisodeVideo``: camera | top-down map, one frame per step.
+
+No rclpy.
+"""
+
+__all__ = ["draw", "video"]

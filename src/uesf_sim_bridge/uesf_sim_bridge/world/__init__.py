@@ -1,0 +1,15 @@
+"""The simulated world: plain data built into one MuJoCo model.
+
+* ``layout`` - ``generate_apartment(seed) -> Apartment`` (rooms, walls, doors,
+  furniture), ``walls_grid(apt)``;
+* ``grid``   - ``OccupancyGrid`` (A*, geodesic distance, line of sight);
+* ``robot``  - the differential-drive base and its camera (constants, builder);
+* ``people`` - ``PersonAttributes``, ``sample_attributes``, avatars, ``Walker``;
+* ``world``  - ``World(apartment, people, ...)``: step, render, poses;
+  ``PersonSpec``;
+* ``scan``   - ``LaserScanner`` (the simulated 2-D lidar, ``LaserScanConfig``).
+
+No rclpy.
+"""
+
+__all__ = ["grid", "layout", "people", "robot", "scan", "world"]
