@@ -50,7 +50,7 @@ PNG_COMPRESSION = 3  # cv2.IMWRITE_PNG_COMPRESSION 0..9: 3 is ~as small as 9 on 
 EPISODE_ARRAYS = {"frame_data": np.uint8, "frame_offsets": np.int64, "poses": np.float64,
                   "actions": np.float32, "stages": np.uint8, "waypoints": np.float32,
                   "waypoint_mask": np.bool_}
-# Optional per-frame simulator labels (uesf_sim_bridge.labels), stored as "label_<name>"
+# Optional per-frame simulator labels (uesf_sim_bridge.expert.labels), stored as "label_<name>"
 # arrays with T rows; an episode without them is still a complete episode.
 LABEL_PREFIX = "label_"
 # A dataset episode id: an episode id (split-setting-index) with an optional mode suffix; checked

@@ -3,7 +3,7 @@
 model.md ("Training on a CPU"): before the policy is cloned, the two towers
 (DINOv3 + SigLIP, random init) are trained on single frames, not windows,
 against the dense labels gen_data stores beside every frame
-(uesf_sim_bridge.labels): per patch of the aligned 8 x 8 grid, its class
+(uesf_sim_bridge.expert.labels): per patch of the aligned 8 x 8 grid, its class
 (floor, wall, each furniture kind, person, ...), its depth, and for person
 patches the person's attributes (gender, hair, top and bottom type and colour,
 hat, glasses, backpack: what the instructions name).  The heads are linear on
