@@ -222,7 +222,13 @@ class ServoTeacher(Teacher):
     planner.  When the target is out of view it regains it as the Expert does (the
     nearest place that sees it past the walls), which the spec allows once the target
     has been seen; these steps are a small share of the data.  The people-safety filter
-    stays on.
+    stays on, but only against collisions: its tracking mode (candidate commands scored
+    for keeping the target in the camera cone and in the distance band, from a forecast
+    of where the target will walk) is off.  Measured on 4 val follow-only episodes, that
+    mode replaced 15 % of the commands and cut the correlation of omega with the
+    target's bearing from 0.95 to 0.14; without it the filter changes 1.7 % of them and
+    the correlation is 0.85 (first 20 test episodes: TSR 0.70 -> 0.65, CR 0.00 both).
+    Ignoring the target in the filter altogether gave CR 0.25.
     """
 
     def act(self) -> tuple[float, float]:
@@ -237,5 +243,5 @@ class ServoTeacher(Teacher):
         speed = self._target_speed(target_pose, pose)
         v, omega = self._follow(pose, target_pose, obs.line_of_sight, speed)
         v, omega = float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
-        v, omega = self._safe_command(pose, v, omega, self.visible)
+        v, omega = self._safe_command(pose, v, omega, False)   # no target-tracking candidates
         return float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
