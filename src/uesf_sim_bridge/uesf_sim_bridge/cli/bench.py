@@ -393,7 +393,8 @@ def main(argv=None) -> int:
         results = run_in_process(specs, policy, opts, progress=not args.no_progress,
                                  done=partial.done if partial else None,
                                  on_result=partial.add if partial else None)
-        policy_name = args.policy if args.policy in ("expert", "teacher", "teacher-servo", "random", "default") else policy.name
+        named = ("expert", "teacher", "teacher-servo", "random", "default")
+        policy_name = args.policy if args.policy in named else policy.name
         checkpoint = str(getattr(getattr(policy, "rt", None), "checkpoint_dir", None) or "") or None
     out = summary(results, args, policy_name, checkpoint)
     out["episode_list_digest"] = ep.list_digest(specs)

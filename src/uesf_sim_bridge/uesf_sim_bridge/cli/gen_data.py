@@ -204,7 +204,8 @@ def rollout(spec, opts: GenOptions) -> ds.EpisodeRecord:
     result = evaluator.result()
     meta = {"episode_id": dataset_episode_id(spec, opts.mode, opts.round if driver is not None else None),
             "spec_episode_id": spec.episode_id,
-            "mode": opts.mode, "teacher": opts.teacher, "split": spec.split, "setting": spec.setting, "index": spec.index,
+            "mode": opts.mode, "teacher": opts.teacher, "split": spec.split, "setting": spec.setting,
+            "index": spec.index,
             "instruction": spec.instruction, "scene_seed": spec.scene_seed, "seed": spec.seed,
             "episode_version": spec.version, "spec_digest": spec.digest(),
             "n_distractors": spec.n_distractors, "outcome": result["outcome"], "success": result["success"],

@@ -76,8 +76,8 @@ class ExpertConfig:
 
     def __post_init__(self):
         if min(self.person_safe, self.target_safe) <= COLLISION_DISTANCE_M:
-            raise ValueError(f"person_safe/target_safe ({self.person_safe}, {self.target_safe}) must exceed the collision distance "
-                             f"{COLLISION_DISTANCE_M} m")
+            raise ValueError(f"person_safe/target_safe ({self.person_safe}, {self.target_safe}) must exceed the "
+                             f"collision distance {COLLISION_DISTANCE_M} m")
         if not 0 < self.lookahead <= 3.0:
             raise ValueError(f"lookahead must be in (0, 3] m, got {self.lookahead}")
         if self.follow_distance < 1.0 or self.follow_distance > 3.0:

@@ -31,8 +31,7 @@ import numbers
 import random
 import re
 import sys
-import zlib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np

@@ -269,7 +269,8 @@ def _floor_style(rng) -> FloorStyle:
     c1 = _random_colour(rng, s=(0.05, 0.6), v=(0.3, 0.9))
     # second colour: same hue family, different brightness, or a free hue for checkers
     h, s, v = colorsys.rgb_to_hsv(*c1)
-    c2 = _hsv(h + rng.uniform(-0.08, 0.08), s * rng.uniform(0.5, 1.2), max(0.1, min(1.0, v + rng.choice([-1, 1]) * rng.uniform(0.15, 0.35))))
+    c2 = _hsv(h + rng.uniform(-0.08, 0.08), s * rng.uniform(0.5, 1.2),
+              max(0.1, min(1.0, v + rng.choice([-1, 1]) * rng.uniform(0.15, 0.35))))
     return FloorStyle(tex, c1, c2, float(rng.uniform(0.7, 2.5)))
 
 
@@ -473,7 +474,8 @@ class _Builder:
         for ws in (widths_top, widths_bot):        # stretch the last room so rows line up
             if ws:
                 ws[-1] += length - sum(ws)
-        q = lambda v: round(round(v / 0.05) * 0.05, 3)   # keep walls on a 5 cm lattice
+        def q(v):                                  # keep walls on a 5 cm lattice
+            return round(round(v / 0.05) * 0.05, 3)
         hub = Room(hub_kind, (0.0, 0.0, q(length), q(hub_d)), _floor_style(rng), 0)
         self.rooms.append(hub)
         y_top0, y_top1 = hub.rect[3], q(hub.rect[3] + depth_top)
@@ -702,11 +704,13 @@ def generate_apartment(seed: int, n_rooms: int | None = None) -> Apartment:
     seed = int(seed)
     if seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed}")
+    first_n = None                               # the room count drawn at attempt 0
     for attempt in range(MAX_ATTEMPTS):
         b = _Builder(seed, attempt, None if n_rooms is None else int(n_rooms))
-        if n_rooms is None and attempt > 0:      # keep the room count of the seed
+        if first_n is None:
+            first_n = b.n
+        elif n_rooms is None:                    # keep the room count of the seed
             b.n = first_n
-        first_n = b.n
         b.plan()
         b.place_doors()
         if not b.furnish():

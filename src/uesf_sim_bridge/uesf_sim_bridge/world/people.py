@@ -308,7 +308,6 @@ def _capsule_z(body, name, x, y, z0, z1, r, rgb, limbs=None, pivot=None, sign=0.
 
 
 def _geom(body, name, gtype, pos, size, rgb, quat=None, collide=True):
-    import mujoco
     g = body.add_geom(name=name, type=gtype, pos=list(pos), size=list(size) + [0] * (3 - len(size)),
                       rgba=[*rgb, 1.0], group=PERSON_GEOM_GROUP,
                       contype=PERSON_CONTYPE if collide else 0, conaffinity=0, condim=1,
@@ -349,13 +348,15 @@ def build_avatar(a: PersonAttributes) -> Avatar:
         limbs.append(Limb(f"shoe_{side}", pivot, tuple(np.subtract(shoe_pos, pivot)), sgn, "leg"))
     # pelvis / skirt
     if a.bottom_type == "skirt":
-        _geom(root, "skirt", CYL, (0.0, 0.0, 0.5 * (0.56 + 0.95) * s), [0.19 * s, 0.5 * (0.95 - 0.56) * s], bottom)
+        _geom(root, "skirt", CYL, (0.0, 0.0, 0.5 * (0.56 + 0.95) * s), [0.19 * s, 0.5 * (0.95 - 0.56) * s],
+              bottom)
     else:
         _geom(root, "pelvis", BOX, (0.0, 0.0, 0.9 * s), [0.1 * s, hip_y + 0.07 * s, 0.07 * s], bottom)
     # torso with the top
     tz0, tz1 = TORSO_Z[0] * s, TORSO_Z[1] * s
     bulk = 1.1 if a.top_type in ("sweater", "hoodie", "jacket") else 1.0
-    _geom(root, "torso", BOX, (0.0, 0.0, 0.5 * (tz0 + tz1)), [0.11 * s * bulk, shoulder_y * bulk, 0.5 * (tz1 - tz0)], top)
+    _geom(root, "torso", BOX, (0.0, 0.0, 0.5 * (tz0 + tz1)),
+          [0.11 * s * bulk, shoulder_y * bulk, 0.5 * (tz1 - tz0)], top)
     if a.top_type == "hoodie":
         _geom(root, "hood", ELL, (-0.12 * s, 0.0, 1.45 * s), [0.06 * s, 0.12 * s, 0.07 * s], top)
     elif a.top_type == "jacket":   # open front over a dark shirt, with a collar
@@ -364,8 +365,8 @@ def build_avatar(a: PersonAttributes) -> Avatar:
         _geom(root, "collar", BOX, (0.0, 0.0, tz1 + 0.015 * s), [0.1 * s, 0.12 * s, 0.02 * s], top)
     elif a.top_type == "shirt":
         _geom(root, "collar", BOX, (0.02 * s, 0.0, tz1 + 0.01 * s), [0.07 * s, 0.08 * s, 0.02 * s], top)
-        _geom(root, "buttons", BOX, (0.11 * s + 0.003, 0.0, 0.5 * (tz0 + tz1)), [0.003, 0.008 * s, 0.5 * (tz1 - tz0) - 0.03 * s],
-              tuple(0.6 * np.array(top)), collide=False)
+        _geom(root, "buttons", BOX, (0.11 * s + 0.003, 0.0, 0.5 * (tz0 + tz1)),
+              [0.003, 0.008 * s, 0.5 * (tz1 - tz0) - 0.03 * s], tuple(0.6 * np.array(top)), collide=False)
     elif a.top_type == "tank top":
         pass
     # arms (upper + fore + hand swing about the shoulder, opposite to the leg of that side)

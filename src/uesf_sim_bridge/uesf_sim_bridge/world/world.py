@@ -147,7 +147,8 @@ class World:
                  image_size=DEFAULT_IMAGE_SIZE, seed: int = 0, people_step_aside: bool = True):
         h, w = int(image_size[0]), int(image_size[1])
         if h <= 0 or w <= 0 or h > MAX_RENDER_SIZE[0] * 2 or w > MAX_RENDER_SIZE[1] * 2:
-            raise ValueError(f"image_size (H, W) must be positive and at most twice {MAX_RENDER_SIZE}, got {image_size}")
+            raise ValueError(f"image_size (H, W) must be positive and at most twice {MAX_RENDER_SIZE}, "
+                             f"got {image_size}")
         if len(robot_start) != 3 or not all(math.isfinite(float(v)) for v in robot_start):
             raise ValueError(f"robot_start must be finite (x, y, yaw), got {robot_start}")
         for p in people:
