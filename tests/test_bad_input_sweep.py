@@ -324,9 +324,9 @@ CASES: list[Case] = [
     # ---- bench
     Case("uesf_sim_bridge.cli.bench", "instructions not UTF-8", lambda c, t: [*_BENCH, "--instructions", c["binary"]],
          _c("binary"), subprocess=True),
-    *[Case("uesf_sim_bridge.cli.bench", f"instructions {bad}", (lambda k: lambda c, t: [*_BENCH, "--instructions", c[k]])(
-        key), _c(key)) for bad, key in (("empty", "empty"), ("missing", "missing"), ("a directory", "empty_dir"),
-                                        ("JSON", "file"))],
+    *[Case("uesf_sim_bridge.cli.bench", f"instructions {bad}",
+           (lambda k: lambda c, t: [*_BENCH, "--instructions", c[k]])(key), _c(key))
+      for bad, key in (("empty", "empty"), ("missing", "missing"), ("a directory", "empty_dir"), ("JSON", "file"))],
     *[Case("uesf_sim_bridge.cli.bench", f"checkpoint {f}", (lambda k: lambda c, t: [*_BENCH[2:], "--policy", c[k]])(
         f"ckpt_{f}"), _c(f"ckpt_{f}")) for f in ("config_nan", "config_wrong_type", "config_huge", "config_list",
                                                  "weights_truncated")],
@@ -354,8 +354,8 @@ CASES: list[Case] = [
     # ---- make_episodes
     Case("uesf_sim_bridge.task.episodes", "--out a directory", lambda c, t: ["--n", "1", "--out", c["empty_dir"]],
          _c("empty_dir"), subprocess=True),
-    Case("uesf_sim_bridge.task.episodes", "--out below a file", lambda c, t: ["--n", "1", "--out", c["file"] + "/x.jsonl"],
-         _c("file")),
+    Case("uesf_sim_bridge.task.episodes", "--out below a file",
+         lambda c, t: ["--n", "1", "--out", c["file"] + "/x.jsonl"], _c("file")),
     # ---- draw_apartment --episode FILE
     Case("uesf_sim_bridge.viz.draw", "episode huge start", lambda c, t: ["--episode", c["episode_huge"], "--out",
                                                                      str(t / "a.png")],
@@ -387,7 +387,8 @@ CASES: list[Case] = [
         _c("perception_init_heads_bitflip")),
     *[Case("uesf_policy_node.perception", f"--resume {f}", (lambda k: lambda c, t: [
         "--data", c["data_good"], "--out", c[k], "--steps", "2", "--batch", "2", "--val-every", "1", "--no-progress",
-        "--threads", "1", "--resume"])(f"perception_{f}"), _c(f"perception_{f}")) for f in ("state_wrong_type", "state_nan", "heads_truncated")],
+        "--threads", "1", "--resume"])(f"perception_{f}"), _c(f"perception_{f}"))
+      for f in ("state_wrong_type", "state_nan", "heads_truncated")],
     # ---- feature_cache
     Case("uesf_policy_node.feature_cache", "checkpoint config NaN", lambda c, t: [
         "--checkpoint", c["ckpt_config_nan"], "--data", c["data_good"], "--no-progress"], _c("ckpt_config_nan"),

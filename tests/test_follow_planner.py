@@ -7,7 +7,6 @@ import math
 import numpy as np
 
 from uesf_sim_bridge.expert.follow_planner import FollowPlanner, PlannerConfig, segments_visible, view_grid
-from uesf_sim_bridge.world.grid import OccupancyGrid
 from uesf_sim_bridge.world.layout import Apartment, FloorStyle, Furniture, Room, Wall
 from uesf_sim_bridge.task.metrics import following_success
 

@@ -146,7 +146,6 @@ def test_digest_describes_the_code_loaded_not_the_files_now(data_dir, tmp_path, 
     import shutil
     import subprocess
     import sys
-    from pathlib import Path
     run_digest = gen_data.loaded_code_digest()
     worker = ("import sys; sys.path.insert(0, sys.argv[1]); from uesf_sim_bridge.cli import gen_data; "
               "assert gen_data.__file__.startswith(sys.argv[1]), gen_data.__file__; "

@@ -113,8 +113,8 @@ def test_last_valid_position_with_right_padding(models):
         alone = m.forward_tokens(f, c, ids[:1, :7])
         padded_ids = torch.cat([ids[:1, :7], torch.zeros(1, 5, dtype=torch.long)], dim=1)
         mask = torch.tensor([[1] * 7 + [0] * 5])
-        batch = m.forward_tokens(f.expand(2, -1, -1), c.expand(2, -1, -1, -1),
-                                 torch.cat([padded_ids, ids[1:]]), torch.cat([mask, torch.ones(1, 12, dtype=torch.long)]))
+        batch = m.forward_tokens(f.expand(2, -1, -1), c.expand(2, -1, -1, -1), torch.cat([padded_ids, ids[1:]]),
+                                 torch.cat([mask, torch.ones(1, 12, dtype=torch.long)]))
     assert torch.allclose(batch["waypoints"][0], alone["waypoints"][0], atol=1e-5)
     assert torch.allclose(batch["alpha"][0], alone["alpha"][0], atol=1e-5)
 

@@ -83,5 +83,5 @@ def test_every_attribute_value_builds_and_hair_shows_only_when_visible():
         assert bool(hair_geoms) == hair_visible(a), (a.hair_style, a.hat)
         heights = m.geom_pos[:, 2] + m.geom_rbound
         assert abs(heights.max() - av.height) < 0.2 * av.height
-        assert {l.kind for l in av.limbs} == {"arm", "leg"}
+        assert {limb.kind for limb in av.limbs} == {"arm", "leg"}
         assert m.nmocap == 1 and mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "root") == 1

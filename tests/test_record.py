@@ -246,9 +246,6 @@ def test_interrupted_in_place_recovery_can_be_rerun(tmp_path, monkeypatch):
 
 def test_recover_never_deletes_a_partial_output(tmp_path, full_disk):
     """Output on a disk that fills up: the error names it, and what was recovered is a bag."""
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import Image
-    from rclpy.serialization import deserialize_message
     src = tmp_path / "big"
     w = BagWriter(src, compression="none")
     w.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", [QosSpec.for_class("sensor")])

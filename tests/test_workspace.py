@@ -10,7 +10,7 @@ def test_colcon_sees_ament_python_packages(repo_root):
     out = subprocess.run(["colcon", "list", "--base-paths", "../src"], cwd=repo_root / "ros2_ws",
                          capture_output=True, text=True, check=True).stdout
     for pkg in PACKAGES:
-        line = next((l for l in out.splitlines() if l.startswith(pkg + "\t")), None)
+        line = next((row for row in out.splitlines() if row.startswith(pkg + "\t")), None)
         assert line is not None, out
         assert "(ros.ament_python)" in line, line
 
