@@ -121,7 +121,7 @@ def realtime_rate(ros2: str, width: int, height: int, seconds: float, work: Path
         rclpy.try_shutdown(context=ctx)
     if len(ticks) < 2:
         raise SystemExit(f"realtime {width}x{height}: no clock; see the log in {work}")
-    (w0, s0), (w1, s1) = ticks[0], ticks[-1]
+    (w0, _), (w1, _) = ticks[0], ticks[-1]
     return (len(ticks) - 1) / (w1 - w0)
 
 

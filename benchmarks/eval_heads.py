@@ -8,7 +8,8 @@ test split, run as resumable chunks of `bench` in parallel, merged into one tabl
 Each job is `ros2 run uesf_sim_bridge bench --policy DIR --setting S --start I
 --episodes CHUNK --json OUT/NAME-S-I.json`; a chunk whose JSON exists is not run
 again, so an interrupted evaluation resumes.  Jobs are queued policy by policy
-(chunk by chunk, every policy and setting in turn, so an evaluation cut short leaves the same episodes done for all).  The table gives, per (setting, policy),
+(chunk by chunk, every policy and setting in turn, so an evaluation cut short leaves
+the same episodes done for all).  The table gives, per (setting, policy),
 the episodes merged so far: TSR, CR, FR, SPL, n, the TSR 95% interval, found
 rate and seek collisions (metrics.aggregate over the per-episode results).
 --reference NAME=JSON adds rows from other runs (bench or bench_expert JSON).

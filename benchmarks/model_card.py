@@ -75,7 +75,8 @@ def card(checkpoint: Path, eval_dir: Path | None, name: str, notes: str = "") ->
         rows = {k: v for k, v in merged(eval_dir).items() if k[1] == name}
         out += ["", f"## Test split (unseen scenes), in-process `bench`, this checkpoint ({name})", "",
                 table(rows, [name]) if rows else "(no results in " + str(eval_dir) + ")", "",
-                "TSR, CR, FR, SPL as ../shared/spec/task-and-metrics.md; the first n test episodes (test-SETTING-0000 on); "
+                "TSR, CR, FR, SPL as ../shared/spec/task-and-metrics.md; "
+                "the first n test episodes (test-SETTING-0000 on); "
                 "the interval is Wilson's 95% for TSR. Regenerate: `python benchmarks/eval_heads.py "
                 f"--policy {name}=CHECKPOINT --out DIR` (docs/results.md)."]
     if notes:
