@@ -106,7 +106,8 @@ class Proc:
         self._fh = open(log, "wb")
         self.popen = subprocess.Popen(
             args, stdout=self._fh, stderr=subprocess.STDOUT,
-            env={**os.environ, **(env or {})}, start_new_session=True)
+            env={**os.environ, **(env or {})}, start_new_session=True,
+            preexec_fn=default_sigint)   # stop() sends SIGINT: it must not be inherited ignored
 
     def output(self) -> str:
         self._fh.flush()

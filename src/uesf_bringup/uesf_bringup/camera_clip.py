@@ -201,6 +201,7 @@ def run_clip(opts: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     import rclpy
+    from rclpy._rclpy_pybind11 import RCLError
     from rclpy.executors import ExternalShutdownException
     from rclpy.utilities import remove_ros_args
 
@@ -210,6 +211,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return run_clip(opts)
     except (KeyboardInterrupt, ExternalShutdownException):
+        return 130
+    except RCLError:   # the signal handler's shutdown landing while spin builds its wait set
+        if rclpy.ok():
+            raise
         return 130
     finally:
         rclpy.try_shutdown()

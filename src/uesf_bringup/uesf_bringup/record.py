@@ -19,6 +19,7 @@ import argparse
 import sys
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
@@ -187,6 +188,12 @@ def main(args: list[str] | None = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # rclpy's SIGINT/SIGTERM handler shuts the context down; landing while spin builds its
+        # wait set, that surfaces as RCLError ("context is not valid") rather than
+        # ExternalShutdownException (seen once in a full suite run).  Only then is it a clean stop.
+        if rclpy.ok():
+            raise
     except BagError as exc:
         print(f"record: error: {exc}", file=sys.stderr)
         code = EXIT_BAD_INPUT
