@@ -206,3 +206,13 @@ def jpeg_bomb(side: int = 20000) -> bytes:
 @pytest.fixture(scope="session")
 def image_bombs() -> dict[str, bytes]:
     return {"png": png_bomb(), "jpeg": jpeg_bomb()}
+
+
+def make_expert_episode(tmp_path_factory, name: str):
+    """One short real expert episode (MuJoCo) in a fresh gen_data directory: the training
+    tests' data (each module makes its own, so nothing one writes beside it reaches another)."""
+    from uesf_sim_bridge.cli.gen_data import main
+    out = tmp_path_factory.mktemp(name) / "data"
+    assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--out", str(out),
+                 "--no-progress", "--seek-budget", "70", "--follow-steps", "15"]) == 0
+    return out

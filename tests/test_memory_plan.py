@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pytest
+from conftest import make_expert_episode
 
 from uesf_policy_node import memory_plan as mp
 
@@ -42,11 +43,7 @@ print(json.dumps({"measured": status("VmHWM") - base, "planned": planned["traini
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory):
     """One short real expert episode (MuJoCo), as tests/test_train.py makes it."""
-    from uesf_sim_bridge.cli.gen_data import main
-    out = tmp_path_factory.mktemp("plan") / "data"
-    assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--out", str(out),
-                 "--no-progress", "--seek-budget", "70", "--follow-steps", "15"]) == 0
-    return out
+    return make_expert_episode(tmp_path_factory, "plan")
 
 
 def _measure(data_dir, tmp_path, ckpt: bool) -> dict:

@@ -10,6 +10,7 @@ import shutil
 
 import numpy as np
 import pytest
+from conftest import make_expert_episode
 import torch
 
 from uesf_policy_node import train
@@ -21,11 +22,7 @@ FAST = ["--threads", "1", "--batch", "8", "--chunk-len", "4", "--no-progress", "
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory):
     """One short real expert episode (MuJoCo), as tests/test_train.py makes it."""
-    from uesf_sim_bridge.cli.gen_data import main
-    out = tmp_path_factory.mktemp("loader") / "data"
-    assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--out", str(out),
-                 "--no-progress", "--seek-budget", "70", "--follow-steps", "15"]) == 0
-    return out
+    return make_expert_episode(tmp_path_factory, "loader")
 
 
 def _assert_same_batch(a: dict, b: dict) -> None:

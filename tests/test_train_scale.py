@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import make_expert_episode
 import torch
 
 from uesf_policy_node import train
@@ -13,11 +14,7 @@ from uesf_policy_node import train
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory):
     """One short real expert episode (MuJoCo), as tests/test_train.py makes it."""
-    from uesf_sim_bridge.cli.gen_data import main
-    out = tmp_path_factory.mktemp("scale") / "data"
-    assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--out", str(out),
-                 "--no-progress", "--seek-budget", "70", "--follow-steps", "15"]) == 0
-    return out
+    return make_expert_episode(tmp_path_factory, "scale")
 
 
 def _trainer(data_dir, out, batch, seed=0, **kw):
