@@ -174,3 +174,26 @@ def test_training_step_reaches_every_head(head):
     for n in names:
         assert params[n].grad is not None and params[n].grad.abs().sum() > 0, n
     assert ("ce" in logs) == (head == "dual-td")
+
+
+def test_grid_pos_embed_marks_each_cell_and_survives_a_checkpoint(tmp_path):
+    """With grid_pos_embed, the projected fine token of cell k carries fine_pos[k] and every history
+    frame's coarse cell j carries coarse_pos[j]; the embedding is saved and reloaded with the checkpoint."""
+    from uesf_policy_node.checkpoint import load_checkpoint, save_checkpoint
+    from uesf_policy_node.presets import TINY_VOCAB_SIZE
+    from uesf_policy_node.tokenization import train_tiny_tokenizer
+    torch.manual_seed(0)
+    m = SeekFollowVLA(make_config("tiny", "single")).eval()
+    fine, coarse = torch.randn(1, 64, m.vision.channels), torch.randn(1, 31, 4, m.vision.channels)
+    with torch.no_grad():
+        plain = m.visual_tokens(fine, coarse)
+        m.enable_grid_pos_embed()
+        marked = m.visual_tokens(fine, coarse)
+    assert m.config.grid_pos_embed and m.fine_pos.shape == (64, m.hidden_size)
+    assert torch.allclose(marked[0, -64:] - plain[0, -64:], m.fine_pos.detach(), atol=1e-6)
+    assert torch.allclose(marked[0, 4:8] - plain[0, 4:8], m.coarse_pos.detach(), atol=1e-6)
+    save_checkpoint(m, train_tiny_tokenizer(TINY_VOCAB_SIZE), tmp_path / "ck")
+    again, _, cfg = load_checkpoint(tmp_path / "ck", "cpu")
+    assert cfg.grid_pos_embed and torch.equal(again.fine_pos, m.fine_pos)
+    with torch.no_grad():
+        assert torch.allclose(again.visual_tokens(fine, coarse), marked, atol=1e-6)

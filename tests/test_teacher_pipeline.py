@@ -213,7 +213,8 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     try:
         assert train.main(["--head", "dual-td", "--data", str(labelled), "--val", str(labelled), "--out", str(out),
                            "--init", str(perc),
-                           "--freeze-vision", "--aux-heads", "--token-noise", "0.5", "--token-dropout", "0.2",
+                           "--freeze-vision", "--aux-heads", "--grid-pos-embed",
+                           "--token-noise", "0.5", "--token-dropout", "0.2",
                            "--steps", "6", "--val-every", "3", "--val-batches", "1",
                            "--batch", "8", "--threads", "1", "--no-progress", "--log-every", "2"]) == 0
     finally:
@@ -221,6 +222,10 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     meta = json.loads((out / "training.json").read_text())
     assert meta["freeze_vision"] and meta["encoder_hash"] == report["encoder_hash"] and meta["aux_heads"]
     assert meta["token_noise"] == 0.5 and meta["token_dropout"] == 0.2
+    import csv
+    with open(out / "metrics.csv", newline="") as fh:
+        val_rows = [r for r in csv.DictReader(fh) if r["phase"] == "val"]
+    assert val_rows and all(0.0 <= float(r["aux_bearing_acc"]) <= 1.0 for r in val_rows)
     # the augmentation changes training batches only; validation batches are the cached tokens
     from uesf_policy_node.checkpoint import load_checkpoint
     model, tok, cfg = load_checkpoint(out, "cpu")
@@ -236,6 +241,7 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     towers = [k for k in before if k.startswith("vision.")]
     assert towers and all(np.array_equal(before[k].numpy(), after[k].numpy()) for k in towers)
     assert any(not np.array_equal(before[k].numpy(), after[k].numpy()) for k in before if k.startswith("projector."))
+    assert meta["grid_pos_embed"] and "fine_pos" in after and "fine_pos" not in before and cfg.grid_pos_embed
 
     # the loss split reads the same cache and sets each group beside the image-blind baseline
     from uesf_policy_node.analysis import format_table, loss_split

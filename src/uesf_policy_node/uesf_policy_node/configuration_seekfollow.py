@@ -92,6 +92,11 @@ class SeekFollowConfig:
     aux_weight: float = 0.2
     aux_bearing_bins: int = 5  # equal bins over the camera's +-45 deg field of view
     aux_distance_edges: tuple[float, ...] = (1.0, 2.0, 3.0, 4.5)  # m: bins below, between and above
+    # A learnt 2-D position embedding added to the projected visual tokens: one vector per cell of the
+    # current frame's fine grid and one per cell of the coarse grid (shared by the history frames).  The
+    # spec is silent on positions beyond the backbone's RoPE over the flattened sequence; without this,
+    # the tiny backbone did not bring the target's place in the grid to E_T (docs/results.md).
+    grid_pos_embed: bool = False
 
     # --- controller (controller.py) -----------------------------------------
     ctrl_lookahead: int = 5  # 1-based waypoint index the controller steers to

@@ -197,6 +197,18 @@ class SeekFollowVLA(nn.Module):
                              persistent=False)
         if config.aux_heads:
             self.enable_aux_heads()
+        if config.grid_pos_embed:
+            self.enable_grid_pos_embed()
+
+    def enable_grid_pos_embed(self) -> None:
+        """Add the learnt 2-D position embedding of the visual tokens if the model has none yet:
+        fine_pos (fine_tokens, D) for the current frame's grid, coarse_pos (coarse_tokens, D) for every
+        history frame's, row-major like the tokens; N(0, 0.02) like the backbone's embeddings."""
+        self.config.grid_pos_embed = True
+        if not hasattr(self, "fine_pos"):
+            d = self.hidden_size
+            self.fine_pos = nn.Parameter(torch.randn(self.config.fine_tokens, d) * 0.02)
+            self.coarse_pos = nn.Parameter(torch.randn(self.config.coarse_tokens, d) * 0.02)
 
     def aux_sizes(self) -> list[int]:
         """Logit counts of the auxiliary heads: visible (2), bearing (bins + invalid), distance (bins + invalid)."""
@@ -234,9 +246,13 @@ class SeekFollowVLA(nn.Module):
 
         fine (B, 64, C), coarse_history (B, 31, 4, C) -> projected (B, 31*4 + 64 = 188, D).
         """
-        b = fine.shape[0]
+        b, t = fine.shape[0], coarse_history.shape[1]
         seq = torch.cat([coarse_history.reshape(b, -1, coarse_history.shape[-1]), fine], dim=1)  # (B, 188, C)
-        return self.projector(seq)
+        vis = self.projector(seq)
+        if self.config.grid_pos_embed:
+            pos = torch.cat([self.coarse_pos.repeat(t, 1), self.fine_pos], dim=0)  # (188, D)
+            vis = vis + pos.to(vis.dtype)
+        return vis
 
     # ---------------------------------------------------------------- backbone
     def forward_tokens(self, fine: torch.Tensor, coarse_history: torch.Tensor, input_ids: torch.Tensor,
@@ -376,19 +392,25 @@ class SeekFollowVLA(nn.Module):
         else:
             loss = l_wp
         if self.config.aux_heads and "target_visible" in batch:
-            aux = self.aux_loss(out["e_t"], batch)
+            aux, accs = self.aux_loss(out["e_t"], batch)
             loss = loss + self.config.aux_weight * aux
             loss_dict["aux"] = float(aux.detach())
+            loss_dict.update(accs)
         loss_dict["loss"] = float(loss.detach())
         return loss, loss_dict
 
-    def aux_loss(self, e_t: torch.Tensor, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Mean CE of the three auxiliary heads; labels "target_visible" (B,) and the bins
-        "target_bearing_bin", "target_distance_bin" (B,) long, invalid = the last class."""
+    AUX_NAMES = ("visible", "bearing", "distance")
+
+    def aux_loss(self, e_t: torch.Tensor, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+        """Mean CE of the three auxiliary heads, and each head's accuracy ("aux_visible_acc", ...);
+        labels "target_visible" (B,) and the bins "target_bearing_bin", "target_distance_bin" (B,) long,
+        invalid = the last class."""
         parts = self.aux_head(e_t).split(self.aux_sizes(), dim=-1)
         labels = (batch["target_visible"].long(), batch["target_bearing_bin"].long(),
                   batch["target_distance_bin"].long())
-        return sum(F.cross_entropy(p, y) for p, y in zip(parts, labels)) / len(parts)
+        accs = {f"aux_{n}_acc": float((p.argmax(-1) == y).float().mean())
+                for n, p, y in zip(self.AUX_NAMES, parts, labels)}
+        return sum(F.cross_entropy(p, y) for p, y in zip(parts, labels)) / len(parts), accs
 
     def materialize(self, device: str | torch.device = "cpu") -> "SeekFollowVLA":
         """A model built on the meta device -> uninitialised storage on `device` (no random init, no copy).

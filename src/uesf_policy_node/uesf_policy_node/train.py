@@ -67,8 +67,10 @@ TRAINING_FILE = "training.json"
 OPTIMIZER_FILE = "optimizer.safetensors"
 STATE_FILE = "trainer_state.json"
 BEST_TMP_DIR = ".best.tmp"
+# aux_*_acc: validation accuracy of the auxiliary heads (--aux-heads), blank otherwise
+AUX_ACC_FIELDS = ("aux_visible_acc", "aux_bearing_acc", "aux_distance_acc")
 METRIC_FIELDS = ("step", "epoch", "phase", "loss", "l_wp", "ce", "router_acc", "lr", "val_loss",
-                 "samples_per_s", "unique_frames", "wall_s")
+                 "samples_per_s", "unique_frames", "wall_s") + AUX_ACC_FIELDS
 TRAINER_STATE_VERSION = 1
 STRATEGIES = ("ddp", "fsdp")
 LOADER_PREFETCH = 2  # batches in flight per loader worker (--loader-workers; DataLoader's prefetch_factor)
@@ -583,6 +585,7 @@ class TrainConfig:
     loader_workers: int = 0  # DataLoader worker processes making the batches (0: in this process)
     aux_heads: bool = False  # add the auxiliary target heads on E_T (needs data with simulator labels)
     aux_weight: float | None = None  # None: the checkpoint config's (0.2)
+    grid_pos_embed: bool = False  # add the learnt 2-D position embedding of the visual tokens
     token_noise: float = 0.0  # --freeze-vision: Gaussian noise on cached tokens (x channel std), training only
     token_dropout: float = 0.0  # --freeze-vision: share of cached tokens zeroed, training only
     dino_path: str | None = None
@@ -802,6 +805,9 @@ class Trainer:
         return sd if self.dist.main else None
 
     def _with_aux(self, model, tok):
+        if self.cfg.grid_pos_embed:
+            torch.manual_seed(self.cfg.seed + 1)
+            model.enable_grid_pos_embed()
         if self.cfg.aux_heads:
             torch.manual_seed(self.cfg.seed)
             model.enable_aux_heads()
@@ -852,6 +858,7 @@ class Trainer:
                 "device": self.device, "amp_bf16": self.amp, "seed": self.cfg.seed,
                 "freeze_vision": self.cfg.freeze_vision, "encoder_hash": self.encoder,
                 "aux_heads": bool(self.config.aux_heads), "aux_weight": float(self.config.aux_weight),
+                "grid_pos_embed": bool(self.config.grid_pos_embed),
                 "token_noise": self.cfg.token_noise, "token_dropout": self.cfg.token_dropout,
                 "data": {"train": self.train_set.summary(), "val": self.val_set.summary() if self.val_set else None},
                 # val L_wp of predictors that ignore the images: a model that has learnt nothing but
@@ -1008,7 +1015,8 @@ class Trainer:
         self.model.eval()
         every = self._val_batches()
         batches = every[self.dist.rank::self.dist.world_size]
-        sums = torch.zeros(5, dtype=torch.float64)  # loss, l_wp, ce, correct router, windows
+        # loss, l_wp, ce, correct router, windows, then per auxiliary head: correct, windows with labels
+        sums = torch.zeros(5 + 2 * len(AUX_ACC_FIELDS), dtype=torch.float64)
         # Every forward of an FSDP model gathers parameters with all ranks: the ranks with fewer
         # batches run the first one again, uncounted, so that all make the same number of calls.
         pad = math.ceil(len(every) / self.dist.world_size) - len(batches) if self.fsdp else 0
@@ -1020,8 +1028,9 @@ class Trainer:
             _, logits, d = self._forward(self.loss_module, batch)
             n = len(samples)
             acc = router_accuracy(logits, batch["stage"])
+            aux = [x for f in AUX_ACC_FIELDS for x in ((d[f] * n, n) if f in d else (0.0, 0))]
             sums += torch.tensor([d["loss"] * n, d["l_wp"] * n, d.get("ce", 0.0) * n,
-                                  (acc if acc == acc else 0.0) * n, n], dtype=torch.float64)
+                                  (acc if acc == acc else 0.0) * n, n, *aux], dtype=torch.float64)
         if self.dist.enabled:
             import torch.distributed as dist
             t = sums.to(self.device)
@@ -1031,7 +1040,9 @@ class Trainer:
         n = max(float(sums[4]), 1.0)
         return {"loss": float(sums[0]) / n, "l_wp": float(sums[1]) / n,
                 "ce": float(sums[2]) / n if self.config.head == "dual-td" else float("nan"),
-                "router_acc": float(sums[3]) / n if self.config.is_dual else float("nan"), "windows": int(n)}
+                "router_acc": float(sums[3]) / n if self.config.is_dual else float("nan"), "windows": int(n),
+                **{f: float(sums[5 + 2 * i]) / float(sums[6 + 2 * i]) if sums[6 + 2 * i] > 0 else float("nan")
+                   for i, f in enumerate(AUX_ACC_FIELDS)}}
 
     def _validation(self, writer, fh, wall0) -> bool:
         """Validate, keep the best checkpoint, count patience; True = stop early."""
@@ -1227,7 +1238,7 @@ def _row(step, epoch, phase, m: dict, lr, val_loss, wall, rate=None, frames=None
     return {"step": step, "epoch": epoch, "phase": phase, "loss": _fmt(m.get("loss")), "l_wp": _fmt(m.get("l_wp")),
             "ce": _fmt(m.get("ce")), "router_acc": _fmt(m.get("router_acc")), "lr": _fmt(lr),
             "val_loss": _fmt(val_loss), "samples_per_s": _fmt(rate), "unique_frames": _fmt(frames),
-            "wall_s": _fmt(round(wall, 1))}
+            "wall_s": _fmt(round(wall, 1)), **{f: _fmt(m.get(f)) for f in AUX_ACC_FIELDS}}
 
 
 def _rmtree(path: Path) -> None:
@@ -1281,6 +1292,8 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--aux-heads", action="store_true",
                    help="auxiliary target heads on E_T (visible, bearing, distance; needs labelled data)")
     p.add_argument("--aux-weight", type=float, default=None, help="weight of the auxiliary loss (default 0.2)")
+    p.add_argument("--grid-pos-embed", action="store_true",
+                   help="learnt 2-D position embedding added to the projected visual tokens (docs/model.md)")
     p.add_argument("--token-noise", type=float, default=0.0,
                    help="--freeze-vision: Gaussian noise on the cached tokens, x each channel's std (training only)")
     p.add_argument("--token-dropout", type=float, default=0.0,
@@ -1306,7 +1319,7 @@ def parse_args(argv=None) -> TrainConfig:
                            val_batches=a.val_batches, log_every=a.log_every, save_every=a.save_every, seed=a.seed,
                            device=a.device, amp=a.amp, threads=a.threads, resume=a.resume, init=a.init,
                            freeze_vision=a.freeze_vision, aux_heads=a.aux_heads, aux_weight=a.aux_weight,
-                           token_noise=a.token_noise, token_dropout=a.token_dropout,
+                           grid_pos_embed=a.grid_pos_embed, token_noise=a.token_noise, token_dropout=a.token_dropout,
                            grad_accum=a.grad_accum, global_batch=a.global_batch,
                            grad_checkpointing=a.grad_checkpointing, strategy=a.strategy,
                            loader_workers=a.loader_workers,
