@@ -249,6 +249,8 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     assert split["source"] == "feature cache" and "follow/visible" in split["groups"]
     assert all(r["entries"] > 0 and r["l_wp"] >= 0 and r["ratio"] > 0 for r in split["groups"].values())
     assert "| all |" in format_table(split)
+    assert split["commands"]["all"]["windows"] >= 2 and "R^2 omega" in format_table(split)
+
 
     # a cache of another encoder is refused with one line
     other = tmp_path / "other"
@@ -257,3 +259,15 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
                        "--batch", "8", "--threads", "1", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "made by encoder" in err[0] and "feature_cache" in err[0]
+
+
+def test_command_agreement_scores_a_policy_that_does_not_turn_at_zero():
+    from uesf_policy_node.analysis import command_agreement
+    rng = np.random.default_rng(0)
+    label = np.stack([rng.uniform(0, 1, 200), rng.normal(0, 0.5, 200)], axis=1)
+    exact = command_agreement(np.concatenate([label, label], axis=1))
+    assert exact["omega"]["r2"] == pytest.approx(1.0) and exact["omega"]["corr"] == pytest.approx(1.0)
+    mean_turn = np.concatenate([label[:, :1], np.full((200, 1), label[:, 1].mean()), label], axis=1)
+    flat = command_agreement(mean_turn)
+    assert flat["omega"]["r2"] == pytest.approx(0.0, abs=1e-9) and flat["omega"]["std_model"] < 1e-12
+    assert flat["v"]["r2"] == pytest.approx(1.0) and flat["omega"]["std_label"] == pytest.approx(0.5, abs=0.06)

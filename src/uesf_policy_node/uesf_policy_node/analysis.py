@@ -11,6 +11,13 @@ images taught; the issue's goal is <= 0.6.  Windows are read from the frozen
 towers' feature caches when they match the checkpoint's encoder, else from
 pixels.
 
+Open loop, the command the controller would send (v, omega from the look-ahead
+waypoint, `controller.waypoints_to_velocity`) is compared with the one the
+label's waypoints give, on the windows whose look-ahead waypoint is valid: R^2,
+correlation and the standard deviations of both.  A policy that predicts the
+mean turn whatever the frame shows has an omega std far below the label's and an
+R^2 near 0, although its L_wp may sit below the baseline (docs/results.md).
+
 Plain torch; no rclpy.
 """
 from __future__ import annotations
@@ -25,6 +32,7 @@ import torch
 
 from . import dataset as ds
 from .checkpoint import CheckpointError, load_checkpoint
+from .controller import waypoints_to_velocity
 from .modeling_seekfollow import masked_waypoint_mse
 
 GROUPS = ("seek/hidden", "seek/visible", "follow/hidden", "follow/visible")
@@ -53,6 +61,8 @@ def loss_split(checkpoint, train_dirs, val_dirs, stride: int = 4, batch: int = 6
                                           for z in (0, 1)]).astype(np.float32))          # (2, M, 3)
     samples = [(e, t) for e, ep in enumerate(val.episodes) for t in range(0, len(ep), stride)]
     sums = {g: [0.0, 0.0, 0] for g in GROUPS}       # model sq. error, baseline sq. error, valid entries
+    commands = {g: [] for g in GROUPS}               # (v, omega) of the model, then of the label
+    look = config.ctrl_lookahead
     for i in range(0, len(samples), batch):
         chunk = samples[i:i + batch]
         b, _ = maker(chunk)
@@ -71,6 +81,12 @@ def loss_split(checkpoint, train_dirs, val_dirs, stride: int = 4, batch: int = 6
             n = int(m.sum()) * 3
             if n == 0:
                 continue
+            if bool(b["waypoint_mask"][k].reshape(len(target[k]), -1)[look - 1].all()):
+                kw = {"dt": config.dt, "lookahead": look, "max_linear": config.max_linear,
+                      "max_angular": config.max_angular, "min_linear": config.min_linear}
+                pred = model.metric_waypoints(out["waypoints"][k]).numpy()
+                commands[_group(stage, visible)].append(
+                    (*waypoints_to_velocity(pred, **kw), *waypoints_to_velocity(b["waypoints"][k].numpy(), **kw)))
             g = sums[_group(stage, visible)]
             g[0] += float(masked_waypoint_mse(out["waypoints"][k:k + 1], target[k:k + 1], m)) * n
             g[1] += float(masked_waypoint_mse(by_stage[stage][None], target[k:k + 1], m)) * n
@@ -82,14 +98,37 @@ def loss_split(checkpoint, train_dirs, val_dirs, stride: int = 4, batch: int = 6
     total = [sum(v[i] for v in sums.values()) for i in range(3)]
     rows["all"] = {"entries": total[2], "l_wp": total[0] / total[2], "stage_mean_baseline": total[1] / total[2],
                    "ratio": total[0] / total[1]}
+    cmd = {g: command_agreement(np.array(c)) for g, c in commands.items() if len(c) >= 2}
+    every = [c for g in GROUPS for c in commands[g]]
+    if len(every) >= 2:
+        cmd["all"] = command_agreement(np.array(every))
     return {"checkpoint": str(checkpoint), "source": source, "stride": stride, "windows": len(samples),
-            "groups": rows}
+            "groups": rows, "commands": cmd}
+
+
+def command_agreement(c: np.ndarray) -> dict:
+    """(N, 4) rows (v, omega of the model, v, omega of the label) -> R^2, correlation, stds per component."""
+    out = {"windows": int(len(c))}
+    for i, name in enumerate(("v", "omega")):
+        pred, label = c[:, i], c[:, i + 2]
+        var = float(np.var(label))
+        out[name] = {"r2": 1.0 - float(np.mean((pred - label) ** 2)) / var if var > 0 else float("nan"),
+                     "corr": float(np.corrcoef(pred, label)[0, 1]) if np.std(pred) > 1e-12 and var > 0 else float("nan"),
+                     "std_model": float(np.std(pred)), "std_label": float(np.std(label))}
+    return out
 
 
 def format_table(result: dict) -> str:
     lines = ["| windows | val L_wp | image-blind per-stage | ratio | entries |", "| --- | --- | --- | --- | --- |"]
     for g, r in result["groups"].items():
         lines.append(f"| {g} | {r['l_wp']:.4f} | {r['stage_mean_baseline']:.4f} | {r['ratio']:.2f} | {r['entries']} |")
+    if result.get("commands"):
+        lines += ["", "| windows (open loop) | R^2 v | R^2 omega | corr omega | std omega model / label [rad/s] | n |",
+                  "| --- | --- | --- | --- | --- | --- |"]
+        for g, r in result["commands"].items():
+            o = r["omega"]
+            lines.append(f"| {g} | {r['v']['r2']:.2f} | {o['r2']:.2f} | {o['corr']:.2f} | "
+                         f"{o['std_model']:.2f} / {o['std_label']:.2f} | {r['windows']} |")
     return "\n".join(lines)
 
 
