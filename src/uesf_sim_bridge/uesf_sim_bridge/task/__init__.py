@@ -5,9 +5,11 @@
 * ``instructions`` - ``make_instruction``, ``PhrasingSet``, ``load_phrasings``;
 * ``modes``        - ``MODES`` and ``follow_variant`` (the follow-only twin);
 * ``metrics``      - ``EpisodeEvaluator``, ``EpisodeLimits``, ``aggregate``, the
-  constants of the spec (``SEEK_BUDGET``, ``FOLLOW_STEPS``, ...).
+  constants of the spec (``SEEK_BUDGET``, ``FOLLOW_STEPS``, ...);
+* ``rollout``      - the episode step loop bench, gen_data and the bridge drive:
+  ``Episode``, ``Action``, ``Step``, ``StepHook``, ``run``.
 
 Depends on ``world`` only.  No rclpy.
 """
 
-__all__ = ["episodes", "instructions", "metrics", "modes"]
+__all__ = ["episodes", "instructions", "metrics", "modes", "rollout"]
