@@ -9,8 +9,9 @@ a checkpoint directory.  Checkpoint policies run through the very
 ``rt.step`` and applies its (v, omega).  ``--ros`` runs the same episodes
 through the real bridge and policy nodes (uesf_sim_bridge.ros.ros_runner).
 
-Order of one step (the bridge's too): observe / render frame k, the policy
-answers, ``world.step`` advances 0.1 s, the evaluator scores the new state.
+Every episode runs through the step loop of task/rollout.py (the bridge's and
+gen_data's too): observe / render frame k, the policy answers, ``world.step``
+advances 0.1 s, the evaluator scores the new state.
 
 Plain Python; no rclpy (``ros_runner`` loads it only for ``--ros``).
 """
@@ -32,7 +33,8 @@ from ..ros import ros_runner
 from ..task import episodes as ep
 from ..task import modes
 from ..task.instructions import InstructionFileError, PhrasingSet, load_phrasings, make_instruction
-from ..task.metrics import EpisodeEvaluator, EpisodeLimits, aggregate, format_row, table_header
+from ..task.metrics import EpisodeLimits, aggregate, format_row, table_header
+from ..task.rollout import Action, Episode, Step, StepHook, run
 from ..viz.video import EpisodeVideo
 from ..world.scan import LaserScanner
 
@@ -202,25 +204,29 @@ def reword(spec, phrasings: PhrasingSet):
     return spec.with_instruction(text)
 
 
-def run_episode(spec, policy, opts: RunOptions) -> dict:
-    """One episode in-process; returns the evaluator's per-episode result."""
-    world = ep.build_world(spec, image_size=opts.image_size)
-    evaluator = EpisodeEvaluator(spec, world, limits=opts.limits)
+class _VideoHook(StepHook):
+    """Each frame with the policy's phase into the episode's video (state k, before it steps)."""
+
+    def __init__(self, video: EpisodeVideo):
+        self.video = video
+
+    def before_step(self, episode: Episode, step: Step) -> None:
+        self.video.add(step.frame, step.action.phase)
+
+
+def run_episode(spec, policy, opts: RunOptions, hooks: tuple[StepHook, ...] = ()) -> dict:
+    """One episode in-process through the step loop (task/rollout.py); returns the evaluator's
+    per-episode result.  ``hooks`` see every step too (tests record the trajectory)."""
+    episode = Episode(spec, image_size=opts.image_size, limits=opts.limits,
+                      render=policy.needs_frames or opts.video_dir is not None, hooks=hooks)
+    world = episode.world
     policy.reset(spec, world, opts.limits)
     video = None
     if opts.video_dir is not None:
         video = EpisodeVideo(Path(opts.video_dir) / f"{spec.episode_id}.mp4", world)
-    render = policy.needs_frames or video is not None
+        episode.hooks.append(_VideoHook(video))
     t0 = time.perf_counter()
-    done = False
-    while not done:
-        frame = world.render() if render else None
-        v, omega, phase = policy.act(world, frame)
-        if video is not None:
-            video.add(frame, phase)
-        world.step(v, omega)
-        done = evaluator.update()
-    result = evaluator.result()
+    result = run(episode, lambda frame: Action(*policy.act(world, frame)))
     result["instruction"] = spec.instruction
     result["wall_s"] = round(time.perf_counter() - t0, 3)
     if video is not None:

@@ -4,12 +4,13 @@
 
 For each episode (episodes.generate_episode(split, setting, i), deterministic
 from the seeds) the privileged Expert drives the MuJoCo World until the
-EpisodeEvaluator ends the episode, with the same step order as `bench`:
-render frame t, the expert acts (its stage after acting is z_t: found(t) on the
-state the frame shows), world.step, evaluator.update.  Recorded per step: the
-frame at the checkpoint's image size, the pose, the action and z_t; the labels
-are the M = 10 future expert poses in the robot frame at t
-(expert.future_waypoints) with a validity mask, False past the episode's end.
+EpisodeEvaluator ends the episode, through the step loop that bench and the
+bridge drive too (task/rollout.py): render frame t, the expert acts (its stage
+after acting is z_t: found(t) on the state the frame shows), world.step,
+evaluator.update.  Recorded per step: the frame at the checkpoint's image size,
+the pose, the action and z_t; the labels are the M = 10 future expert poses in
+the robot frame at t (expert.future_waypoints) with a validity mask, False past
+the episode's end.
 
 On-policy rounds (DAgger): ``--driver CHECKPOINT [--beta B] [--round N]`` lets the
 checkpoint drive (the teacher's command executed on a share B of the steps), the
@@ -47,7 +48,8 @@ from ..expert.labels import CLASS_NAMES, FrameLabeler, stack_labels
 from ..expert.teacher import ServoTeacher, Teacher
 from ..task import episodes as ep
 from ..task import modes
-from ..task.metrics import EpisodeEvaluator, EpisodeLimits
+from ..task.metrics import EpisodeLimits
+from ..task.rollout import Action, Episode, Step, StepHook, run
 from ..world.people import ATTRIBUTE_SPACE
 
 DEFAULT_IMAGE_SIZE = 128  # px, square: the tiny preset's input size (render at the checkpoint's size)
@@ -59,7 +61,7 @@ CARD_VERSION = 1
 PACKAGE_DIR = Path(__file__).resolve().parents[1]   # uesf_sim_bridge/
 SIM_SOURCES = ("task/episodes.py", "expert/expert.py", "expert/teacher.py", "world/world.py", "world/robot.py",
                "world/layout.py", "world/grid.py", "world/people.py", "task/metrics.py", "task/instructions.py",
-               "task/modes.py", "expert/labels.py", "expert/follow_planner.py", "cli/gen_data.py")
+               "task/modes.py", "task/rollout.py", "expert/labels.py", "expert/follow_planner.py", "cli/gen_data.py")
 # Who drives the data: the camera-imitable teacher (the default: what the policy learns) or the
 # privileged expert (the benchmark's ceiling; its seek uses the hidden target's position).
 TEACHERS = {"teacher": Teacher, "teacher-servo": ServoTeacher, "expert": Expert}
@@ -156,52 +158,74 @@ def _driver(path: str, image_size: int):
 
 
 # --------------------------------------------------------------------------- one episode
-def rollout(spec, opts: GenOptions) -> ds.EpisodeRecord:
+def _pose(world) -> tuple[float, float, float]:
+    return tuple(float(x) for x in world.robot_pose())
+
+
+class _Recorder(StepHook):
+    """What gen_data keeps of each step t: frame t and its labels, the teacher's command and
+    stage z_t (Action.info), and the pose after the step (the poses start at state 0)."""
+
+    def __init__(self, world, labels: bool):
+        self.labeler = FrameLabeler(world) if labels else None
+        self.frames, self.actions, self.stages, self.frame_labels = [], [], [], []
+        self.poses = [_pose(world)]
+
+    def before_step(self, episode: Episode, step: Step) -> None:
+        self.frames.append(step.frame)  # (S, S, 3) uint8 RGB, the state at step t
+        if self.labeler is not None:
+            self.frame_labels.append(self.labeler())
+        command, stage = step.action.info
+        self.actions.append(command)
+        self.stages.append(stage)
+
+    def after_step(self, episode: Episode, step: Step) -> None:
+        self.poses.append(_pose(episode.world))
+
+
+def rollout(spec, opts: GenOptions, hooks: tuple[StepHook, ...] = ()) -> ds.EpisodeRecord:
     """Run the teacher (or expert) on one episode and turn the trajectory into an EpisodeRecord.
 
-    With ``opts.driver`` (an on-policy round, DAgger): the checkpoint sees every frame and its
-    command is executed, except on a share ``opts.beta`` of the steps (drawn from the episode's
-    seed) where the teacher's is; the teacher acts on every state and its command is the label.
-    The robot's future poses are then the policy's, not the teacher's, so each step's waypoints
-    are the teacher's command held for the horizon (expert.command_waypoints), all valid.
+    The episode runs through the step loop of task/rollout.py (bench's and the bridge's);
+    ``hooks`` see every step too.  With ``opts.driver`` (an on-policy round, DAgger): the
+    checkpoint sees every frame and its command is executed, except on a share ``opts.beta``
+    of the steps (drawn from the episode's seed) where the teacher's is; the teacher acts on
+    every state and its command is the label.  The robot's future poses are then the
+    policy's, not the teacher's, so each step's waypoints are the teacher's command held for
+    the horizon (expert.command_waypoints), all valid.
     """
     t0 = time.perf_counter()
-    world = ep.build_world(spec, image_size=(opts.image_size, opts.image_size))
     limits = opts.limits()
+    episode = Episode(spec, image_size=(opts.image_size, opts.image_size), limits=limits)
+    world = episode.world
     expert = TEACHERS[opts.teacher](world, spec, follow_steps=limits.follow_steps,
                                     found_at=0 if limits.follow_only else None)
-    evaluator = EpisodeEvaluator(spec, world, limits=limits)
-    labeler = FrameLabeler(world) if opts.labels else None
+    rec = _Recorder(world, opts.labels)
+    episode.hooks = [rec, *hooks]
     driver = None
     if opts.driver is not None:
         driver = _driver(opts.driver, opts.image_size)
         driver.reset(spec.instruction)
         coin = np.random.default_rng([int(spec.seed), opts.round, DAGGER_SEED])
-    frames, actions, stages, frame_labels = [], [], [], []
-    poses = [tuple(float(x) for x in world.robot_pose())]
-    done = False
-    while not done:
-        frame = world.render()  # (S, S, 3) uint8 RGB, the state at step t
-        frames.append(frame)
-        if labeler is not None:
-            frame_labels.append(labeler())
+
+    def act(frame) -> Action:
         v, omega = expert.act()
-        stages.append(expert.stage)  # z_t: found(t) already held at this state (or earlier)
-        actions.append((v, omega))
+        stage = expert.stage  # z_t: found(t) already held at this state (or earlier)
+        taught = ((v, omega), stage)
         if driver is not None:
             res = driver.step(frame)          # every frame enters the policy's window
             if coin.random() >= opts.beta:
                 v, omega = res.v, res.omega
-        world.step(v, omega)
-        poses.append(tuple(float(x) for x in world.robot_pose()))
-        done = evaluator.update()
-    poses_arr = np.asarray(poses, dtype=np.float64)  # (T + 1, 3)
+        return Action(v, omega, phase="follow" if stage else "seek", info=taught)
+
+    run(episode, act)
+    poses_arr = np.asarray(rec.poses, dtype=np.float64)  # (T + 1, 3)
     if driver is None:
-        labels = [future_waypoints(poses_arr, t, NUM_WAYPOINTS) for t in range(len(frames))]
+        labels = [future_waypoints(poses_arr, t, NUM_WAYPOINTS) for t in range(len(rec.frames))]
     else:
         labels = [(command_waypoints(a[0], a[1], world.dt, NUM_WAYPOINTS), np.ones(NUM_WAYPOINTS, dtype=bool))
-                  for a in actions]
-    result = evaluator.result()
+                  for a in rec.actions]
+    result = episode.result()
     meta = {"episode_id": dataset_episode_id(spec, opts.mode, opts.round if driver is not None else None),
             "spec_episode_id": spec.episode_id,
             "mode": opts.mode, "teacher": opts.teacher, "split": spec.split, "setting": spec.setting,
@@ -216,12 +240,12 @@ def rollout(spec, opts: GenOptions) -> ds.EpisodeRecord:
     if opts.labels:   # the label vocabularies, so a reader needs no simulator import
         meta["label_classes"] = list(CLASS_NAMES)
         meta["attribute_space"] = {k: [str(v) for v in vals] for k, vals in ATTRIBUTE_SPACE.items()}
-    record = ds.EpisodeRecord(frames=np.stack(frames), poses=poses_arr,
-                              actions=np.asarray(actions, dtype=np.float32),
-                              stages=np.asarray(stages, dtype=np.uint8),
+    record = ds.EpisodeRecord(frames=np.stack(rec.frames), poses=poses_arr,
+                              actions=np.asarray(rec.actions, dtype=np.float32),
+                              stages=np.asarray(rec.stages, dtype=np.uint8),
                               waypoints=np.stack([w for w, _ in labels]).astype(np.float32),
                               waypoint_mask=np.stack([m for _, m in labels]), meta=meta,
-                              labels=stack_labels(frame_labels))
+                              labels=stack_labels(rec.frame_labels))
     record.meta["seconds"] = round(time.perf_counter() - t0, 3)
     return record
 

@@ -1,5 +1,6 @@
 """The bridge node's logic without ROS: configuration, episode selection, the
-command watchdog, the lockstep handshake and one simulated episode.
+command watchdog, the lockstep handshake and one simulated episode (on the
+step loop of task/rollout.py).
 
 ``bridge_node.py`` is a thin adapter around these (messages in, a call,
 messages out); everything here is plain Python and is tested without rclpy.
@@ -13,8 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from ..task import episodes
-from ..task.episodes import build_world
-from ..task.metrics import FOLLOW_STEPS, SEEK_BUDGET, EpisodeEvaluator, EpisodeLimits
+from ..task.metrics import FOLLOW_STEPS, SEEK_BUDGET, EpisodeLimits
+from ..task.rollout import Action, Episode, StepHook
 from ..world.scan import LaserScanner
 from ..world.world import MAX_RENDER_SIZE   # (H, W); World accepts up to twice it
 
@@ -279,11 +280,12 @@ class LockstepGate:
 
 @dataclass
 class SimEpisode:
-    """One episode in the MuJoCo world: frame, step, metrics, start/end events.
+    """One episode in the MuJoCo world as the bridge runs it: frame, step, lidar, start/end events.
 
-    The order is the in-process runner's: render frame k, a command answers it,
-    ``world.step`` advances 0.1 s, ``EpisodeEvaluator.update`` scores the new
-    state and says whether the episode ended.
+    The steps are the step loop's (task/rollout.py, bench's and gen_data's too): ``frame``
+    renders frame k, a command answers it, ``step`` applies it for 0.1 s and the evaluator
+    scores the new state and says whether the episode ended.  The node calls ``frame``
+    when it publishes frame k and ``step`` on the command that answers it.
     """
 
     spec: Any
@@ -293,51 +295,53 @@ class SimEpisode:
     number: int = 0                          # position in the bridge's list (0-based)
     total: int = 1                           # length of the bridge's list
     scan_config: Any = None                  # scan.LaserScanConfig; None = the default lidar
+    hooks: tuple[StepHook, ...] = ()         # per-step hooks of the loop (tests record the trajectory)
+    episode: Episode = field(init=False)
     world: Any = field(init=False)
     evaluator: Any = field(init=False)
 
     def __post_init__(self):
-        self.world = build_world(self.spec, image_size=tuple(self.image_size))
-        self.evaluator = EpisodeEvaluator(
-            self.spec, self.world,
-            limits=EpisodeLimits(seek_budget=self.seek_budget, follow_steps=self.follow_steps))
+        self.episode = Episode(self.spec, image_size=tuple(self.image_size),
+                               limits=EpisodeLimits(seek_budget=self.seek_budget, follow_steps=self.follow_steps),
+                               hooks=self.hooks)
+        self.world, self.evaluator = self.episode.world, self.episode.evaluator
         self.scanner = LaserScanner(self.world, self.scan_config)
         self.start_pose = tuple(float(v) for v in self.world.robot_pose())
-        self.steps = 0
-        self.done = False
+
+    @property
+    def steps(self) -> int:
+        return self.episode.steps
+
+    @property
+    def done(self) -> bool:
+        return self.episode.done
 
     @property
     def dt(self) -> float:
-        return float(self.world.dt)
+        return self.episode.dt
 
     @property
     def dt_ns(self) -> int:
         return int(round(self.world.dt * NS_PER_S))
 
     def frame(self):
-        """(H, W, 3) uint8 RGB from the robot camera."""
-        return self.world.render()
+        """(H, W, 3) uint8 RGB from the robot camera: frame k, the same array until ``step``."""
+        return self.episode.observe()
 
     def scan(self):
         """(N,) float32 ranges of the simulated lidar in the current state (scan.py)."""
         return self.scanner.scan()
 
     def step(self, v: float, omega: float) -> bool:
-        """Apply one command for one control period; returns done."""
-        if self.done:
-            raise RuntimeError(f"episode {self.spec.episode_id!r} already ended")
-        self.world.step(float(v), float(omega))
-        self.steps += 1
-        self.done = bool(self.evaluator.update())
-        return self.done
+        """Apply one command, the answer to the latest ``frame``, for one control period; returns done."""
+        return self.episode.step(Action(float(v), float(omega)))
 
     def abort(self) -> None:
-        self.evaluator.evaluator.abort()
-        self.done = True
+        self.episode.abort()
 
     def close(self) -> None:
         """Free the renderer's GL context now (not at interpreter exit, when EGL is gone)."""
-        self.world.close()
+        self.episode.close()
 
     def start_event(self) -> dict:
         spec = self.spec
