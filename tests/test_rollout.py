@@ -12,6 +12,8 @@ from uesf_sim_bridge.task.episodes import generate_episode
 from uesf_sim_bridge.task.metrics import EpisodeLimits
 from uesf_sim_bridge.task.rollout import Action, Episode, StepHook, run
 
+pytestmark = pytest.mark.sim
+
 # test-multi-0001: the expert finds the target at step 23 (three distractors around), so a
 # 40-step seek budget and 20 following steps cover both stages in ~43 steps.
 SPEC_ID = ("test", "multi", 1)
