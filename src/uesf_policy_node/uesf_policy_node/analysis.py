@@ -112,8 +112,9 @@ def command_agreement(c: np.ndarray) -> dict:
     for i, name in enumerate(("v", "omega")):
         pred, label = c[:, i], c[:, i + 2]
         var = float(np.var(label))
+        turns = np.std(pred) > 1e-12 and var > 0
         out[name] = {"r2": 1.0 - float(np.mean((pred - label) ** 2)) / var if var > 0 else float("nan"),
-                     "corr": float(np.corrcoef(pred, label)[0, 1]) if np.std(pred) > 1e-12 and var > 0 else float("nan"),
+                     "corr": float(np.corrcoef(pred, label)[0, 1]) if turns else float("nan"),
                      "std_model": float(np.std(pred)), "std_label": float(np.std(label))}
     return out
 
