@@ -4,10 +4,12 @@
 * ``bridge_core`` - the node's plain-Python logic: ``BridgeConfig``, episode
   selection, ``CommandWatchdog``, the episode runner (no rclpy);
 * ``conversions`` - numpy / dataclass <-> ROS message conversions;
-* ``ros_runner``  - ``run_episodes_ros``: ``bench --ros`` over real nodes and DDS.
+* ``procs``       - ``ChildProcess``: the one helper for `ros2 run` children (no rclpy);
+* ``ros_runner``  - ``EpisodeRun``, the one way to run episodes over DDS (``sim``
+  drives it too), and ``run_episodes_ros``: ``bench --ros`` on it.
 
 Importing this package imports no ROS module; ``bridge_node`` and
 ``conversions`` do.
 """
 
-__all__ = ["bridge_core", "bridge_node", "conversions", "ros_runner"]
+__all__ = ["bridge_core", "bridge_node", "conversions", "procs", "ros_runner"]
