@@ -721,7 +721,7 @@ DEFAULT_QUEUE_BYTES = 256 * 2**20
 DRAIN_BATCH_BYTES = 2**20
 # close(): wall seconds to drain the queue before the rest is dropped, then
 # seconds more for the writer to finish the bag (summary, metadata.yaml).
-# Together below sim's STOP_TIMEOUT_S (15 s), so a healthy recorder is never killed.
+# Together below procs.STOP_TIMEOUT_S (15 s, SIGINT to SIGKILL), so a healthy recorder is never killed.
 CLOSE_DRAIN_S = 8.0
 CLOSE_FINISH_S = 4.0
 # Prefix of the per-episode bag directories when splitting on episodes.

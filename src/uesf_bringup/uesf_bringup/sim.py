@@ -10,8 +10,9 @@ as the bridge's end events arrive on /uesf/episode, then the aggregate, and
 shuts down in order: the bridge exits by itself, the policy node gets SIGINT
 (its last command is zero), the recorder gets SIGINT last (so the zero
 command is in the bag, and the bags are closed).  Every child runs in its own
-process group and is killed with it if it does not exit in STOP_TIMEOUT_S: no
-orphans.
+process group and is killed with it if it does not exit in
+procs.STOP_TIMEOUT_S: no orphans.  The children and the event collection are
+uesf_sim_bridge.ros.ros_runner.EpisodeRun, as for `bench --ros`.
 
 --camera-dropout START:DURATION (sim seconds, repeatable) puts a relay between
 the bridge's camera and the policy that drops the frames in that window (the
@@ -28,28 +29,24 @@ import importlib.resources
 import json
 import os
 import shutil
-import signal
-import subprocess
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from uesf_sim_bridge.ros.procs import ChildProcess
+from uesf_sim_bridge.ros.ros_runner import BRIDGE, EpisodeRun, RosRunError
 
 # Wall seconds for the nodes to come up (torch + checkpoint, MuJoCo, DDS discovery).
 STARTUP_TIMEOUT_S = 120.0
+# Wall seconds for the recorder to open its bag (it imports no torch).
+RECORDER_READY_TIMEOUT_S = 60.0
 # Wall seconds allowed per control step on a busy 2-core CPU (policy step,
 # render, DDS round trips), with a wide margin; sets the run's time limit.
 STEP_BUDGET_S = 0.5
-# Wall seconds a child gets to exit after SIGINT before its group is killed.
-STOP_TIMEOUT_S = 15.0
-# Wall seconds to drain in-flight end events after the bridge exited.
-DRAIN_S = 2.0
 # Topics the dropout relay moves the bridge's outputs to.
 RELAY_CAMERA_TOPIC = "/uesf/sim/camera_raw"
 RELAY_CLOCK_TOPIC = "/uesf/sim/clock"
-LOG_TAIL_LINES = 12
 # What the bridge publishes that a bag must hold from the episode's first
 # message on (the recorder subscribes to each once its publisher appears).
 # What the recorder logs the moment its bag writer fails (bagio.BagSink.on_error).
@@ -168,46 +165,6 @@ def record_command(ros2: str, opts: SimOptions, cfg: Path, meta: dict) -> list[s
     return args + _ros_args(cfg / "record.yaml", {})
 
 
-class Child:
-    """A `ros2 run` child in its own process group, output to a log file."""
-
-    def __init__(self, name: str, args: list[str], log: Path, env: dict):
-        self.name, self.args, self.log = name, args, log
-        self._fh = open(log, "wb")
-        self.popen = subprocess.Popen(args, stdout=self._fh, stderr=subprocess.STDOUT, env=env,
-                                      start_new_session=True)
-
-    def poll(self):
-        return self.popen.poll()
-
-    def text(self) -> str:
-        if not self._fh.closed:
-            self._fh.flush()
-        return self.log.read_text(errors="replace")
-
-    def tail(self, n: int = LOG_TAIL_LINES) -> str:
-        return "\n".join("    " + ln for ln in self.text().splitlines()[-n:])
-
-    def stop(self, sig=signal.SIGINT) -> int | None:
-        """Signal the group, wait, kill the group if needed; the exit code."""
-        if self.popen.poll() is None:
-            try:
-                os.killpg(self.popen.pid, sig)
-                self.popen.wait(STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.popen.pid, signal.SIGKILL)
-                self.popen.wait(5)
-            except ProcessLookupError:
-                pass
-        # Children of the child (the ros2 shim execs, but be thorough).
-        try:
-            os.killpg(self.popen.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
-        self._fh.close()
-        return self.popen.returncode
-
-
 def format_result(event: dict) -> str:
     m = event.get("metrics", {})
     keys = ("success", "found", "found_step", "seek_steps", "follow_successes",
@@ -261,12 +218,6 @@ class _Relay:
 
 def run(opts: SimOptions, out=print) -> list[dict]:
     """Run the episodes; per-episode end events in order.  SimError on failure."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import String
-
     ros2 = shutil.which("ros2")
     if ros2 is None:
         raise SimError("`ros2` is not on PATH: source ros2_ws/install/setup.bash first")
@@ -282,101 +233,27 @@ def run(opts: SimOptions, out=print) -> list[dict]:
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("uesf_sim", context=ctx)
-    events: list[dict] = []
-    starts: list[dict] = []
+    def on_start(ev: dict) -> None:
+        if not opts.quiet:
+            out(f"[sim] episode {ev.get('episode_id')} started: {ev.get('instruction')!r}")
 
-    def on_event(msg) -> None:
-        try:
-            ev = json.loads(msg.data)
-        except json.JSONDecodeError:
-            return
-        if not isinstance(ev, dict):
-            return
-        if ev.get("event") == "start" and ev not in starts:
-            starts.append(ev)
-            if not opts.quiet:
-                out(f"[sim] episode {ev.get('episode_id')} started: {ev.get('instruction')!r}")
-        elif ev.get("event") == "end" and ev.get("episode_id") not in \
-                [e.get("episode_id") for e in events]:
-            events.append(ev)
-            out(format_result(ev))
-
-    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    node.create_subscription(String, "/uesf/episode", on_event, qos)
-    relay = _Relay(node, opts.dropouts) if opts.dropouts else None
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    children: dict[str, Child] = {}
+    n_expected = len(opts.episodes) or opts.num or None
     failure = None
-    try:
-        if opts.record is not None:
-            # Recorder, then bridge; the policy only once the recorder subscribed to
-            # the bridge's topics: a lockstep bridge starts the episode (instruction,
-            # first frame) as soon as a policy is up, and a bag that misses the
-            # episode's first frames cannot be replay-checked.
-            meta = _record_meta(opts)
-            children["record"] = Child("record", record_command(ros2, opts, cfg, meta),
-                                       work / "record.log", env)
-            _wait_text(children["record"], "recording", 60)
-            children["bridge"] = Child("bridge", bridge_command(ros2, opts, cfg),
-                                       work / "bridge.log", env)
-            for topic in BRIDGE_TOPICS:
-                _wait_text(children["record"], f"subscribed {topic} ", STARTUP_TIMEOUT_S,
-                           also=children["bridge"])
-        if opts.safety:
-            children["monitor"] = Child("monitor", monitor_command(ros2, opts, cfg),
-                                        work / "monitor.log", env)
-            _wait_text(children["monitor"], "zones:", STARTUP_TIMEOUT_S)
-        children["policy"] = Child("policy", policy_command(ros2, opts, cfg),
-                                   work / "policy.log", env)
-        if "bridge" not in children:
-            children["bridge"] = Child("bridge", bridge_command(ros2, opts, cfg),
-                                       work / "bridge.log", env)
-        _wait_text(children["policy"], "uesf_policy ready", STARTUP_TIMEOUT_S)
-        n_expected = len(opts.episodes) or opts.num or None
-        budget = (opts.seek_budget or 500) + (opts.follow_steps or 200)
-        timeout = opts.timeout_s or STARTUP_TIMEOUT_S + (n_expected or 1) * budget * STEP_BUDGET_S
-        deadline = time.monotonic() + timeout
-        while True:
-            executor.spin_once(timeout_sec=0.05)
-            total = n_expected or (starts[0].get("total") if starts else None)
-            if total and len(events) >= total:
-                break
-            for name in ("policy", "monitor", "record"):
-                if name in children and children[name].poll() is not None:
-                    failure = f"the {name} process exited (code {children[name].poll()})"
-            if "record" in children and not failure:
-                failure = _recorder_failure(children["record"])
-            if failure:
-                break
-            if children["bridge"].poll() is not None:
-                drain = time.monotonic() + DRAIN_S
-                while time.monotonic() < drain and not (total and len(events) >= total):
-                    executor.spin_once(timeout_sec=0.05)
-                total = n_expected or (starts[0].get("total") if starts else None)
-                if not total or len(events) < total:
-                    failure = (f"the bridge exited (code {children['bridge'].poll()}) after "
-                               f"{len(events)} episode(s)")
-                break
-            if time.monotonic() > deadline:
-                failure = f"timed out after {timeout:.0f} s with {len(events)} episode(s) done"
-                break
-    except SimError as exc:
-        failure = str(exc)
-    except KeyboardInterrupt:
-        failure = "interrupted"
-    finally:
-        # Order matters: the bridge (done), the policy, the monitor (zero command last),
-        # the recorder.
-        codes = {name: children[name].stop() for name in ("bridge", "policy", "monitor", "record")
-                 if name in children}
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+    with EpisodeRun(work, env, node_name="uesf_sim", expected=n_expected, on_start=on_start,
+                    on_end=lambda ev: out(format_result(ev))) as runner:
+        relay = _Relay(runner.node, opts.dropouts) if opts.dropouts else None
+        try:
+            _start_nodes(runner, ros2, opts, cfg)
+            budget = (opts.seek_budget or 500) + (opts.follow_steps or 200)
+            timeout = opts.timeout_s or STARTUP_TIMEOUT_S + (n_expected or 1) * budget * STEP_BUDGET_S
+            recorder = runner.children.get("record")
+            failure = runner.collect(timeout, check=(lambda: _recorder_failure(recorder))
+                                     if recorder is not None else None)
+        except RosRunError as exc:
+            failure = str(exc)
+        except KeyboardInterrupt:
+            failure = "interrupted"
+    codes, children = runner.codes, runner.children
     if relay is not None and not opts.quiet:
         out(f"[sim] camera dropout: {relay.dropped} frames dropped")
     if opts.record is not None and "record" in children:
@@ -384,35 +261,40 @@ def run(opts: SimOptions, out=print) -> list[dict]:
         if bag_problems and not failure:
             failure = "; ".join(bag_problems)
     if failure:
-        logs = "\n".join(f"  {c.name} ({c.log}):\n{c.tail()}" for c in children.values())
-        raise SimError(f"sim failed: {failure}\n{logs}")
+        raise SimError(f"sim failed: {failure}\n{runner.log_tails()}")
     if codes.get("record") not in (0, None):
         raise SimError(f"the recorder exited with code {codes['record']}:\n"
                        f"{children['record'].tail()}")
-    return events
+    return list(runner.ends.values())
 
 
-def _recorder_failure(child: Child) -> str | None:
+def _start_nodes(runner: EpisodeRun, ros2: str, opts: SimOptions, cfg: Path) -> None:
+    """Recorder, bridge, monitor, policy, each once the one before it is ready."""
+    if opts.record is not None:
+        # Recorder, then bridge; the policy only once the recorder subscribed to
+        # the bridge's topics: a lockstep bridge starts the episode (instruction,
+        # first frame) as soon as a policy is up, and a bag that misses the
+        # episode's first frames cannot be replay-checked.
+        runner.launch("record", record_command(ros2, opts, cfg, _record_meta(opts)))
+        runner.wait_ready("record", "recording", RECORDER_READY_TIMEOUT_S)
+        runner.launch(BRIDGE, bridge_command(ros2, opts, cfg))
+        for topic in BRIDGE_TOPICS:
+            runner.wait_ready("record", f"subscribed {topic} ", STARTUP_TIMEOUT_S, also=BRIDGE)
+    if opts.safety:
+        runner.launch("monitor", monitor_command(ros2, opts, cfg))
+        runner.wait_ready("monitor", "zones:", STARTUP_TIMEOUT_S)
+    runner.launch("policy", policy_command(ros2, opts, cfg))
+    if BRIDGE not in runner.children:
+        runner.launch(BRIDGE, bridge_command(ros2, opts, cfg))
+    runner.wait_ready("policy", "uesf_policy ready", STARTUP_TIMEOUT_S)
+
+
+def _recorder_failure(child: ChildProcess) -> str | None:
     """The recorder's write-failure line, once it logged one: the episode is not fully recorded."""
-    for line in child.text().splitlines():
+    for line in child.output().splitlines():
         if RECORDER_FAILED in line:
             return f"the recorder failed, episodes from here on are not recorded: {line.strip()}"
     return None
-
-
-def _wait_text(child: Child, text: str, timeout: float, also: Child | None = None) -> None:
-    """Wait for a line in child's log; SimError if it (or `also`) exits or time runs out."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if text in child.text():
-            return
-        if child.poll() is not None:
-            break
-        if also is not None and also.poll() is not None:
-            raise SimError(f"the {also.name} process exited (code {also.poll()}) during start-up")
-        time.sleep(0.1)
-    raise SimError(f"the {child.name} process did not report '{text}' "
-                   f"({'exited ' + str(child.poll()) if child.poll() is not None else 'timeout'})")
 
 
 def _record_meta(opts: SimOptions) -> dict:
