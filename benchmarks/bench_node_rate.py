@@ -38,7 +38,8 @@ def percentile(xs: list[float], q: float) -> float:
 def main(argv: list[str] | None = None) -> int:
     import rclpy
 
-    from uesf_bringup.demo import Child, Monitor, ros2_exe
+    from uesf_bringup.demo import Monitor, ros2_exe
+    from uesf_sim_bridge.ros.procs import ChildProcess
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=20.0, help="camera stream length [s]")
@@ -62,14 +63,14 @@ def main(argv: list[str] | None = None) -> int:
     monitor = Monitor("uesf_bench_node_rate")
     policy = clip = None
     try:
-        policy = Child(policy_args, "policy", echo=opts.verbose)
+        policy = ChildProcess(policy_args, name="policy", echo=opts.verbose)
         if not monitor.wait_for_phase(READY_TIMEOUT_S, alive=policy.running):
             print("\n".join(policy.lines))
             print("bench: the policy node did not start")
             return 1
-        clip = Child([ros2, "run", "uesf_bringup", "camera_clip", "--seconds", str(opts.seconds),
-                      "--rate", str(opts.rate), "--size", opts.size] + (["--compressed"] if opts.compressed else []),
-                     "clip", echo=opts.verbose)
+        clip = ChildProcess([ros2, "run", "uesf_bringup", "camera_clip", "--seconds", str(opts.seconds),
+                             "--rate", str(opts.rate), "--size", opts.size]
+                            + (["--compressed"] if opts.compressed else []), name="clip", echo=opts.verbose)
         # The stream starts when the clip logs "publishing"; measure from WARMUP_S after that.
         while clip.running() and not any("publishing" in line for line in clip.lines):
             time.sleep(0.02)

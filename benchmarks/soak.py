@@ -27,12 +27,13 @@ import os
 import shutil
 import signal
 import statistics
-import subprocess
 import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
+
+from uesf_sim_bridge.ros.procs import ChildProcess
 
 os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -72,37 +73,9 @@ def group_rss_mb(pgid: int) -> float:
     return total_kb / 1024.0
 
 
-class Child:
-    def __init__(self, name: str, args: list[str], log: Path):
-        self.name, self.log = name, log
-        self._fh = open(log, "wb")
-        self.popen = subprocess.Popen(args, stdout=self._fh, stderr=subprocess.STDOUT,
-                                      start_new_session=True)
-
-    def text(self) -> str:
-        self._fh.flush()
-        return self.log.read_text(errors="replace")
-
-    def wait_for(self, needle: str, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if needle in self.text():
-                return True
-            if self.popen.poll() is not None:
-                return needle in self.text()
-            time.sleep(0.1)
-        return False
-
-    def stop(self, sig=signal.SIGINT) -> int | None:
-        if self.popen.poll() is None:
-            os.killpg(self.popen.pid, sig)
-            try:
-                self.popen.wait(STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.popen.pid, signal.SIGKILL)
-                self.popen.wait(5)
-        self._fh.close()
-        return self.popen.returncode
+def child(name: str, args: list[str], log: Path) -> ChildProcess:
+    """A child in its own process group (its RSS is the group's), stopped with the group."""
+    return ChildProcess(args, log, name=name, signal_group=True, stop_timeout_s=STOP_TIMEOUT_S)
 
 
 class Listener:
@@ -168,25 +141,25 @@ def run(minutes: float, work: Path) -> dict:
         raise SystemExit("soak: `ros2` is not on PATH: source ros2_ws/install/setup.bash first")
     bag = work / "bag"
     listener = Listener()
-    children: dict[str, Child] = {}
+    children: dict[str, ChildProcess] = {}
     try:
-        children["record"] = Child("record", [ros2, "run", "uesf_bringup", "record", "--out",
+        children["record"] = child("record", [ros2, "run", "uesf_bringup", "record", "--out",
                                               str(bag), "--topics", *RECORD_TOPICS, "--ros-args",
                                               "--params-file", str(CONFIG / "record.yaml")],
                                    work / "record.log")
         if not children["record"].wait_for("recording", 60):
-            raise SystemExit(f"soak: the recorder did not start:\n{children['record'].text()}")
-        children["monitor"] = Child("monitor", [
+            raise SystemExit(f"soak: the recorder did not start:\n{children['record'].output()}")
+        children["monitor"] = child("monitor", [
             ros2, "run", "uesf_policy_node", "collision_monitor", "--ros-args", "--params-file",
             str(CONFIG / "collision_monitor.yaml"), "-p", "use_sim_time:=true",
             "-p", "cmd_vel_in_topic:=/cmd_vel_in"], work / "monitor.log")
-        children["policy"] = Child("policy", [
+        children["policy"] = child("policy", [
             ros2, "run", "uesf_policy_node", "policy", "--ros-args", "--params-file",
             str(CONFIG / "policy.yaml"), "-r", "/cmd_vel:=/cmd_vel_in"], work / "policy.log")
         if not children["policy"].wait_for("uesf_policy ready", READY_TIMEOUT_S):
-            raise SystemExit(f"soak: the policy did not start:\n{children['policy'].text()}")
+            raise SystemExit(f"soak: the policy did not start:\n{children['policy'].output()}")
         episodes = int(minutes * 60 / 30) + 2          # generous: episodes end early too
-        children["bridge"] = Child("bridge", [
+        children["bridge"] = child("bridge", [
             ros2, "run", "uesf_sim_bridge", "bridge", "--ros-args", "-p", "mode:=realtime",
             "-p", "exit_on_done:=false", "-p", f"num_episodes:={episodes}"], work / "bridge.log")
         time.sleep(SETTLE_S)
@@ -197,7 +170,7 @@ def run(minutes: float, work: Path) -> dict:
             dead = [n for n, c in children.items() if c.popen.poll() is not None]
             if dead:
                 raise SystemExit(f"soak: {', '.join(dead)} exited early:\n"
-                                 + "\n".join(children[n].text()[-2000:] for n in dead))
+                                 + "\n".join(children[n].output()[-2000:] for n in dead))
             time.sleep(1.0)
         t_end = time.monotonic()
         rss_end = {n: group_rss_mb(c.popen.pid) for n, c in children.items()}

@@ -12,10 +12,11 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import pytest
+
+from uesf_sim_bridge.ros.procs import ChildProcess
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -98,42 +99,13 @@ def default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-class Proc:
-    """A child process with its combined output captured to a file."""
+class Proc(ChildProcess):
+    """procs.ChildProcess (the project's one child-process helper) with its combined output
+    in `log` and `env` over this process's environment: stop() sends SIGINT, then SIGKILL after
+    15 s, and a child of a run that ignores SIGINT (a background job) gets it at its default."""
 
     def __init__(self, args: list[str], log: Path, env: dict | None = None):
-        self.log_path = log
-        self._fh = open(log, "wb")
-        self.popen = subprocess.Popen(
-            args, stdout=self._fh, stderr=subprocess.STDOUT,
-            env={**os.environ, **(env or {})}, start_new_session=True,
-            preexec_fn=default_sigint)   # stop() sends SIGINT: it must not be inherited ignored
-
-    def output(self) -> str:
-        self._fh.flush()
-        return self.log_path.read_text(errors="replace")
-
-    def wait_for(self, text: str, timeout: float = 60.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if text in self.output():
-                return True
-            if self.popen.poll() is not None:
-                return text in self.output()
-            time.sleep(0.1)
-        return False
-
-    def stop(self, sig=None, timeout: float = 15.0) -> int:
-        import signal
-        if self.popen.poll() is None:
-            self.popen.send_signal(sig or signal.SIGINT)
-            try:
-                self.popen.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.popen.kill()
-                self.popen.wait(5)
-        self._fh.close()
-        return self.popen.returncode
+        super().__init__(args, log, env={**os.environ, **(env or {})})
 
 
 @pytest.fixture

@@ -270,8 +270,8 @@ def test_realtime_watchdog_and_nonfinite_stop(rclpy_node, spawn, ros2_cmd):
     # Clock and odometry advance at the wall rate; SIGTERM ends it cleanly.
     clocks = [stamp_ns(m.clock) for m in rec.msgs["clock"]]
     assert clocks == sorted(clocks) and clocks[-1] - clocks[0] >= 30 * DT_NS
-    assert proc.stop(signal.SIGTERM) == 0, proc.log_path.read_text()
-    assert "Traceback" not in proc.log_path.read_text()
+    assert proc.stop(signal.SIGTERM) == 0, proc.output()
+    assert "Traceback" not in proc.output()
 
 
 # ------------------------------------------------------------------ start-up errors

@@ -220,11 +220,11 @@ def test_monitor_over_dds(rclpy_node, ros2_cmd, repo_root, tmp_path):
         side.answer(0.3, 0.0)
         rc = proc.stop(signal.SIGTERM)
         time.sleep(0.5)
-        assert rc == 0, proc.log_path.read_text()
+        assert rc == 0, proc.output()
         with side._lock:
             last = side.cmds[-1][1]
         assert (last.linear.x, last.angular.z) == (0.0, 0.0)
-        assert "shutdown: published zero velocity" in proc.log_path.read_text()
+        assert "shutdown: published zero velocity" in proc.output()
     finally:
         proc.stop()
         side.close()

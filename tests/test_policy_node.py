@@ -224,7 +224,7 @@ def stop_and_last_cmd(bus: Bus, proc: Proc, sig) -> tuple[int, object, str]:
     """Signal the node; (exit code, last /cmd_vel received, its whole log)."""
     rc = proc.stop(sig)
     time.sleep(0.5)                        # let the final messages arrive
-    return rc, bus.last("cmd"), proc.log_path.read_text(errors="replace")
+    return rc, bus.last("cmd"), proc.output()
 
 
 def is_zero(twist) -> bool:
@@ -527,7 +527,7 @@ def test_bad_checkpoints_and_parameters_exit_with_one_line(ros2_cmd, tmp_path, c
     for name, proc in procs.items():
         proc.popen.wait(READY_TIMEOUT_S)
         rc = proc.stop()
-        outputs[name] = out = proc.log_path.read_text(errors="replace")
+        outputs[name] = out = proc.output()
         lines = [line for line in out.splitlines() if line.strip()]
         assert rc != 0, f"{name}: exit code 0\n{out}"
         assert "Traceback" not in out, f"{name}:\n{out}"

@@ -467,8 +467,8 @@ def test_record_node_matches_qos_and_closes_on_signal(rclpy_node, spawn, ros2_cm
         pubs["cmd"].publish(Twist())
         time.sleep(0.03)
     time.sleep(0.5)
-    assert rec.stop(sig) == 0, rec.log_path.read_text()
-    assert "0 dropped" in rec.log_path.read_text()
+    assert rec.stop(sig) == 0, rec.output()
+    assert "0 dropped" in rec.output()
     r = BagReader(bag)
     assert r.custom_data["checkpoint_sha256"] == "abc123"
     instr = [m.decode().data for m in r.messages(["/uesf/instruction"])]
@@ -518,7 +518,7 @@ def test_record_on_a_full_disk_logs_at_once_and_exits_nonzero(rclpy_node, spawn,
     assert "No space left on device" in rec.output()
     time.sleep(0.5)
     code = rec.stop(signal.SIGINT)
-    log = rec.log_path.read_text()
+    log = rec.output()
     assert code == 1, log
     import re
     m = re.search(r"(\d+) messages written, (\d+) dropped, (\d+) lost", log)
@@ -553,7 +553,7 @@ def test_record_split_and_sigkill_recovery(rclpy_node, spawn, ros2_cmd, tmp_path
     time.sleep(0.6)                 # > flush_interval_s: ep_2's frames reach the disk
     rec.stop(signal.SIGKILL)
     bags = sorted(p.name for p in out.iterdir())
-    assert bags == ["episode_000", "episode_001", "episode_002"], rec.log_path.read_text()
+    assert bags == ["episode_000", "episode_001", "episode_002"], rec.output()
     for name, ep in (("episode_000", "ep_0"), ("episode_001", "ep_1")):
         r = BagReader(out / name)
         assert r.custom_data["episode_id"] == ep

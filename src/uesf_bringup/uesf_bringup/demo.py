@@ -24,7 +24,8 @@ and works as follows:
    checks that the last command it published is zero; prints a summary.
 
 Exit code 0 when the policy ran, commanded motion and stopped with a zero
-command.  `Child` and `Monitor` are reused by benchmarks/bench_node_rate.py.
+command.  The children are uesf_sim_bridge.ros.procs.ChildProcess; `Monitor` is
+reused by benchmarks/bench_node_rate.py.
 """
 from __future__ import annotations
 
@@ -32,11 +33,12 @@ import argparse
 import os
 import shutil
 import signal
-import subprocess
 import sys
 import threading
 import time
 from dataclasses import dataclass, field
+
+from uesf_sim_bridge.ros.procs import ChildProcess
 
 DEFAULT_SECONDS = 8.0
 DEFAULT_RATE_HZ = 30.0
@@ -44,41 +46,6 @@ DEFAULT_SIZE = "320x240"
 POLICY_READY_TIMEOUT_S = 120.0    # the policy imports torch + transformers and loads the checkpoint
 PRINT_PERIOD_S = 0.5              # one status line twice a second
 TIMEOUT_SHOW_S = 1.5              # after the clip: long enough to see the image-timeout stop
-STOP_TIMEOUT_S = 15.0             # SIGINT -> exit, then SIGKILL
-
-
-class Child:
-    """A child process (own session) whose output lines are echoed with a prefix."""
-
-    def __init__(self, args: list[str], prefix: str, echo: bool = True):
-        self.args, self.prefix, self.echo = args, prefix, echo
-        self.lines: list[str] = []
-        self.popen = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                      bufsize=1, start_new_session=True)
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        for line in self.popen.stdout:
-            line = line.rstrip("\n")
-            self.lines.append(line)
-            if self.echo:
-                print(f"{self.prefix} | {line}", flush=True)
-
-    def running(self) -> bool:
-        return self.popen.poll() is None
-
-    def stop(self, sig: int = signal.SIGINT, timeout: float = STOP_TIMEOUT_S) -> int:
-        """Signal the process (only ours, by pid), wait, SIGKILL it if it hangs; its exit code."""
-        if self.popen.poll() is None:
-            self.popen.send_signal(sig)
-            try:
-                self.popen.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.popen.kill()
-                self.popen.wait(5)
-        self._reader.join(2)
-        return self.popen.returncode
 
 
 @dataclass
@@ -178,7 +145,7 @@ def run_demo(opts: argparse.Namespace) -> int:
     try:
         monitor = Monitor()
         print(f"demo: starting the policy node: {' '.join(policy_args[1:])}", flush=True)
-        policy = Child(policy_args, "policy")
+        policy = ChildProcess(policy_args, name="policy", echo=True)
         if not monitor.wait_for_phase(POLICY_READY_TIMEOUT_S, alive=policy.running):
             print("demo: the policy node did not come up (see its log above)", flush=True)
             return 1
@@ -186,7 +153,7 @@ def run_demo(opts: argparse.Namespace) -> int:
                      "--rate", str(opts.rate), "--size", opts.size]
         print(f"demo: playing the camera clip: {' '.join(clip_args[1:])}", flush=True)
         t0 = time.monotonic()
-        clip = Child(clip_args, "clip  ")
+        clip = ChildProcess(clip_args, name="clip", echo=True)
         next_print, clip_done_at = t0, None
         while clip_done_at is None or time.monotonic() < clip_done_at + TIMEOUT_SHOW_S:
             if not policy.running():
