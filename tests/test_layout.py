@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from uesf_sim_bridge.world.layout import (MAX_ROOMS, MIN_ROOMS, REQUIRED_FURNITURE, ROOM_TYPES,
-                                    generate_apartment)
+from uesf_sim_bridge.world.furniture import FOOTPRINT, PART_BUILDERS, Placer, furniture_parts
+from uesf_sim_bridge.world.layout import (MAX_ROOMS, MIN_ROOMS, OPTIONAL_FURNITURE, REQUIRED_FURNITURE,
+                                          ROOM_TYPES, generate_apartment)
 
 SEEDS = range(0, 40)
 ROBOT_RADIUS = 0.25
@@ -59,6 +60,17 @@ def test_recognisable_furniture_present(apartments):
         for w in a.walls:
             x0, y0, x1, y1 = w.rect
             assert not g.is_free(0.5 * (x0 + x1), 0.5 * (y0 + y1))
+
+
+def test_every_furniture_kind_has_a_footprint_and_a_builder():
+    placeable = {k for kinds in (*REQUIRED_FURNITURE.values(), *OPTIONAL_FURNITURE.values()) for k in kinds}
+    assert placeable <= FOOTPRINT.keys() == PART_BUILDERS.keys()
+    rng = np.random.default_rng(0)
+    for kind, (w, d, h) in FOOTPRINT.items():
+        parts = furniture_parts(kind, Placer((0.0, 0.0), 0.0), w, d, h, rng)
+        assert parts and all(p.shape in ("box", "cylinder", "sphere") and p.pos[2] > 0 for p in parts), kind
+    with pytest.raises(ValueError, match="no parts defined"):
+        furniture_parts("piano", Placer((0.0, 0.0), 0.0), 1.0, 1.0, 1.0, rng)
 
 
 def test_doors_are_passable_gaps(apartments):

@@ -60,8 +60,9 @@ CARD_VERSION = 1
 # Paths are relative to PACKAGE_DIR.
 PACKAGE_DIR = Path(__file__).resolve().parents[1]   # uesf_sim_bridge/
 SIM_SOURCES = ("task/episodes.py", "expert/expert.py", "expert/teacher.py", "world/world.py", "world/robot.py",
-               "world/layout.py", "world/grid.py", "world/people.py", "task/metrics.py", "task/instructions.py",
-               "task/modes.py", "task/rollout.py", "expert/labels.py", "expert/follow_planner.py", "cli/gen_data.py")
+               "world/layout.py", "world/furniture.py", "world/grid.py", "world/people.py", "task/metrics.py",
+               "task/instructions.py", "task/modes.py", "task/rollout.py", "expert/labels.py",
+               "expert/follow_planner.py", "cli/gen_data.py")
 # Who drives the data: the camera-imitable teacher (the default: what the policy learns) or the
 # privileged expert (the benchmark's ceiling; its seek uses the hidden target's position).
 TEACHERS = {"teacher": Teacher, "teacher-servo": ServoTeacher, "expert": Expert}

@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from ..task.metrics import bearing, observe
-from ..world.layout import FOOTPRINT
+from ..world.furniture import FOOTPRINT
 from .teacher import TeacherConfig, in_camera_view
 
 GRID = 8  # patches per side: the tiny preset's 8 x 8 aligned grid

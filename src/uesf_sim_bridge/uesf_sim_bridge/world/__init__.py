@@ -2,6 +2,8 @@
 
 * ``layout`` - ``generate_apartment(seed) -> Apartment`` (rooms, walls, doors,
   furniture), ``walls_grid(apt)``;
+* ``furniture`` - ``FOOTPRINT`` and ``PART_BUILDERS`` (each furniture kind's size and
+  primitives);
 * ``grid``   - ``OccupancyGrid`` (A*, geodesic distance, line of sight);
 * ``robot``  - the differential-drive base and its camera (constants, builder);
 * ``people`` - ``PersonAttributes``, ``sample_attributes``, avatars, ``Walker``;
@@ -12,4 +14,4 @@
 No rclpy.
 """
 
-__all__ = ["grid", "layout", "people", "robot", "scan", "world"]
+__all__ = ["furniture", "grid", "layout", "people", "robot", "scan", "world"]

@@ -1,6 +1,7 @@
 """Procedural apartments: rooms, walls with doors, furniture, per-scene materials.
 
-Plain data (no MuJoCo): ``world.World`` turns an ``Apartment`` into MjSpec geoms,
+Plain data (no MuJoCo); each furniture kind's size and primitives are in
+``furniture``.  ``world.World`` turns an ``Apartment`` into MjSpec geoms,
 ``viz.draw`` into a top-down picture, ``occupancy()`` and ``walls_grid()`` into an
 ``OccupancyGrid``.
 
@@ -21,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .furniture import FOOTPRINT, Part, Placer, chair_parts, furniture_parts, hsv, random_colour, to_rgba
 from .grid import OccupancyGrid
 
 ROOM_TYPES = ("living room", "kitchen", "bedroom", "bathroom", "office", "dining room", "hallway")
@@ -66,20 +68,7 @@ OPTIONAL_FURNITURE = {
     "dining room": ("sideboard", "plant"),
     "hallway": ("bench", "coat rack", "shoe cabinet", "plant"),
 }
-# Footprint against the wall: (width along the wall, depth into the room, height), m.
-FOOTPRINT = {
-    "sofa": (2.0, 0.9, 0.85), "tv": (1.6, 0.45, 1.45), "armchair": (0.85, 0.85, 0.85),
-    "plant": (0.45, 0.45, 1.2), "bookshelf": (0.9, 0.35, 1.8), "counter": (2.4, 0.6, 0.95),
-    "fridge": (0.75, 0.7, 1.85), "bed": (1.6, 2.1, 1.0), "nightstand": (0.5, 0.45, 0.75),
-    "wardrobe": (1.2, 0.6, 2.0), "toilet": (0.45, 0.7, 0.8), "tub": (1.7, 0.8, 0.55),
-    "sink": (0.6, 0.45, 1.6), "desk": (1.4, 0.7, 1.2), "office chair": (0.55, 0.55, 1.0),
-    "sideboard": (1.4, 0.45, 0.8), "bench": (1.0, 0.4, 0.45), "coat rack": (0.45, 0.45, 1.8),
-    "shoe cabinet": (0.9, 0.35, 0.9), "dining table": (1.5, 0.9, 0.75),
-}
 FLOOR_TEXTURES = ("checker", "gradient", "flat")
-# Wood-like and neutral tones for furniture bodies (RGB 0-1); accents are random hues.
-WOODS = ((0.55, 0.38, 0.22), (0.70, 0.55, 0.38), (0.35, 0.24, 0.15), (0.82, 0.72, 0.56),
-         (0.90, 0.90, 0.88), (0.25, 0.25, 0.27), (0.60, 0.60, 0.62))
 
 
 @dataclass
@@ -95,16 +84,6 @@ class Door:
 class Wall:
     rect: tuple[float, float, float, float]   # (x0, y0, x1, y1) footprint, m
     height: float = WALL_HEIGHT
-
-
-@dataclass
-class Part:
-    """One visual primitive of a piece of furniture, in world coordinates."""
-    shape: str                          # 'box' | 'cylinder' | 'sphere'
-    pos: tuple[float, float, float]     # centre, m
-    size: tuple[float, float, float]    # box half-sizes / (radius, half-height, 0) / (radius, 0, 0)
-    rgba: tuple[float, float, float, float]
-    yaw: float = 0.0                    # rad about z
 
 
 @dataclass
@@ -232,7 +211,7 @@ class Apartment:
         return OccupancyGrid(blocked == 0, (ox, oy), resolution)
 
 
-# ---------------------------------------------------------------------- colours
+# ---------------------------------------------------------------------- walls-only grid
 WALL_LOS_RESOLUTION_M = 0.05   # walls-only grid for the step-0 line-of-sight test
 
 
@@ -256,179 +235,15 @@ def walls_grid(apt, resolution: float = WALL_LOS_RESOLUTION_M):
     return OccupancyGrid(free, (x0, y0), resolution)
 
 
-def _hsv(h: float, s: float, v: float) -> tuple[float, float, float]:
-    return tuple(float(c) for c in colorsys.hsv_to_rgb(h % 1.0, s, v))
-
-
-def _random_colour(rng, s=(0.15, 0.7), v=(0.35, 0.95)) -> tuple[float, float, float]:
-    return _hsv(rng.random(), rng.uniform(*s), rng.uniform(*v))
-
-
+# ---------------------------------------------------------------------- floors
 def _floor_style(rng) -> FloorStyle:
     tex = FLOOR_TEXTURES[int(rng.integers(len(FLOOR_TEXTURES)))]
-    c1 = _random_colour(rng, s=(0.05, 0.6), v=(0.3, 0.9))
+    c1 = random_colour(rng, s=(0.05, 0.6), v=(0.3, 0.9))
     # second colour: same hue family, different brightness, or a free hue for checkers
     h, s, v = colorsys.rgb_to_hsv(*c1)
-    c2 = _hsv(h + rng.uniform(-0.08, 0.08), s * rng.uniform(0.5, 1.2),
+    c2 = hsv(h + rng.uniform(-0.08, 0.08), s * rng.uniform(0.5, 1.2),
               max(0.1, min(1.0, v + rng.choice([-1, 1]) * rng.uniform(0.15, 0.35))))
     return FloorStyle(tex, c1, c2, float(rng.uniform(0.7, 2.5)))
-
-
-# ---------------------------------------------------------------------- furniture parts
-class _Placer:
-    """Maps an item's local frame (x along the wall, y into the room, back at y = 0)
-    to world coordinates for one wall of a room."""
-
-    def __init__(self, anchor, theta):
-        self.ax, self.ay = anchor
-        self.theta = theta
-        self.c, self.s = round(math.cos(theta)), round(math.sin(theta))
-
-    def xy(self, lx, ly):
-        return (self.ax + self.c * lx - self.s * ly, self.ay + self.s * lx + self.c * ly)
-
-    def rect(self, lx0, ly0, lx1, ly1):
-        (x0, y0), (x1, y1) = self.xy(lx0, ly0), self.xy(lx1, ly1)
-        return (min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
-
-    def box(self, lx, ly, z, hx, hy, hz, rgba):
-        return Part("box", (*self.xy(lx, ly), z), (hx, hy, hz), rgba, self.theta)
-
-    def cyl(self, lx, ly, z, r, hz, rgba):
-        return Part("cylinder", (*self.xy(lx, ly), z), (r, hz, 0.0), rgba, self.theta)
-
-    def sphere(self, lx, ly, z, r, rgba):
-        return Part("sphere", (*self.xy(lx, ly), z), (r, 0.0, 0.0), rgba, 0.0)
-
-
-def _rgba(rgb, a=1.0):
-    return (float(rgb[0]), float(rgb[1]), float(rgb[2]), a)
-
-
-def _parts(kind: str, p: _Placer, w: float, d: float, h: float, rng) -> list[Part]:
-    """Primitives for one item; local x in [-w/2, w/2], y in [0, d]."""
-    body = _rgba(WOODS[int(rng.integers(len(WOODS)))])
-    accent = _rgba(_random_colour(rng, s=(0.4, 0.9), v=(0.4, 0.9)))
-    white = _rgba((0.93, 0.93, 0.92))
-    dark = _rgba((0.08, 0.08, 0.1))
-    metal = _rgba((0.72, 0.74, 0.76))
-    hw, hd = 0.5 * w, 0.5 * d
-    out: list[Part] = []
-    if kind == "bed":
-        out += [p.box(0, hd, 0.17, hw, hd, 0.17, body),
-                p.box(0, hd + 0.05, 0.42, hw - 0.04, hd - 0.07, 0.09, white),
-                p.box(0, hd + 0.3, 0.52, hw - 0.02, hd - 0.3, 0.03, accent),
-                p.box(0, 0.05, 0.5, hw, 0.05, 0.5, body)]
-        for sx in (-0.38, 0.38):
-            out.append(p.box(sx * w / 1.6, 0.3, 0.56, 0.3, 0.14, 0.06, white))
-    elif kind == "nightstand":
-        out += [p.box(0, hd, 0.27, hw, hd, 0.27, body),
-                p.cyl(0, hd, 0.6, 0.05, 0.06, metal),
-                p.cyl(0, hd, 0.7, 0.13, 0.06, _rgba((0.95, 0.9, 0.75)))]
-    elif kind == "wardrobe":
-        out += [p.box(0, hd, h / 2, hw, hd, h / 2, body),
-                p.box(0, d + 0.005, h / 2, 0.01, 0.005, h / 2 - 0.05, dark),
-                p.box(-0.08, d + 0.01, 1.0, 0.015, 0.01, 0.12, metal),
-                p.box(0.08, d + 0.01, 1.0, 0.015, 0.01, 0.12, metal)]
-    elif kind == "sofa":
-        out += [p.box(0, hd, 0.22, hw, hd, 0.22, accent),
-                p.box(0, 0.13, 0.55, hw, 0.13, 0.3, accent),
-                p.box(-hw + 0.11, hd, 0.34, 0.11, hd, 0.34, accent),
-                p.box(hw - 0.11, hd, 0.34, 0.11, hd, 0.34, accent)]
-        for sx in (-0.45, 0.45):
-            out.append(p.box(sx * (w - 0.3) / 1.0 * 0.5, hd + 0.05, 0.48, (w - 0.3) / 4 - 0.02, hd - 0.12, 0.05,
-                             _rgba(np.clip(np.array(accent[:3]) * 1.15, 0, 1))))
-    elif kind == "tv":
-        out += [p.box(0, hd, 0.25, hw, hd, 0.25, body),
-                p.box(0, 0.12, 1.0, 0.72, 0.03, 0.42, dark),
-                p.box(0, 0.155, 1.0, 0.68, 0.005, 0.38, _rgba((0.12, 0.2, 0.35))),
-                p.box(0, 0.12, 0.54, 0.04, 0.03, 0.05, dark)]
-    elif kind == "armchair":
-        out += [p.box(0, hd, 0.22, hw, hd, 0.22, accent),
-                p.box(0, 0.12, 0.55, hw, 0.12, 0.3, accent),
-                p.box(-hw + 0.09, hd, 0.33, 0.09, hd, 0.33, accent),
-                p.box(hw - 0.09, hd, 0.33, 0.09, hd, 0.33, accent)]
-    elif kind == "plant":
-        pot = _rgba(_random_colour(rng, s=(0.3, 0.7), v=(0.3, 0.7)))
-        out += [p.cyl(0, hd, 0.2, 0.17, 0.2, pot),
-                p.sphere(0, hd, 0.75, 0.3, _rgba(_hsv(rng.uniform(0.22, 0.4), 0.7, rng.uniform(0.3, 0.6))))]
-    elif kind == "bookshelf":
-        out += [p.box(0, hd, h / 2, hw, hd, h / 2, body)]
-        for k in range(4):
-            z = 0.25 + k * 0.42
-            out.append(p.box(0, d - 0.02, z, hw - 0.05, 0.02, 0.15,
-                             _rgba(_random_colour(rng, s=(0.4, 0.9), v=(0.3, 0.9)))))
-    elif kind == "counter":
-        top = _rgba(_random_colour(rng, s=(0.0, 0.3), v=(0.2, 0.95)))
-        out += [p.box(0, hd, 0.44, hw, hd - 0.02, 0.44, body),
-                p.box(0, hd, 0.91, hw, hd, 0.03, top),
-                p.box(hw * 0.45, hd, 0.945, 0.28, 0.24, 0.005, dark)]          # hob
-        for bx in (-0.12, 0.12):
-            for by in (-0.1, 0.1):
-                out.append(p.cyl(hw * 0.45 + bx, hd + by, 0.952, 0.07, 0.004, metal))
-        out += [p.box(-hw * 0.45, hd, 0.935, 0.25, 0.2, 0.012, metal),         # sink
-                p.box(0, 0.02, 1.5, hw, 0.02, 0.35, body)]                     # upper cabinets
-    elif kind == "fridge":
-        shell = white if rng.random() < 0.6 else metal
-        out += [p.box(0, hd, h / 2, hw, hd, h / 2, shell),
-                p.box(0, d + 0.003, 1.2, hw - 0.02, 0.003, 0.01, dark),
-                p.box(hw - 0.08, d + 0.02, 1.45, 0.015, 0.02, 0.2, dark),
-                p.box(hw - 0.08, d + 0.02, 0.8, 0.015, 0.02, 0.15, dark)]
-    elif kind == "toilet":
-        out += [p.box(0, 0.1, 0.6, 0.2, 0.1, 0.2, white),
-                p.cyl(0, 0.45, 0.2, 0.19, 0.2, white),
-                p.cyl(0, 0.45, 0.41, 0.2, 0.015, _rgba((0.85, 0.85, 0.85)))]
-    elif kind == "tub":
-        out += [p.box(0, hd, 0.27, hw, hd, 0.27, white),
-                p.box(0, hd, 0.5, hw - 0.08, hd - 0.08, 0.05, _rgba((0.55, 0.75, 0.85))),
-                p.cyl(hw - 0.15, 0.06, 0.8, 0.025, 0.12, metal)]
-    elif kind == "sink":
-        out += [p.box(0, hd, 0.4, hw, hd, 0.4, body),
-                p.box(0, hd, 0.83, hw - 0.05, hd - 0.05, 0.03, white),
-                p.box(0, 0.02, 1.35, hw - 0.05, 0.01, 0.25, _rgba((0.75, 0.85, 0.9)))]
-    elif kind == "desk":
-        out += [p.box(0, hd, 0.73, hw, hd, 0.025, body)]
-        for sx in (-1, 1):
-            out.append(p.box(sx * (hw - 0.03), hd, 0.36, 0.025, hd - 0.03, 0.36, body))
-        out += [p.box(0, 0.2, 0.8, 0.1, 0.06, 0.02, dark),                    # monitor foot
-                p.box(0, 0.2, 0.9, 0.02, 0.02, 0.1, dark),
-                p.box(0, 0.22, 1.05, 0.32, 0.02, 0.18, dark),
-                p.box(0, 0.245, 1.05, 0.3, 0.004, 0.16, _rgba((0.2, 0.35, 0.6))),
-                p.box(0, hd + 0.1, 0.765, 0.22, 0.07, 0.01, _rgba((0.2, 0.2, 0.22)))]
-    elif kind == "office chair":
-        out += [p.cyl(0, hd, 0.03, 0.25, 0.03, dark),
-                p.cyl(0, hd, 0.25, 0.03, 0.2, metal),
-                p.box(0, hd, 0.47, 0.23, 0.23, 0.04, accent),
-                p.box(0, d - 0.05, 0.78, 0.22, 0.03, 0.24, accent)]
-    elif kind == "sideboard" or kind == "shoe cabinet":
-        out += [p.box(0, hd, h / 2, hw, hd, h / 2, body),
-                p.box(0, d + 0.004, h / 2, hw - 0.04, 0.004, h / 2 - 0.05, accent)]
-    elif kind == "bench":
-        out += [p.box(0, hd, 0.42, hw, hd, 0.03, body),
-                p.box(-hw + 0.05, hd, 0.2, 0.03, hd - 0.02, 0.2, body),
-                p.box(hw - 0.05, hd, 0.2, 0.03, hd - 0.02, 0.2, body)]
-    elif kind == "coat rack":
-        out += [p.cyl(0, hd, 0.02, 0.2, 0.02, dark),
-                p.cyl(0, hd, 0.9, 0.025, 0.9, body),
-                p.box(0.1, hd, 1.55, 0.16, 0.12, 0.28, accent)]               # a hanging coat
-    elif kind == "dining table":
-        out += [p.box(0, hd, 0.73, hw, hd, 0.03, body)]
-        for sx in (-1, 1):
-            for sy in (-1, 1):
-                out.append(p.box(sx * (hw - 0.06), hd + sy * (hd - 0.06), 0.35, 0.03, 0.03, 0.35, body))
-        out.append(p.box(0, hd, 0.765, 0.25, 0.25, 0.005, white))
-    else:
-        raise ValueError(f"no parts defined for furniture kind {kind!r}")
-    return out
-
-
-def _chair_parts(p: _Placer, cx: float, cy: float, facing: int, rgb) -> list[Part]:
-    """A dining chair centred at local (cx, cy), backrest on the side away from the table."""
-    col = _rgba(rgb)
-    back_y = cy - facing * 0.2
-    return [p.box(cx, cy, 0.45, 0.21, 0.21, 0.025, col),
-            p.box(cx, back_y, 0.72, 0.2, 0.025, 0.25, col),
-            p.box(cx, cy, 0.22, 0.18, 0.18, 0.22, _rgba(np.array(rgb) * 0.7))]
 
 
 # ---------------------------------------------------------------------- generation
@@ -490,7 +305,7 @@ class _Builder:
                 self.rooms.append(room)
                 self.rows[name].append(room.index)
                 x = x1
-        self.wall_rgb = _random_colour(rng, s=(0.0, 0.35), v=(0.55, 0.95))
+        self.wall_rgb = random_colour(rng, s=(0.0, 0.35), v=(0.55, 0.95))
 
     def _door_pos(self, a, b) -> float:
         dw = float(self.rng.uniform(*DOOR_WIDTH))
@@ -561,10 +376,10 @@ class _Builder:
         """(placer factory, wall length) per wall; placer(s) puts an item's centre at s."""
         x0, y0, x1, y1 = room.interior
         return [
-            (lambda s: _Placer((x0 + s, y0), 0.0), x1 - x0),             # south wall, faces +y
-            (lambda s: _Placer((x1, y0 + s), math.pi / 2), y1 - y0),     # east wall, faces -x
-            (lambda s: _Placer((x1 - s, y1), math.pi), x1 - x0),         # north wall, faces -y
-            (lambda s: _Placer((x0, y1 - s), 3 * math.pi / 2), y1 - y0),  # west wall, faces +x
+            (lambda s: Placer((x0 + s, y0), 0.0), x1 - x0),             # south wall, faces +y
+            (lambda s: Placer((x1, y0 + s), math.pi / 2), y1 - y0),     # east wall, faces -x
+            (lambda s: Placer((x1 - s, y1), math.pi), x1 - x0),         # north wall, faces -y
+            (lambda s: Placer((x0, y1 - s), 3 * math.pi / 2), y1 - y0),  # west wall, faces +x
         ]
 
     def place_against_wall(self, room: Room, kind: str, tries: int = 30, near=None,
@@ -588,7 +403,7 @@ class _Builder:
             rect = p.rect(-w / 2, 0.0, w / 2, d)
             if not self._free_spot(room, rect):
                 continue
-            f = Furniture(kind, room.index, rect, h, _parts(kind, p, w, d, h, rng), wall=wi, along=s, width=w)
+            f = Furniture(kind, room.index, rect, h, furniture_parts(kind, p, w, d, h, rng), wall=wi, along=s, width=w)
             self.furniture.append(f)
             return f
         return None
@@ -600,16 +415,16 @@ class _Builder:
         cx += float(rng.uniform(-0.2, 0.2))
         cy += float(rng.uniform(-0.2, 0.2))
         rot = bool(rng.random() < 0.5) and room.interior[3] - room.interior[1] > room.interior[2] - room.interior[0]
-        p = _Placer((cx, cy - d / 2) if not rot else (cx + d / 2, cy), 0.0 if not rot else math.pi / 2)
-        chairs_rgb = _random_colour(rng, s=(0.2, 0.8), v=(0.3, 0.85))
+        p = Placer((cx, cy - d / 2) if not rot else (cx + d / 2, cy), 0.0 if not rot else math.pi / 2)
+        chairs_rgb = random_colour(rng, s=(0.2, 0.8), v=(0.3, 0.85))
         # footprint includes the chairs (0.45 m each side)
         rect = p.rect(-w / 2 - 0.05, -0.45, w / 2 + 0.05, d + 0.45)
         if not self._free_spot(room, rect):
             return None
-        parts = _parts("dining table", p, w, d, h, rng)
+        parts = furniture_parts("dining table", p, w, d, h, rng)
         for cxl in (-0.38, 0.38):
-            parts += _chair_parts(p, cxl, -0.25, 1, chairs_rgb)
-            parts += _chair_parts(p, cxl, d + 0.25, -1, chairs_rgb)
+            parts += chair_parts(p, cxl, -0.25, 1, chairs_rgb)
+            parts += chair_parts(p, cxl, d + 0.25, -1, chairs_rgb)
         f = Furniture("dining table", room.index, rect, h, parts)
         self.furniture.append(f)
         # the chairs are part of the same collision footprint; listed for recognisers
@@ -658,8 +473,8 @@ class _Builder:
         if not self._free_spot(room, rect):
             return False
         # turn the backrest to the far side (the chair faces the desk)
-        flipped = _Placer(p.xy(0.0, dd + 0.1 + d), p.theta + math.pi)
-        local_parts = _parts("office chair", flipped, w, d, h, self.rng)
+        flipped = Placer(p.xy(0.0, dd + 0.1 + d), p.theta + math.pi)
+        local_parts = furniture_parts("office chair", flipped, w, d, h, self.rng)
         self.furniture.append(Furniture("office chair", room.index, rect, h, local_parts))
         return True
 
@@ -669,7 +484,7 @@ class _Builder:
         cx, cy = room.center
         hx = min(1.2, 0.3 * (x1 - x0))
         hy = min(0.9, 0.3 * (y1 - y0))
-        rgba = _rgba(_random_colour(rng, s=(0.3, 0.8), v=(0.3, 0.8)))
+        rgba = to_rgba(random_colour(rng, s=(0.3, 0.8), v=(0.3, 0.8)))
         self.furniture.append(Furniture("rug", room.index, (cx - hx, cy - hy, cx + hx, cy + hy), 0.01,
                                         [Part("box", (cx, cy, 0.004), (hx, hy, 0.004), rgba)], solid=False))
 
