@@ -120,6 +120,58 @@ def build_apartment_spec(apt: Apartment) -> mujoco.MjSpec:
     return spec
 
 
+def _check_arguments(people, robot_start, image_size, seed) -> tuple[int, int]:
+    """Reject bad World arguments with a message that says what is expected; returns the
+    image size as (H, W) ints."""
+    h, w = int(image_size[0]), int(image_size[1])
+    if h <= 0 or w <= 0 or h > MAX_RENDER_SIZE[0] * 2 or w > MAX_RENDER_SIZE[1] * 2:
+        raise ValueError(f"image_size (H, W) must be positive and at most twice {MAX_RENDER_SIZE}, "
+                         f"got {image_size}")
+    if len(robot_start) != 3 or not all(math.isfinite(float(v)) for v in robot_start):
+        raise ValueError(f"robot_start must be finite (x, y, yaw), got {robot_start}")
+    for p in people:
+        if not isinstance(p, PersonSpec):
+            raise TypeError(f"people must be PersonSpec instances, got {type(p).__name__}")
+    if int(seed) < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed}")
+    return (h, w)
+
+
+def _scene_spec(name: str, image_size: tuple[int, int]) -> mujoco.MjSpec:
+    """An empty scene with the world's physics options and visual settings; the offscreen
+    buffer holds MAX_RENDER_SIZE, or the image size where that is larger."""
+    h, w = image_size
+    spec = mujoco.MjSpec()
+    spec.modelname = name
+    spec.option.timestep = PHYSICS_TIMESTEP
+    spec.option.gravity = [0.0, 0.0, 0.0]     # planar robot, kinematic people
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    vis = spec.visual
+    vis.quality.shadowsize = 0                # shadows and multisampling cost ~50x in
+    vis.quality.offsamples = 0                # software rendering
+    vis.quality.numslices = RENDER_SLICES
+    vis.quality.numstacks = RENDER_STACKS
+    vis.quality.numquads = 1
+    vis.global_.offheight = max(MAX_RENDER_SIZE[0], h)
+    vis.global_.offwidth = max(MAX_RENDER_SIZE[1], w)
+    vis.headlight.ambient = [0.45, 0.45, 0.45]
+    vis.headlight.diffuse = [0.35, 0.35, 0.35]
+    vis.headlight.specular = [0.0, 0.0, 0.0]
+    vis.map.znear = 0.02
+    return spec
+
+
+# Two directional lights from different sides (no shadows: see _scene_spec).
+SUN_DIRECTIONS = ([0.3, 0.2, -1.0], [-0.4, -0.3, -0.8])
+
+
+def _add_lights(spec: mujoco.MjSpec) -> None:
+    for k, d in enumerate(SUN_DIRECTIONS):
+        spec.worldbody.add_light(name=f"sun{k}", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                                 dir=d, diffuse=[0.45, 0.45, 0.43], specular=[0.05, 0.05, 0.05],
+                                 castshadow=False, pos=[0, 0, 4])
+
+
 # Worlds holding GL contexts; closed at exit before mujoco's EGL display is terminated
 # (atexit runs handlers last-registered first, and ours is registered after the first
 # context exists), which avoids EGL_NOT_INITIALIZED noise at interpreter shutdown.
@@ -145,72 +197,53 @@ class World:
 
     def __init__(self, apt: Apartment, people: list[PersonSpec], robot_start=(0.0, 0.0, 0.0),
                  image_size=DEFAULT_IMAGE_SIZE, seed: int = 0, people_step_aside: bool = True):
-        h, w = int(image_size[0]), int(image_size[1])
-        if h <= 0 or w <= 0 or h > MAX_RENDER_SIZE[0] * 2 or w > MAX_RENDER_SIZE[1] * 2:
-            raise ValueError(f"image_size (H, W) must be positive and at most twice {MAX_RENDER_SIZE}, "
-                             f"got {image_size}")
-        if len(robot_start) != 3 or not all(math.isfinite(float(v)) for v in robot_start):
-            raise ValueError(f"robot_start must be finite (x, y, yaw), got {robot_start}")
-        for p in people:
-            if not isinstance(p, PersonSpec):
-                raise TypeError(f"people must be PersonSpec instances, got {type(p).__name__}")
+        self.image_size = _check_arguments(people, robot_start, image_size, seed)
         self.apartment = apt
         self.people_specs = list(people)
-        self.image_size = (h, w)
         # Kept for the contract; pauses and later routes come from each PersonSpec.pause_seed
         # (mixing this seed in would change every episode's dynamics: see docs/world.md).
         self.seed = int(seed)
-        if self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {seed}")
-        self._grids: dict[float, object] = {}
         # People step aside for the robot (people.AVOID_RANGE); False: they walk their routes
-        # whatever the robot does (the world of sessions 1-3, and contact tests).
+        # whatever the robot does (contact tests).
         self.people_step_aside = bool(people_step_aside)
+        self._grids: dict[float, object] = {}
 
-        spec = mujoco.MjSpec()
-        spec.modelname = f"uesf_apartment_{apt.seed}"
-        spec.option.timestep = PHYSICS_TIMESTEP
-        spec.option.gravity = [0.0, 0.0, 0.0]     # planar robot, kinematic people
-        spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-        vis = spec.visual
-        vis.quality.shadowsize = 0                # shadows and multisampling cost ~50x in
-        vis.quality.offsamples = 0                # software rendering
-        vis.quality.numslices = RENDER_SLICES
-        vis.quality.numstacks = RENDER_STACKS
-        vis.quality.numquads = 1
-        vis.global_.offheight = max(MAX_RENDER_SIZE[0], h)
-        vis.global_.offwidth = max(MAX_RENDER_SIZE[1], w)
-        vis.headlight.ambient = [0.45, 0.45, 0.45]
-        vis.headlight.diffuse = [0.35, 0.35, 0.35]
-        vis.headlight.specular = [0.0, 0.0, 0.0]
-        vis.map.znear = 0.02
-        for k, d in enumerate(([0.3, 0.2, -1.0], [-0.4, -0.3, -0.8])):
-            spec.worldbody.add_light(name=f"sun{k}", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
-                                     dir=d, diffuse=[0.45, 0.45, 0.43], specular=[0.05, 0.05, 0.05],
-                                     castshadow=False, pos=[0, 0, 4])
+        self.spec = self._build_spec()
+        self.model = self.spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self._look_up_indices()
+        self._make_walkers()
+        self._reset_state(robot_start)
 
-        spec.worldbody.add_frame().attach_body(build_apartment_spec(apt).body("apartment"), "apartment/", "")
+    # ------------------------------------------------------------------ construction steps
+    def _build_spec(self) -> mujoco.MjSpec:
+        """The scene's MjSpec: options and visual settings, lights, then the apartment, the
+        robot and one avatar per person attached under their name prefixes."""
+        spec = _scene_spec(f"uesf_apartment_{self.apartment.seed}", self.image_size)
+        _add_lights(spec)
+        spec.worldbody.add_frame().attach_body(build_apartment_spec(self.apartment).body("apartment"),
+                                               "apartment/", "")
         spec.worldbody.add_frame().attach_body(robot_mod.build_robot().body("base"), "robot/", "")
         self._avatars: list[Avatar] = []
         for i, p in enumerate(self.people_specs):
             av = build_avatar(p.attributes)
             self._avatars.append(av)
             spec.worldbody.add_frame().attach_body(av.spec.body("root"), f"person{i}/", "")
-        self.spec = spec
-        self.model = spec.compile()
-        self.data = mujoco.MjData(self.model)
-        m = self.model
+        return spec
 
-        # ---- index lookups by name
+    def _look_up_indices(self) -> None:
+        """Every index the world uses, looked up by name in the compiled model."""
+        m = self.model
+        n = len(self.people_specs)
         self._jnt_qpos = np.array([m.joint(f"robot/{j}").qposadr[0] for j in ("x", "y", "yaw")])
         self._jnt_dof = np.array([m.joint(f"robot/{j}").dofadr[0] for j in ("x", "y", "yaw")])
         self._act = np.array([m.actuator(f"robot/{a}").id for a in ("vx", "vy", "wz")])
         self._cam = m.camera("robot/camera").id
         self._robot_body = m.body("robot/base").id
         self._robot_geoms = {m.geom("robot/body").id}
-        self._mocap = np.array([m.body_mocapid[m.body(f"person{i}/root").id] for i in range(len(people))], dtype=int)
+        self._mocap = np.array([m.body_mocapid[m.body(f"person{i}/root").id] for i in range(n)], dtype=int)
         self._geom_person = np.full(m.ngeom, -1, dtype=np.int64)   # geom id -> person index
-        for i in range(len(people)):
+        for i in range(n):
             bid = m.body(f"person{i}/root").id
             self._geom_person[m.geom_bodyid == bid] = i
         limb_ids, pivots, offsets, signs, kinds, owner = [], [], [], [], [], []
@@ -229,8 +262,9 @@ class World:
         self._limb_is_leg = np.array([k == "leg" for k in kinds], dtype=bool)
         self._limb_owner = np.array(owner, dtype=np.int64)
 
-        # ---- walkers (they hold only a weak reference back, so a World is freed, with its
-        # GL contexts, as soon as the last reference to it goes)
+    def _make_walkers(self) -> None:
+        """One Walker per person.  They hold only a weak reference back, so a World is
+        freed, with its GL contexts, as soon as the last reference to it goes."""
         wself = weakref.ref(self)
 
         def replan(rng, xy):
@@ -247,11 +281,13 @@ class World:
                          for p, av in zip(self.people_specs, self._avatars)]
         self._torso_z = np.array([av.torso_height for av in self._avatars])
 
-        # ---- initial state
+    def _reset_state(self, robot_start) -> None:
+        """Step 0: the robot at ``robot_start``, people at their routes' first points, no
+        contacts, no command, no renderer yet."""
         x, y, yaw = (float(v) for v in robot_start)
         self.data.qpos[self._jnt_qpos] = [x, y, yaw]
         self._apply_people()
-        mujoco.mj_forward(m, self.data)
+        mujoco.mj_forward(self.model, self.data)
         self.step_count = 0
         self._contacts: set[int] = set()
         self._last_cmd = (0.0, 0.0)
