@@ -129,12 +129,12 @@ def ros_vs_in_process(n_episodes: int, seek_budget: int, work: Path) -> None:
     from uesf_sim_bridge.cli import bench
     from uesf_sim_bridge.ros import ros_runner
     from uesf_sim_bridge.task.episodes import episode_list
-    from uesf_sim_bridge.task.metrics import EpisodeLimits
+    from uesf_sim_bridge.task.metrics import EpisodeLimitsConfig
 
     specs = episode_list("test", "single", n_episodes)
     policy = bench.make_policy("default")
-    opts = bench.RunOptions(image_size=(policy.image_size, policy.image_size),
-                            limits=EpisodeLimits(seek_budget=seek_budget))
+    opts = bench.BenchConfig(image_size=(policy.image_size, policy.image_size),
+                             limits=EpisodeLimitsConfig(seek_budget=seek_budget))
     t0 = time.perf_counter()
     local = bench.run_in_process(specs, policy, opts, progress=False)
     t_local = time.perf_counter() - t0

@@ -22,14 +22,14 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from uesf_sim_bridge.task import episodes as ep  # noqa: E402
-from uesf_sim_bridge.cli.bench import RunOptions, make_policy, run_episode  # noqa: E402
+from uesf_sim_bridge.cli.bench import BenchConfig, make_policy, run_episode  # noqa: E402
 from uesf_sim_bridge.task.metrics import aggregate, format_row, table_header  # noqa: E402
 
 
 def run_one(setting: str, policy_name: str, n: int, start: int, partial: Path | None = None) -> dict:
     from tqdm import tqdm
     policy = make_policy(policy_name)
-    opts = RunOptions()
+    opts = BenchConfig()
     t_gen = time.perf_counter()
     specs = ep.episode_list("test", setting, n, start=start)
     gen_s = time.perf_counter() - t_gen

@@ -377,13 +377,13 @@ def test_lockstep_expert_over_dds_reaches_follow_and_matches_in_process(rclpy_no
     metrics equal those of an evaluator on the copy."""
     from uesf_sim_bridge.task.episodes import build_world, generate_episode
     from uesf_sim_bridge.expert.expert import Expert
-    from uesf_sim_bridge.task.metrics import EpisodeEvaluator, EpisodeLimits
+    from uesf_sim_bridge.task.metrics import EpisodeEvaluator, EpisodeLimitsConfig
 
     index, follow_steps = 2, 10
     spec = generate_episode(SPLIT, "single", index)
     copy = build_world(spec, image_size=(SMALL[1], SMALL[0]))
     expert = Expert(copy, spec)
-    evaluator = EpisodeEvaluator(spec, copy, limits=EpisodeLimits(follow_steps=follow_steps))
+    evaluator = EpisodeEvaluator(spec, copy, limits=EpisodeLimitsConfig(follow_steps=follow_steps))
     rec = Recorder(rclpy_node, stamped=False)
 
     shown = []                                  # copy's pose at each frame the bridge showed

@@ -21,12 +21,12 @@ def test_ros_run_matches_in_process(ros2_cmd, tmp_path):
     from uesf_sim_bridge.cli import bench
     from uesf_sim_bridge.ros import ros_runner
     from uesf_sim_bridge.task.episodes import episode_list
-    from uesf_sim_bridge.task.metrics import EpisodeLimits
+    from uesf_sim_bridge.task.metrics import EpisodeLimitsConfig
 
     specs = episode_list("test", "single", 1) + episode_list("test", "multi", 1)
     policy = bench.make_policy("default")
-    opts = bench.RunOptions(image_size=(policy.image_size, policy.image_size),
-                            limits=EpisodeLimits(seek_budget=SEEK_BUDGET, follow_steps=FOLLOW_STEPS))
+    opts = bench.BenchConfig(image_size=(policy.image_size, policy.image_size),
+                             limits=EpisodeLimitsConfig(seek_budget=SEEK_BUDGET, follow_steps=FOLLOW_STEPS))
     local = bench.run_in_process(specs, policy, opts, progress=False)
 
     events = []

@@ -167,9 +167,9 @@ def test_digest_describes_the_code_loaded_not_the_files_now(data_dir, tmp_path, 
 
 def test_rollout_is_deterministic(data_dir):
     from uesf_sim_bridge.task.episodes import generate_episode
-    from uesf_sim_bridge.cli.gen_data import GenOptions, rollout
+    from uesf_sim_bridge.cli.gen_data import GenDataConfig, rollout
     rec = rollout(generate_episode("train", "single", 0),
-                  GenOptions(out=str(data_dir), seek_budget=SEEK_BUDGET, follow_steps=FOLLOW_STEPS))
+                  GenDataConfig(out=str(data_dir), seek_budget=SEEK_BUDGET, follow_steps=FOLLOW_STEPS))
     stored = _episodes(data_dir).episodes[0]
     np.testing.assert_array_equal(rec.poses, stored.poses)
     np.testing.assert_array_equal(rec.stages, stored.stages)

@@ -16,13 +16,13 @@ _MEASURE = r"""
 import json, re, sys
 import torch
 from uesf_policy_node import dataset as ds, memory_plan as mp
-from uesf_policy_node.train import HParams, Trainer, TrainConfig
+from uesf_policy_node.train import OptimConfig, Trainer, TrainConfig
 
 data, out, ckpt = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
 def status(key):
     return int(re.search(key + r":\s+(\d+) kB", open("/proc/self/status").read()).group(1)) * 1024
 cfg = TrainConfig(preset="tiny", head="dual-td", data=[data], out=out, threads=1, progress=False,
-                  hp=HParams(lr=5e-4, batch=8, chunk_len=4, warmup=0),
+                  hp=OptimConfig(lr=5e-4, batch=8, chunk_len=4, warmup=0),
                   **({"grad_checkpointing": True} if ckpt else {}))
 trainer = Trainer(cfg)
 samples = trainer.sampler.epoch(0)[0]

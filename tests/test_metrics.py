@@ -6,7 +6,7 @@ import math
 import pytest
 
 from uesf_sim_bridge.task import metrics as M
-from uesf_sim_bridge.task.metrics import (EpisodeLimits, StepObservation, TrajectoryEvaluator,
+from uesf_sim_bridge.task.metrics import (EpisodeLimitsConfig, StepObservation, TrajectoryEvaluator,
                                      aggregate, facing, format_row, found, wilson_interval)
 
 
@@ -24,7 +24,7 @@ def obs(robot, target, los=True, others=(), contact=False):
 
 def new_eval(**limits):
     return TrajectoryEvaluator(start_pose=(0.0, 0.0, 0.0), geodesic=euclid,
-                               limits=EpisodeLimits(**limits), episode_id="t")
+                               limits=EpisodeLimitsConfig(**limits), episode_id="t")
 
 
 def drive_to_found(ev, target=(5.0, 0.0)):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from uesf_bringup.camera_clip import CorridorScene, parse_size
-from uesf_policy_node.node import (MAX_IMAGE_SIDE, BadImage, NodeSettings, StartupError, compressed_to_rgb,
+from uesf_policy_node.node import (MAX_IMAGE_SIDE, BadImage, PolicyNodeConfig, StartupError, compressed_to_rgb,
                                    image_to_rgb, yaw_to_quaternion)
 
 RNG = np.random.default_rng(0)
@@ -106,10 +106,10 @@ def test_yaw_to_quaternion():
         assert abs(math.atan2(2 * w * z, 1 - 2 * z * z) - math.atan2(math.sin(yaw), math.cos(yaw))) < 1e-9
 
 
-def settings(**over) -> NodeSettings:
+def settings(**over) -> PolicyNodeConfig:
     base = dict(checkpoint="", device="cpu", control_rate_hz=10.0, window=32, image_timeout_s=0.5,
                 max_linear=1.2, max_angular=2.0, stamped=False, frame_id="base_link", compressed=False)
-    return NodeSettings(**{**base, **over})
+    return PolicyNodeConfig(**{**base, **over})
 
 
 def test_settings_reject_bad_combinations_with_a_fix():

@@ -9,7 +9,7 @@ from uesf_sim_bridge.cli import bench, gen_data
 from uesf_sim_bridge.expert.expert import Expert
 from uesf_sim_bridge.ros.bridge_core import SimEpisode
 from uesf_sim_bridge.task.episodes import generate_episode
-from uesf_sim_bridge.task.metrics import EpisodeLimits
+from uesf_sim_bridge.task.metrics import EpisodeLimitsConfig
 from uesf_sim_bridge.task.rollout import Action, Episode, StepHook, run
 
 pytestmark = pytest.mark.sim
@@ -48,8 +48,8 @@ class Trace(StepHook):
 
 def _via_bench(spec) -> Trace:
     trace = Trace()
-    opts = bench.RunOptions(image_size=(SIZE, SIZE),
-                            limits=EpisodeLimits(seek_budget=SEEK_BUDGET, follow_steps=FOLLOW_STEPS))
+    opts = bench.BenchConfig(image_size=(SIZE, SIZE),
+                             limits=EpisodeLimitsConfig(seek_budget=SEEK_BUDGET, follow_steps=FOLLOW_STEPS))
     result = bench.run_episode(spec, bench.ExpertPolicy(), opts, hooks=(trace,))
     assert {k: result[k] for k in trace.result} == trace.result
     return trace
@@ -57,8 +57,8 @@ def _via_bench(spec) -> Trace:
 
 def _via_gen_data(spec, out) -> Trace:
     trace = Trace()
-    opts = gen_data.GenOptions(out=str(out), image_size=SIZE, seek_budget=SEEK_BUDGET, follow_steps=FOLLOW_STEPS,
-                               teacher="expert", labels=False)
+    opts = gen_data.GenDataConfig(out=str(out), image_size=SIZE, seek_budget=SEEK_BUDGET, follow_steps=FOLLOW_STEPS,
+                                  teacher="expert", labels=False)
     record = gen_data.rollout(spec, opts, hooks=(trace,))
     # what the dataset stores is what the loop did
     np.testing.assert_array_equal(record.poses[1:], [s["pose_after"] for s in trace.steps])
@@ -103,7 +103,7 @@ def test_bench_gen_data_and_bridge_run_the_same_steps(tmp_path):
 
 def test_episode_keeps_the_step_order():
     spec = generate_episode("test", "single", 0)
-    ep = Episode(spec, image_size=(SIZE, SIZE), limits=EpisodeLimits(seek_budget=3, follow_steps=1))
+    ep = Episode(spec, image_size=(SIZE, SIZE), limits=EpisodeLimitsConfig(seek_budget=3, follow_steps=1))
     try:
         with pytest.raises(RuntimeError, match="observe"):
             ep.step(Action(0.0, 0.0))                          # a command answers a frame

@@ -16,7 +16,7 @@ UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 
 
 def test_safety_puts_the_monitor_between_policy_and_base(rclpy_node, tmp_path):
-    from uesf_bringup.sim import SimOptions, run
+    from uesf_bringup.sim import SimConfig, run
 
     assert shutil.which("ros2"), "source ros2_ws/install/setup.bash first"
     publishers: dict[str, set] = {"/cmd_vel": set(), "/cmd_vel_in": set()}
@@ -35,9 +35,9 @@ def test_safety_puts_the_monitor_between_policy_and_base(rclpy_node, tmp_path):
     watcher = threading.Thread(target=watch_graph, daemon=True)
     watcher.start()
     try:
-        events = run(SimOptions(episodes=["test-single-0001"], seek_budget=SEEK_BUDGET,
-                                follow_steps=FOLLOW_STEPS, log_dir=tmp_path, safety=True,
-                                quiet=True), out=lambda *_: None)
+        events = run(SimConfig(episodes=["test-single-0001"], seek_budget=SEEK_BUDGET,
+                               follow_steps=FOLLOW_STEPS, log_dir=tmp_path, safety=True,
+                               quiet=True), out=lambda *_: None)
     finally:
         stop.set()
         watcher.join(5)

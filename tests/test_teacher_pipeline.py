@@ -10,7 +10,7 @@ import pytest
 
 from uesf_sim_bridge.task import episodes as ep
 from uesf_sim_bridge.task import modes
-from uesf_sim_bridge.task.metrics import EpisodeEvaluator, EpisodeLimits, observe
+from uesf_sim_bridge.task.metrics import EpisodeEvaluator, EpisodeLimitsConfig, observe
 
 pytestmark = pytest.mark.sim
 
@@ -67,10 +67,10 @@ def test_teacher_seeks_without_the_hidden_targets_position():
 
 
 def test_teacher_finds_and_follows_a_single_person():
-    from uesf_sim_bridge.cli.bench import RunOptions, TeacherPolicy, run_episode
+    from uesf_sim_bridge.cli.bench import BenchConfig, TeacherPolicy, run_episode
     spec = ep.generate_episode("test", "single", 2)
-    res = run_episode(spec, TeacherPolicy(), RunOptions(image_size=(32, 32),
-                                                        limits=EpisodeLimits(follow_steps=30)))
+    res = run_episode(spec, TeacherPolicy(), BenchConfig(image_size=(32, 32),
+                                                         limits=EpisodeLimitsConfig(follow_steps=30)))
     assert res["found"] and res["outcome"] == "success", res
 
 
@@ -78,14 +78,14 @@ def test_servo_teacher_follows_without_the_planner(monkeypatch):
     """The visual-servo teacher follows a single person (follow-only) with its reactive law
     alone: the follow planner, which forecasts where people will walk, is never asked."""
     from uesf_sim_bridge.expert import follow_planner
-    from uesf_sim_bridge.cli.bench import RunOptions, ServoTeacherPolicy, run_episode
+    from uesf_sim_bridge.cli.bench import BenchConfig, ServoTeacherPolicy, run_episode
 
     def refuse(*args, **kwargs):
         raise AssertionError("the servo teacher asked the follow planner")
     monkeypatch.setattr(follow_planner.FollowPlanner, "act", refuse)
     spec = modes.follow_variant(ep.generate_episode("test", "single", 0))
-    res = run_episode(spec, ServoTeacherPolicy(), RunOptions(image_size=(32, 32), limits=modes.limits_for(
-        "follow", EpisodeLimits(follow_steps=60))))
+    res = run_episode(spec, ServoTeacherPolicy(), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
+        "follow", EpisodeLimitsConfig(follow_steps=60))))
     assert res["found_step"] == 0 and res["outcome"] == "success", res
 
 
@@ -126,7 +126,7 @@ def test_follow_variant_starts_in_view_and_counts_from_step_zero():
     obs = observe(world)
     d = math.dist(world.robot_pose()[:2], obs.target_torso[:2])
     assert 1.4 <= d <= 3.1 and obs.line_of_sight
-    ev = EpisodeEvaluator(fol, world, limits=modes.limits_for("follow", EpisodeLimits(follow_steps=5)))
+    ev = EpisodeEvaluator(fol, world, limits=modes.limits_for("follow", EpisodeLimitsConfig(follow_steps=5)))
     assert ev.stage == 1
     for _ in range(5):
         world.step(0.0, 0.0)

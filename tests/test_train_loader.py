@@ -33,7 +33,7 @@ def _assert_same_batch(a: dict, b: dict) -> None:
 
 
 def test_loader_batches_equal_the_in_process_batches(data_dir, tmp_path):
-    hp = train.HParams(lr=1e-3, batch=8, chunk_len=4, warmup=0)
+    hp = train.OptimConfig(lr=1e-3, batch=8, chunk_len=4, warmup=0)
     trainer = train.Trainer(train.TrainConfig(preset="tiny", head="dual-td", data=[str(data_dir)],
                                               val=[str(data_dir)], out=str(tmp_path / "o"), hp=hp, threads=1,
                                               progress=False, loader_workers=2))

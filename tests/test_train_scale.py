@@ -21,7 +21,7 @@ def _trainer(data_dir, out, batch, seed=0, **kw):
     """A tiny dual-td trainer without randomness in its forward: DINOv3's training-mode RoPE augmentation
     (a random rescale of the patch coordinates per forward call, transformers' default
     pos_embed_rescale=2.0) is switched off, the model has no dropout."""
-    hp = train.HParams(lr=1e-3, batch=batch, chunk_len=4, warmup=0, weight_decay=0.01)
+    hp = train.OptimConfig(lr=1e-3, batch=batch, chunk_len=4, warmup=0, weight_decay=0.01)
     trainer = train.Trainer(train.TrainConfig(preset="tiny", head="dual-td", data=[str(data_dir)], out=str(out),
                                               hp=hp, seed=seed, threads=1, progress=False, **kw))
     trainer.model.vision.dino.config.pos_embed_rescale = None

@@ -71,7 +71,7 @@ ENCODING_CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "mono8": 1}
 
 
 @dataclass(frozen=True)
-class Tolerances:
+class ToleranceConfig:
     cmd: float = DEFAULT_TOL        # v [m/s] and omega [rad/s]
     weights: float = DEFAULT_TOL    # p_seek, p_follow
     waypoints: float = DEFAULT_TOL  # x, y [m], theta [rad]
@@ -81,6 +81,10 @@ class Tolerances:
             value = getattr(self, name)
             if not (value >= 0 and math.isfinite(value)):
                 raise ValueError(f"tolerance {name}={value}: give a finite value >= 0")
+
+
+# Deprecated alias of ToleranceConfig, kept for one release (configuration classes are *Config).
+Tolerances = ToleranceConfig
 
 
 @dataclass
@@ -122,7 +126,7 @@ class CheckReport:
         """Episode time the model steps cover / wall time the check took."""
         return self.steps * self.dt / self.elapsed_s if self.elapsed_s > 0 else float("inf")
 
-    def summary(self, tol: Tolerances) -> str:
+    def summary(self, tol: ToleranceConfig) -> str:
         errs = ", ".join(f"{k} {v:.2e}" for k, v in self.max_err.items())
         return (f"{self.ticks} ticks ({self.steps} model steps, {self.idle_ticks} idle) in "
                 f"{self.episodes} episode(s); max |error| {errs} (tolerance cmd {tol.cmd:g}, "
@@ -196,7 +200,7 @@ def require_topics(bag: BagReader) -> None:
 class ReplayChecker:
     """Walks a bag's messages and checks each control tick against the runtime."""
 
-    def __init__(self, runtime, tol: Tolerances, batch: int = DEFAULT_BATCH):
+    def __init__(self, runtime, tol: ToleranceConfig, batch: int = DEFAULT_BATCH):
         self.rt = runtime
         self.tol = tol
         self.batch = max(1, int(batch))
@@ -433,7 +437,7 @@ class ReplayChecker:
         return True
 
 
-def check_bag(bag_path, checkpoint=None, tol: Tolerances = Tolerances(), device: str = "cpu",
+def check_bag(bag_path, checkpoint=None, tol: ToleranceConfig = ToleranceConfig(), device: str = "cpu",
               batch: int = DEFAULT_BATCH):
     """Open the bag and the checkpoint, run the check; returns the CheckReport.
 
@@ -496,9 +500,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="torch CPU threads (1 = reproducible figures on a shared machine)")
     args = ap.parse_args(argv)
     try:
-        tol = Tolerances(args.tolerance, args.tolerance,
-                         args.tolerance if args.waypoint_tolerance is None
-                         else args.waypoint_tolerance)
+        tol = ToleranceConfig(args.tolerance, args.tolerance,
+                              args.tolerance if args.waypoint_tolerance is None
+                              else args.waypoint_tolerance)
     except ValueError as exc:
         print(f"replay_check: error: {exc}", file=sys.stderr)
         return 2

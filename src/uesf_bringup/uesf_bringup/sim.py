@@ -64,7 +64,7 @@ class SimError(RuntimeError):
 
 
 @dataclass
-class SimOptions:
+class SimConfig:
     episodes: list[str] = field(default_factory=list)   # episode ids; empty = generated
     split: str | None = None
     setting: str | None = None
@@ -98,6 +98,10 @@ class SimOptions:
             raise ValueError(f"--record {self.record} exists and is not empty: choose a new folder")
 
 
+# Deprecated alias of SimConfig, kept for one release (configuration classes are *Config).
+SimOptions = SimConfig
+
+
 def config_dir() -> Path:
     """The installed share/uesf_bringup/config, else the source tree's config/."""
     try:
@@ -127,7 +131,7 @@ def _ros_args(params_file: Path, overrides: dict, remaps: dict | None = None) ->
     return args
 
 
-def bridge_command(ros2: str, opts: SimOptions, cfg: Path) -> list[str]:
+def bridge_command(ros2: str, opts: SimConfig, cfg: Path) -> list[str]:
     over: dict = {}
     if opts.episodes:
         over["episode_ids"] = ",".join(opts.episodes)
@@ -143,7 +147,7 @@ def bridge_command(ros2: str, opts: SimOptions, cfg: Path) -> list[str]:
             *_ros_args(cfg / "bridge.yaml", over, remaps)]
 
 
-def policy_command(ros2: str, opts: SimOptions, cfg: Path) -> list[str]:
+def policy_command(ros2: str, opts: SimConfig, cfg: Path) -> list[str]:
     over = {"checkpoint": opts.checkpoint} if opts.checkpoint else {}
     # safety: the policy feeds the monitor, which alone publishes /cmd_vel (ros-interfaces.md)
     remaps = {"/cmd_vel": SAFETY_CMD_IN_TOPIC} if opts.safety else None
@@ -151,13 +155,13 @@ def policy_command(ros2: str, opts: SimOptions, cfg: Path) -> list[str]:
             *_ros_args(cfg / "policy.yaml", over, remaps)]
 
 
-def monitor_command(ros2: str, opts: SimOptions, cfg: Path) -> list[str]:
+def monitor_command(ros2: str, opts: SimConfig, cfg: Path) -> list[str]:
     return [ros2, "run", "uesf_policy_node", "collision_monitor",
             *_ros_args(cfg / "collision_monitor.yaml", {"use_sim_time": True,
                                                         "cmd_vel_in_topic": SAFETY_CMD_IN_TOPIC})]
 
 
-def record_command(ros2: str, opts: SimOptions, cfg: Path, meta: dict) -> list[str]:
+def record_command(ros2: str, opts: SimConfig, cfg: Path, meta: dict) -> list[str]:
     args = [ros2, "run", "uesf_bringup", "record", "--out", str(opts.record),
             "--split-on-episode"]
     for k, v in meta.items():
@@ -216,7 +220,7 @@ class _Relay:
         self.cam_pub.publish(msg)
 
 
-def run(opts: SimOptions, out=print) -> list[dict]:
+def run(opts: SimConfig, out=print) -> list[dict]:
     """Run the episodes; per-episode end events in order.  SimError on failure."""
     ros2 = shutil.which("ros2")
     if ros2 is None:
@@ -268,7 +272,7 @@ def run(opts: SimOptions, out=print) -> list[dict]:
     return list(runner.ends.values())
 
 
-def _start_nodes(runner: EpisodeRun, ros2: str, opts: SimOptions, cfg: Path) -> None:
+def _start_nodes(runner: EpisodeRun, ros2: str, opts: SimConfig, cfg: Path) -> None:
     """Recorder, bridge, monitor, policy, each once the one before it is ready."""
     if opts.record is not None:
         # Recorder, then bridge; the policy only once the recorder subscribed to
@@ -297,7 +301,7 @@ def _recorder_failure(child: ChildProcess) -> str | None:
     return None
 
 
-def _record_meta(opts: SimOptions) -> dict:
+def _record_meta(opts: SimConfig) -> dict:
     from uesf_policy_node.checkpoint import DEFAULT_CHECKPOINT_DIR
     from .bagio import checkpoint_hash
     ckpt = Path(opts.checkpoint) if opts.checkpoint else Path(DEFAULT_CHECKPOINT_DIR)
@@ -555,9 +559,9 @@ def run_demo(argv: list[str] | None = None) -> int:
     except SimError as exc:
         print(f"demo: error: {exc}", file=sys.stderr)
         return 2
-    opts = SimOptions(episodes=[a.episode], record=out_dir / "bags", checkpoint=a.checkpoint,
-                      seek_budget=a.seek_budget, follow_steps=a.follow_steps,
-                      log_dir=out_dir / "logs")
+    opts = SimConfig(episodes=[a.episode], record=out_dir / "bags", checkpoint=a.checkpoint,
+                     seek_budget=a.seek_budget, follow_steps=a.follow_steps,
+                     log_dir=out_dir / "logs")
     print(f"[demo] running {a.episode} through bridge + policy node + recorder "
           f"(logs in {out_dir / 'logs'})", flush=True)
     print(f"[demo] checkpoint: {describe_checkpoint(a.checkpoint)}", flush=True)
@@ -585,7 +589,7 @@ def _dropout(text: str) -> tuple[float, float]:
                                          "e.g. 3:1.5") from None
 
 
-def parse_args(argv: list[str] | None) -> SimOptions:
+def parse_args(argv: list[str] | None) -> SimConfig:
     ap = argparse.ArgumentParser(prog="sim", description="Run episodes through the real bridge "
                                  "and policy nodes; print outcomes and metrics.")
     ap.add_argument("--episodes", nargs="+", default=[],
@@ -613,11 +617,11 @@ def parse_args(argv: list[str] | None) -> SimOptions:
     a = ap.parse_args(argv)
     episodes = [e for item in a.episodes for e in item.split(",") if e]
     try:
-        return SimOptions(episodes=episodes, split=a.split, setting=a.setting, index=a.index,
-                          num=a.num, record=a.record, checkpoint=a.checkpoint, mode=a.mode,
-                          seek_budget=a.seek_budget, follow_steps=a.follow_steps,
-                          dropouts=a.camera_dropout, config_dir=a.config_dir,
-                          log_dir=a.log_dir, timeout_s=a.timeout, safety=a.safety)
+        return SimConfig(episodes=episodes, split=a.split, setting=a.setting, index=a.index,
+                         num=a.num, record=a.record, checkpoint=a.checkpoint, mode=a.mode,
+                         seek_budget=a.seek_budget, follow_steps=a.follow_steps,
+                         dropouts=a.camera_dropout, config_dir=a.config_dir,
+                         log_dir=a.log_dir, timeout_s=a.timeout, safety=a.safety)
     except ValueError as exc:
         ap.error(str(exc))
 

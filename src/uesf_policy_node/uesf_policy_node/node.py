@@ -169,7 +169,7 @@ def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
 
 # ---------------------------------------------------------------- settings
 @dataclass
-class NodeSettings:
+class PolicyNodeConfig:
     """The node's parameters, validated together (bad combinations -> StartupError)."""
 
     checkpoint: str
@@ -201,13 +201,17 @@ class NodeSettings:
         return 1.0 / self.control_rate_hz
 
 
+# Deprecated alias of PolicyNodeConfig, kept for one release (configuration classes are *Config).
+NodeSettings = PolicyNodeConfig
+
+
 # ---------------------------------------------------------------- the node
 class PolicyNode(Node):
     """Camera + instruction in; cmd_vel, phase, router weights, waypoints, diagnostics out."""
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        self.settings: NodeSettings | None = None
+        self.settings: PolicyNodeConfig | None = None
         self._rt = None
         self._cmd_pub = None
 
@@ -250,9 +254,9 @@ class PolicyNode(Node):
         if override is not None and override.type_ == Parameter.Type.INTEGER:
             self._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(override.value))
 
-    def _declare_parameters(self) -> NodeSettings:
+    def _declare_parameters(self) -> PolicyNodeConfig:
         d = self._declare
-        return NodeSettings(
+        return PolicyNodeConfig(
             checkpoint=d("checkpoint", "", "Checkpoint directory (config.json, model.safetensors, "
                          "tokenizer files); empty = the shipped default checkpoint"),
             device=d("device", "cpu", "Torch device for the model", constraints="cpu, cuda, cuda:N or auto"),

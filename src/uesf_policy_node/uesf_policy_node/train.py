@@ -78,7 +78,7 @@ LOADER_PREFETCH = 2  # batches in flight per loader worker (--loader-workers; Da
 
 # --------------------------------------------------------------------------- hyper-parameters
 @dataclass
-class HParams:
+class OptimConfig:
     """Optimisation hyper-parameters (a preset; every field can be overridden on the command line)."""
 
     lr: float
@@ -104,27 +104,31 @@ class HParams:
             raise ValueError("chunk_len and stride must be >= 1")
 
 
+# Deprecated alias of OptimConfig, kept for one release (configuration classes are *Config).
+HParams = OptimConfig
+
+
 # "paper": the paper's values (Sec. 5.1: lr 2e-5, batch 22, validation every 1000
 # steps, <= 10 epochs, early stopping).  The paper fine-tunes pretrained towers and
 # Qwen3; "tiny" trains a 2.6 M model from random initialisation on a CPU, which
 # needs a much higher learning rate and more frequent validation (a few thousand
 # steps in total).  Patience, warm-up, decay, clipping and chunking are our choices.
-HPARAM_PRESETS: dict[str, HParams] = {
-    "paper": HParams(lr=2e-5, batch=22, max_epochs=10, val_every=1000, patience=3, warmup=500,
-                     min_lr_ratio=0.1, weight_decay=0.0, grad_clip=1.0),
+HPARAM_PRESETS: dict[str, OptimConfig] = {
+    "paper": OptimConfig(lr=2e-5, batch=22, max_epochs=10, val_every=1000, patience=3, warmup=500,
+                         min_lr_ratio=0.1, weight_decay=0.0, grad_clip=1.0),
     # tiny: consecutive windows (stride 1) share the most frames, the CPU's bottleneck: chunks of 4
     # need ~9.3 frame encodings per window (measured) instead of 22 for lone windows.  Longer chunks are
     # cheaper still (3.8 per window at 11) but a batch of 2 chunks holds 2 moments of 2 episodes,
     # nearly always of one stage: measured on 2 episodes (docs/training.md), chunks of 11 left the
     # loss at the mean predictor's after 6 epochs, lone windows reached a 5x lower loss in 100 steps.
-    "tiny": HParams(lr=5e-4, batch=22, max_epochs=10, val_every=200, patience=5, warmup=100,
-                    min_lr_ratio=0.1, weight_decay=0.01, grad_clip=1.0, chunk_len=4, stride=1),
+    "tiny": OptimConfig(lr=5e-4, batch=22, max_epochs=10, val_every=200, patience=5, warmup=100,
+                        min_lr_ratio=0.1, weight_decay=0.01, grad_clip=1.0, chunk_len=4, stride=1),
 }
 # Model preset -> default hyper-parameter preset.
 DEFAULT_HPARAMS_FOR = {"tiny": "tiny", "open": "paper", "paper": "paper"}
 
 
-def lr_at(step: int, total: int, hp: HParams) -> float:
+def lr_at(step: int, total: int, hp: OptimConfig) -> float:
     """Linear warm-up to hp.lr, then cosine decay to hp.min_lr_ratio * hp.lr at `total`."""
     if hp.warmup and step < hp.warmup:
         return hp.lr * (step + 1) / hp.warmup
@@ -468,7 +472,7 @@ def router_accuracy(logits: torch.Tensor, stage: torch.Tensor) -> float:
 
 
 # --------------------------------------------------------------------------- optimizer state (no pickle)
-def make_optimizer(model: nn.Module, hp: HParams) -> tuple[torch.optim.Optimizer, list[str]]:
+def make_optimizer(model: nn.Module, hp: OptimConfig) -> tuple[torch.optim.Optimizer, list[str]]:
     """AdamW; weight decay on matrices only.  Returns it and the parameter names in optimizer order."""
     decay, no_decay = [], []
     for name, p in model.named_parameters():
@@ -564,7 +568,7 @@ class TrainConfig:
     out: str
     val: list[str] = field(default_factory=list)
     hparams: str = "tiny"
-    hp: HParams | None = None
+    hp: OptimConfig | None = None
     steps: int | None = None  # total optimiser steps (default: max_epochs epochs)
     stop_after: int | None = None  # stop this run after N steps (resume later); for time slicing
     time_limit: float | None = None  # stop this run after this many seconds (a last state is saved)
@@ -1313,7 +1317,7 @@ def parse_args(argv=None) -> TrainConfig:
                               ("patience", a.patience), ("chunk_len", a.chunk_len), ("stride", a.stride))
             if v is not None}
     try:
-        hp = HParams(**{**asdict(HPARAM_PRESETS[hp_name]), **over})
+        hp = OptimConfig(**{**asdict(HPARAM_PRESETS[hp_name]), **over})
         return TrainConfig(preset=a.preset, head=a.head, data=a.data, val=a.val, out=a.out, hparams=hp_name, hp=hp,
                            steps=a.steps, stop_after=a.stop_after, time_limit=a.time_limit,
                            val_batches=a.val_batches, log_every=a.log_every, save_every=a.save_every, seed=a.seed,

@@ -33,7 +33,7 @@ from ..ros import ros_runner
 from ..task import episodes as ep
 from ..task import modes
 from ..task.instructions import InstructionFileError, PhrasingSet, load_phrasings, make_instruction
-from ..task.metrics import EpisodeLimits, aggregate, format_row, table_header
+from ..task.metrics import EpisodeLimitsConfig, aggregate, format_row, table_header
 from ..task.rollout import Action, Episode, Step, StepHook, run
 from ..viz.video import EpisodeVideo
 from ..world.scan import LaserScanner
@@ -51,10 +51,10 @@ class ExpertPolicy:
     name = "expert"
     needs_frames = False
 
-    def _make(self, world, spec, limits: EpisodeLimits):
+    def _make(self, world, spec, limits: EpisodeLimitsConfig):
         return Expert(world, spec, follow_steps=limits.follow_steps, found_at=0 if limits.follow_only else None)
 
-    def reset(self, spec, world, limits: EpisodeLimits) -> None:
+    def reset(self, spec, world, limits: EpisodeLimitsConfig) -> None:
         self.expert = self._make(world, spec, limits)
 
     def act(self, world, frame) -> tuple[float, float, str]:
@@ -67,7 +67,7 @@ class TeacherPolicy(ExpertPolicy):
 
     name = "teacher"
 
-    def _make(self, world, spec, limits: EpisodeLimits):
+    def _make(self, world, spec, limits: EpisodeLimitsConfig):
         return Teacher(world, spec, follow_steps=limits.follow_steps, found_at=0 if limits.follow_only else None)
 
 
@@ -76,7 +76,7 @@ class ServoTeacherPolicy(ExpertPolicy):
 
     name = "teacher-servo"
 
-    def _make(self, world, spec, limits: EpisodeLimits):
+    def _make(self, world, spec, limits: EpisodeLimitsConfig):
         return ServoTeacher(world, spec, follow_steps=limits.follow_steps,
                             found_at=0 if limits.follow_only else None)
 
@@ -88,7 +88,7 @@ class RandomPolicy:
     def __init__(self, seed: int = BENCH_SEED):
         self.seed = seed
 
-    def reset(self, spec, world, limits: EpisodeLimits) -> None:
+    def reset(self, spec, world, limits: EpisodeLimitsConfig) -> None:
         self.rng = np.random.default_rng([self.seed, spec.seed])
 
     def act(self, world, frame) -> tuple[float, float, str]:
@@ -110,7 +110,7 @@ class RuntimePolicy:
     def image_size(self) -> int:
         return int(self.rt.config.image_size)
 
-    def reset(self, spec, world, limits: EpisodeLimits) -> None:
+    def reset(self, spec, world, limits: EpisodeLimitsConfig) -> None:
         self.rt.reset(spec.instruction)
 
     def act(self, world, frame) -> tuple[float, float, str]:
@@ -138,7 +138,7 @@ class SafePolicy:
             raise AttributeError(name)
         return getattr(self.inner, name)
 
-    def reset(self, spec, world, limits: EpisodeLimits) -> None:
+    def reset(self, spec, world, limits: EpisodeLimitsConfig) -> None:
         from uesf_policy_node.collision_monitor import CollisionMonitor
         self.inner.reset(spec, world, limits)
         self.scanner, self.monitor = LaserScanner(world), CollisionMonitor(self.config)
@@ -182,10 +182,14 @@ def _exit_bad_input(line: str):
 
 # --------------------------------------------------------------------------- episodes
 @dataclass
-class RunOptions:
+class BenchConfig:
     image_size: tuple[int, int] = (DEFAULT_IMAGE_SIZE, DEFAULT_IMAGE_SIZE)
-    limits: EpisodeLimits = field(default_factory=EpisodeLimits)
+    limits: EpisodeLimitsConfig = field(default_factory=EpisodeLimitsConfig)
     video_dir: Path | None = None
+
+
+# Deprecated alias of BenchConfig, kept for one release (configuration classes are *Config).
+RunOptions = BenchConfig
 
 
 def select_specs(split: str, setting: str, n: int, start: int,
@@ -214,7 +218,7 @@ class _VideoHook(StepHook):
         self.video.add(step.frame, step.action.phase)
 
 
-def run_episode(spec, policy, opts: RunOptions, hooks: tuple[StepHook, ...] = ()) -> dict:
+def run_episode(spec, policy, opts: BenchConfig, hooks: tuple[StepHook, ...] = ()) -> dict:
     """One episode in-process through the step loop (task/rollout.py); returns the evaluator's
     per-episode result.  ``hooks`` see every step too (tests record the trajectory)."""
     episode = Episode(spec, image_size=opts.image_size, limits=opts.limits,
@@ -234,7 +238,7 @@ def run_episode(spec, policy, opts: RunOptions, hooks: tuple[StepHook, ...] = ()
     return result
 
 
-def run_in_process(specs, policy, opts: RunOptions, progress: bool = True, done: dict | None = None,
+def run_in_process(specs, policy, opts: BenchConfig, progress: bool = True, done: dict | None = None,
                    on_result=None) -> list[dict]:
     """Every episode in order; those in ``done`` (episode id -> result, from --resume) are not run
     again; ``on_result(result)`` after each episode that ran (the partial file)."""
@@ -302,7 +306,7 @@ class PartialResults:
         self.path.unlink(missing_ok=True)
 
 
-def run_ros(specs, policy_name: str, opts: RunOptions, device: str = "cpu",
+def run_ros(specs, policy_name: str, opts: BenchConfig, device: str = "cpu",
             safety: bool = False) -> list[dict]:
     if policy_name in ("expert", "teacher", "teacher-servo", "random"):
         raise SystemExit("bench --ros runs checkpoint policies only (default or a directory)")
@@ -362,12 +366,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-def _options(args, policy) -> RunOptions:
+def _options(args, policy) -> BenchConfig:
     size = args.image_size or getattr(policy, "image_size", DEFAULT_IMAGE_SIZE)
     kw = {k: v for k, v in (("seek_budget", args.seek_budget), ("follow_steps", args.follow_steps))
           if v is not None}
-    return RunOptions(image_size=(size, size), limits=modes.limits_for(args.mode, EpisodeLimits(**kw)),
-                      video_dir=Path(args.video) if args.video else None)
+    return BenchConfig(image_size=(size, size), limits=modes.limits_for(args.mode, EpisodeLimitsConfig(**kw)),
+                       video_dir=Path(args.video) if args.video else None)
 
 
 def main(argv=None) -> int:

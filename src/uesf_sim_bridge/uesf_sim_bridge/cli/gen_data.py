@@ -48,7 +48,7 @@ from ..expert.labels import CLASS_NAMES, FrameLabeler, stack_labels
 from ..expert.teacher import ServoTeacher, Teacher
 from ..task import episodes as ep
 from ..task import modes
-from ..task.metrics import EpisodeLimits
+from ..task.metrics import EpisodeLimitsConfig
 from ..task.rollout import Action, Episode, Step, StepHook, run
 from ..world.people import ATTRIBUTE_SPACE
 
@@ -96,7 +96,7 @@ _LOADED_DIGEST = code_digest()
 
 
 @dataclass(frozen=True)
-class GenOptions:
+class GenDataConfig:
     """What every episode of one gen_data run shares."""
 
     out: str
@@ -129,10 +129,14 @@ class GenOptions:
         if self.driver is not None and not Path(self.driver).is_dir():
             raise ValueError(f"--driver {self.driver} is not a checkpoint directory")
 
-    def limits(self) -> EpisodeLimits:
+    def limits(self) -> EpisodeLimitsConfig:
         kw = {k: v for k, v in (("seek_budget", self.seek_budget), ("follow_steps", self.follow_steps))
               if v is not None}
-        return modes.limits_for(self.mode, EpisodeLimits(**kw))
+        return modes.limits_for(self.mode, EpisodeLimitsConfig(**kw))
+
+
+# Deprecated alias of GenDataConfig, kept for one release (configuration classes are *Config).
+GenOptions = GenDataConfig
 
 
 def dataset_episode_id(spec, mode: str, driver_round: int | None = None) -> str:
@@ -184,7 +188,7 @@ class _Recorder(StepHook):
         self.poses.append(_pose(episode.world))
 
 
-def rollout(spec, opts: GenOptions, hooks: tuple[StepHook, ...] = ()) -> ds.EpisodeRecord:
+def rollout(spec, opts: GenDataConfig, hooks: tuple[StepHook, ...] = ()) -> ds.EpisodeRecord:
     """Run the teacher (or expert) on one episode and turn the trajectory into an EpisodeRecord.
 
     The episode runs through the step loop of task/rollout.py (bench's and the bridge's);
@@ -251,7 +255,7 @@ def rollout(spec, opts: GenOptions, hooks: tuple[StepHook, ...] = ()) -> ds.Epis
     return record
 
 
-def generate_one(split: str, setting: str, index: int, opts: GenOptions) -> dict:
+def generate_one(split: str, setting: str, index: int, opts: GenDataConfig) -> dict:
     """Generate, roll out and save one episode; returns its index entry."""
     spec = modes.specs_for(opts.mode, [ep.generate_episode(split, setting, index)])[0]
     record = rollout(spec, opts)
@@ -397,10 +401,10 @@ def main(argv=None) -> int:
         print(f"gen_data: {args.reindex} index rebuilt: {card['episodes']} episodes, {card['samples']} samples")
         return 0
     try:
-        opts = GenOptions(out=str(Path(args.out)), image_size=args.image_size, codec=args.codec,
-                          quality=args.jpeg_quality, seek_budget=args.seek_budget,
-                          follow_steps=args.follow_steps, teacher=args.teacher, mode=args.mode,
-                          labels=not args.no_labels, driver=args.driver, beta=args.beta, round=args.round)
+        opts = GenDataConfig(out=str(Path(args.out)), image_size=args.image_size, codec=args.codec,
+                             quality=args.jpeg_quality, seek_budget=args.seek_budget,
+                             follow_steps=args.follow_steps, teacher=args.teacher, mode=args.mode,
+                             labels=not args.no_labels, driver=args.driver, beta=args.beta, round=args.round)
     except ValueError as e:
         print(f"gen_data: {e}", file=sys.stderr)
         return 2

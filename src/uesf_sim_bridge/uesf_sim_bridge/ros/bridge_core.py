@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ..task import episodes
-from ..task.metrics import FOLLOW_STEPS, SEEK_BUDGET, EpisodeLimits
+from ..task.metrics import FOLLOW_STEPS, SEEK_BUDGET, EpisodeLimitsConfig
 from ..task.rollout import Action, Episode, StepHook
 from ..world.scan import LaserScanner
 from ..world.world import MAX_RENDER_SIZE   # (H, W); World accepts up to twice it
@@ -302,7 +302,7 @@ class SimEpisode:
 
     def __post_init__(self):
         self.episode = Episode(self.spec, image_size=tuple(self.image_size),
-                               limits=EpisodeLimits(seek_budget=self.seek_budget, follow_steps=self.follow_steps),
+                               limits=EpisodeLimitsConfig(seek_budget=self.seek_budget, follow_steps=self.follow_steps),
                                hooks=self.hooks)
         self.world, self.evaluator = self.episode.world, self.episode.evaluator
         self.scanner = LaserScanner(self.world, self.scan_config)

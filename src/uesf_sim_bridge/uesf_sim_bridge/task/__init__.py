@@ -4,7 +4,7 @@
   ``build_world``, ``validate_episode``; the ``make_episodes`` command;
 * ``instructions`` - ``make_instruction``, ``PhrasingSet``, ``load_phrasings``;
 * ``modes``        - ``MODES`` and ``follow_variant`` (the follow-only twin);
-* ``metrics``      - ``EpisodeEvaluator``, ``EpisodeLimits``, ``aggregate``, the
+* ``metrics``      - ``EpisodeEvaluator``, ``EpisodeLimitsConfig``, ``aggregate``, the
   constants of the spec (``SEEK_BUDGET``, ``FOLLOW_STEPS``, ...);
 * ``rollout``      - the episode step loop bench, gen_data and the bridge drive:
   ``Episode``, ``Action``, ``Step``, ``StepHook``, ``run``.

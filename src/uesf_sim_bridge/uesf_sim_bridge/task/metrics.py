@@ -115,7 +115,7 @@ class StepObservation:
 
 
 @dataclass
-class EpisodeLimits:
+class EpisodeLimitsConfig:
     """Episode lengths; the spec's values by default (change only for tests)."""
 
     seek_budget: int = SEEK_BUDGET
@@ -128,7 +128,11 @@ class EpisodeLimits:
     def __post_init__(self):
         for name in ("seek_budget", "follow_steps", "lost_steps"):
             if int(getattr(self, name)) < 1:
-                raise ValueError(f"EpisodeLimits.{name} must be >= 1, got {getattr(self, name)}")
+                raise ValueError(f"EpisodeLimitsConfig.{name} must be >= 1, got {getattr(self, name)}")
+
+
+# Deprecated alias of EpisodeLimitsConfig, kept for one release (configuration classes are *Config).
+EpisodeLimits = EpisodeLimitsConfig
 
 
 @dataclass
@@ -142,7 +146,7 @@ class TrajectoryEvaluator:
 
     start_pose: tuple[float, float, float]
     geodesic: Callable[[tuple[float, float], tuple[float, float]], float]
-    limits: EpisodeLimits = field(default_factory=EpisodeLimits)
+    limits: EpisodeLimitsConfig = field(default_factory=EpisodeLimitsConfig)
     episode_id: str = ""
 
     def __post_init__(self):
@@ -353,13 +357,13 @@ def observe(world) -> StepObservation:
 class EpisodeEvaluator:
     """Metrics of one episode on a live World; call ``update()`` after each step."""
 
-    def __init__(self, spec, world, limits: EpisodeLimits | None = None, grid=None):
+    def __init__(self, spec, world, limits: EpisodeLimitsConfig | None = None, grid=None):
         self.spec = spec
         self.world = world
         self._grid = grid
         self.evaluator = TrajectoryEvaluator(
             start_pose=tuple(world.robot_pose()), geodesic=self._geodesic,
-            limits=limits or EpisodeLimits(), episode_id=getattr(spec, "episode_id", ""))
+            limits=limits or EpisodeLimitsConfig(), episode_id=getattr(spec, "episode_id", ""))
 
     def _geodesic(self, a, b) -> float:
         if self._grid is None:

@@ -21,7 +21,7 @@ import numpy as np
 from ..world.layout import generate_apartment, walls_grid
 from . import episodes as ep
 from . import instructions as instr
-from .metrics import GRID_RESOLUTION_M, ROBOT_RADIUS_M, EpisodeLimits
+from .metrics import GRID_RESOLUTION_M, ROBOT_RADIUS_M, EpisodeLimitsConfig
 
 MODES = ("seek-follow", "follow")
 DEFAULT_MODE = "seek-follow"
@@ -36,12 +36,12 @@ def check_mode(mode: str) -> str:
     return mode
 
 
-def limits_for(mode: str, limits: EpisodeLimits | None = None) -> EpisodeLimits:
-    """The episode limits of ``mode`` (follow-only sets EpisodeLimits.follow_only)."""
+def limits_for(mode: str, limits: EpisodeLimitsConfig | None = None) -> EpisodeLimitsConfig:
+    """The episode limits of ``mode`` (follow-only sets EpisodeLimitsConfig.follow_only)."""
     check_mode(mode)
-    base = limits or EpisodeLimits()
-    return EpisodeLimits(seek_budget=base.seek_budget, follow_steps=base.follow_steps,
-                         lost_steps=base.lost_steps, follow_only=mode == "follow")
+    base = limits or EpisodeLimitsConfig()
+    return EpisodeLimitsConfig(seek_budget=base.seek_budget, follow_steps=base.follow_steps,
+                               lost_steps=base.lost_steps, follow_only=mode == "follow")
 
 
 def follow_variant(spec: ep.EpisodeSpec) -> ep.EpisodeSpec:

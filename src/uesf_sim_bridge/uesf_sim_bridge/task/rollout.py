@@ -1,6 +1,6 @@
 """The episode step loop that every runner drives: bench, gen_data and the bridge node.
 
-    episode = Episode(spec, image_size=(128, 128), limits=EpisodeLimits())
+    episode = Episode(spec, image_size=(128, 128), limits=EpisodeLimitsConfig())
     result = run(episode, lambda frame: Action(*policy(frame)))
 
 One control step k (task-and-metrics.md), in this order and no other:
@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from .episodes import build_world
-from .metrics import EpisodeEvaluator, EpisodeLimits
+from .metrics import EpisodeEvaluator, EpisodeLimitsConfig
 
 __all__ = ["Action", "Episode", "Step", "StepHook", "run"]
 
@@ -68,10 +68,10 @@ class StepHook:
 class Episode:
     """One episode of ``spec`` in a fresh World, stepped in the order of the module docstring."""
 
-    def __init__(self, spec, image_size: tuple[int, int] = (128, 128), limits: EpisodeLimits | None = None,
+    def __init__(self, spec, image_size: tuple[int, int] = (128, 128), limits: EpisodeLimitsConfig | None = None,
                  render: bool = True, hooks: Iterable[StepHook] = ()):
         self.spec = spec
-        self.limits = limits or EpisodeLimits()
+        self.limits = limits or EpisodeLimitsConfig()
         self.render = bool(render)              # False: observe() returns None (actors without a camera)
         self.hooks: list[StepHook] = list(hooks)   # may be added to before the first step
         self.world = build_world(spec, image_size=tuple(image_size))
