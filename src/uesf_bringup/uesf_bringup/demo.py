@@ -1,4 +1,4 @@
-"""``make demo`` = ``ros2 run uesf_bringup demo``: one simulated test episode (issue 4).
+"""``make demo`` = ``ros2 run uesf_bringup demo``: one simulated test episode.
 
     ros2 run uesf_bringup demo [--episode test-single-0000] [--out outputs/demo] [--checkpoint DIR]
 

@@ -191,7 +191,7 @@ def main(args: list[str] | None = None) -> int:
     except RCLError:
         # rclpy's SIGINT/SIGTERM handler shuts the context down; landing while spin builds its
         # wait set, that surfaces as RCLError ("context is not valid") rather than
-        # ExternalShutdownException (seen once in a full suite run).  Only then is it a clean stop.
+        # ExternalShutdownException (a narrow race, but a real one).  Only then is it a clean stop.
         if rclpy.ok():
             raise
     except BagError as exc:

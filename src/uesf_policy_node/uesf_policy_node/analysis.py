@@ -7,9 +7,9 @@ waypoint MSE (the training loss L_wp, in tanh units) is set beside the
 image-blind per-stage baseline (the mean training waypoints of the window's
 true stage), per group: seek / follow x target in view / not (the simulator's
 ``target_visible`` label of the current frame).  A ratio below 1 is what the
-images taught; the issue's goal is <= 0.6.  Windows are read from the frozen
-towers' feature caches when they match the checkpoint's encoder, else from
-pixels.
+images taught; the shipped default's goal is <= 0.6 (docs/results.md).
+Windows are read from the frozen towers' feature caches when they match the
+checkpoint's encoder, else from pixels.
 
 Open loop, the command the controller would send (v, omega from the look-ahead
 waypoint, `controller.waypoints_to_velocity`) is compared with the one the

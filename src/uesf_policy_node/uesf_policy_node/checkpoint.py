@@ -27,7 +27,7 @@ CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 # The shipped default lives inside the package (setup.py installs it as package data).
 DEFAULT_CHECKPOINT_DIR = Path(__file__).resolve().parent / "default_checkpoint"
-# Shipped default must stay small enough to commit (issue 2).
+# The shipped default is committed to the repository, so it must stay small.
 MAX_DEFAULT_BYTES = 25 * 1024 * 1024
 FIX_DEFAULT = "run `ros2 run uesf_policy_node make_default_checkpoint`"
 

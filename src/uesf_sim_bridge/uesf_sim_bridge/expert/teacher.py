@@ -212,7 +212,7 @@ class Teacher(Expert):
 
 
 class ServoTeacher(Teacher):
-    """The teacher with a visual-servo follower (issue 12's alternative to the follow planner).
+    """The teacher with a visual-servo follower instead of the follow planner.
 
     Seek as ``Teacher``.  From the found step on, while the target is in view
     (``in_camera_view``) every command is explained by the camera: face the target and

@@ -20,7 +20,7 @@ if os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
 import mujoco  # noqa: E402
 import numpy as np
 
-RADIUS = 0.25            # m, base cylinder (issue 3: "radius about 0.25 m")
+RADIUS = 0.25            # m, base cylinder; the robot-radius-inflated grids of task-and-metrics.md use it
 HEIGHT = 0.30            # m, base cylinder height
 CLEARANCE = 0.01         # m between floor and base (the base never touches the floor)
 MASS = 25.0              # kg

@@ -38,7 +38,7 @@ import numpy as np
 SCAN_GEOM_GROUPS = np.array([1, 0, 1, 1, 0, 0], dtype=np.uint8)
 # Robot body whose geoms the beams never hit (the robot's own base and mast).
 ROBOT_BODY = "robot/base"
-# Issue 15: 360 degrees in 0.5 degree steps, 0.05-12 m (a typical indoor 2-D lidar).
+# 360 degrees (ros-interfaces.md: /scan) in 0.5 degree steps, 0.05-12 m (a typical indoor 2-D lidar).
 DEFAULT_ANGLE_INCREMENT_DEG = 0.5
 DEFAULT_RANGE_MIN_M = 0.05
 DEFAULT_RANGE_MAX_M = 12.0
