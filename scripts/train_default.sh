@@ -56,7 +56,7 @@ stage "4/4 policy on cached tokens -> $RUNS/default-$HEAD"
 resume=(); [ -f "$RUNS/default-$HEAD/last/trainer_state.json" ] && resume=(--resume)
 init=(--init "$RUNS/perception"); [ ${#resume[@]} -gt 0 ] && init=()
 $NICE python -m uesf_policy_node.train --preset tiny --head "$HEAD" --data "$DATA" --val "$VAL" \
-  --out "$RUNS/default-$HEAD" "${init[@]}" "${resume[@]}" --freeze-vision --aux-heads \
+  --out "$RUNS/default-$HEAD" "${init[@]}" "${resume[@]}" --freeze-vision --aux-heads --grid-pos-embed \
   --steps "$POLICY_STEPS" --lr 3e-4 --weight-decay 0.1 --token-noise 0.5 --token-dropout 0.2 --chunk-len 1 \
   --val-every 250 --val-batches 40 --patience 6 --threads 1 --no-progress
 stage "done: $RUNS/default-$HEAD"
