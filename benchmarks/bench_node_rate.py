@@ -11,7 +11,7 @@ Starts ``ros2 run uesf_policy_node policy`` (shipped default checkpoint unless
   (and the p50 / p95 / max interval between commands),
 - skipped ticks over the streaming window (from diagnostics),
 - the node's inference_ms_p50 (from diagnostics).
-Goal (issue 2): 10 Hz held.  Figures are printed, never asserted.
+Goal: the spec's 10 Hz control rate held (../shared/spec/task-and-metrics.md).  Figures are printed, never asserted.
 """
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ For each mode (with the frame cache / without it, i.e. re-encoding all 32 window
 frames every step) a fresh child process builds a PolicyRuntime, fills the
 window, and times `step()` on 640x480 frames (resize included).  Peak RSS is
 the child's ru_maxrss, so the two modes do not share a high-water mark.
-Goals (issue 2): cached p50 <= 30 ms on the 2-core CPU, speed-up >= 8x.
+Goals: cached p50 <= 30 ms on the 2-core CPU, speed-up >= 8x over re-encoding.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The bad-input sweep (issue 16): every CLI that reads files or numbers, fed a corpus of bad
+"""The bad-input sweep: every CLI that reads files or numbers, fed a corpus of bad
 inputs (truncated, bit-flipped, empty, wrong type such as JSON where a bag or an .npz belongs,
 JSON with wrong types, NaN, huge values, a missing path, a directory where a file belongs, a
 file where a directory belongs), ends each with a short error naming what is wrong, no
