@@ -352,18 +352,19 @@ CASES: list[Case] = [
            _c(f"{key}_file" if key.startswith("data") else key)) for bad, key in (
         ("entry wrong types", "data_entry_wrong_types"), ("entry NaN", "data_entry_nan"), ("missing", "missing"))],
     # ---- make_episodes
-    Case("uesf_sim_bridge.task.episodes", "--out a directory", lambda c, t: ["--n", "1", "--out", c["empty_dir"]],
+    Case("uesf_sim_bridge.cli.make_episodes", "--out a directory", lambda c, t: ["--n", "1", "--out", c["empty_dir"]],
          _c("empty_dir"), subprocess=True),
-    Case("uesf_sim_bridge.task.episodes", "--out below a file",
+    Case("uesf_sim_bridge.cli.make_episodes", "--out below a file",
          lambda c, t: ["--n", "1", "--out", c["file"] + "/x.jsonl"], _c("file")),
     # ---- draw_apartment --episode FILE
-    Case("uesf_sim_bridge.viz.draw", "episode huge start", lambda c, t: ["--episode", c["episode_huge"], "--out",
-                                                                     str(t / "a.png")],
+    Case("uesf_sim_bridge.cli.draw_apartment", "episode huge start",
+         lambda c, t: ["--episode", c["episode_huge"], "--out", str(t / "a.png")],
          _c("episode_huge"), subprocess=True),
-    *[Case("uesf_sim_bridge.viz.draw", f"episode {bad}", (lambda k: lambda c, t: ["--episode", c[k], "--out",
-                                                                              str(t / "a.png")])(f"episode_{bad}"),
+    *[Case("uesf_sim_bridge.cli.draw_apartment", f"episode {bad}",
+           (lambda k: lambda c, t: ["--episode", c[k], "--out", str(t / "a.png")])(f"episode_{bad}"),
            _c(f"episode_{bad}")) for bad in ("truncated", "bitflip", "wrong_types", "nan", "list", "bag", "dir")],
-    Case("uesf_sim_bridge.viz.draw", "--out a directory", lambda c, t: ["--out", c["empty_dir"]], _c("empty_dir")),
+    Case("uesf_sim_bridge.cli.draw_apartment", "--out a directory", lambda c, t: ["--out", c["empty_dir"]],
+         _c("empty_dir")),
     # ---- train
     _data(_train, "npz_truncated", subprocess=True),
     *[_data(_train, f) for f in DATA_FAULTS[1:] if f not in ("npz_empty", "entry_truncated", "entry_list")],

@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from uesf_sim_bridge.cli import make_episodes
 from uesf_sim_bridge.task import episodes as ep
 from uesf_sim_bridge.task.episodes import EpisodeError, EpisodeSpec
 
@@ -122,7 +123,7 @@ def test_multi_episodes_follow_the_distractor_rules(multis):
 
 def test_make_episodes_cli_writes_jsonl(tmp_path, capsys):
     out = tmp_path / "eps.jsonl"
-    assert ep.main(["--split", "val", "--setting", "single", "--n", "2", "--out", str(out)]) == 0
+    assert make_episodes.main(["--split", "val", "--setting", "single", "--n", "2", "--out", str(out)]) == 0
     specs = ep.read_jsonl(out)
     assert [s.episode_id for s in specs] == ["val-single-0000", "val-single-0001"]
     assert "list digest" in capsys.readouterr().out

@@ -104,7 +104,8 @@ def test_deterministic():
 
 
 def test_draw_apartment_png_and_topdown_overlays(tmp_path):
-    from uesf_sim_bridge.viz.draw import TARGET_RGB, draw_topdown, main
+    from uesf_sim_bridge.cli.draw_apartment import main
+    from uesf_sim_bridge.viz.draw import TARGET_RGB, draw_topdown
     out = tmp_path / "apt.png"
     assert main(["--seed", "3", "--out", str(out), "--size", "400"]) == 0
     import cv2
@@ -122,7 +123,7 @@ def test_draw_apartment_png_and_topdown_overlays(tmp_path):
 
 
 def test_draw_apartment_command_draws_an_episode(tmp_path, capsys):
-    from uesf_sim_bridge.viz.draw import main
+    from uesf_sim_bridge.cli.draw_apartment import main
     out = tmp_path / "ep.png"
     assert main(["--episode", "test/single/0", "--out", str(out), "--size", "300"]) == 0
     assert out.stat().st_size > 1000

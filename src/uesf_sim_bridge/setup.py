@@ -22,8 +22,8 @@ setup(
             "bridge = uesf_sim_bridge.ros.bridge_node:main",
             "bench = uesf_sim_bridge.cli.bench:main",
             "gen_data = uesf_sim_bridge.cli.gen_data:main",
-            "draw_apartment = uesf_sim_bridge.viz.draw:main",
-            "make_episodes = uesf_sim_bridge.task.episodes:main",
+            "draw_apartment = uesf_sim_bridge.cli.draw_apartment:main",
+            "make_episodes = uesf_sim_bridge.cli.make_episodes:main",
         ],
     },
 )

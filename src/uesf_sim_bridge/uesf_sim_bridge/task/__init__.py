@@ -1,7 +1,7 @@
 """The task: deterministic episodes and how they are scored.
 
 * ``episodes``     - ``EpisodeSpec``, ``generate_episode``, ``episode_list``,
-  ``build_world``, ``validate_episode``; the ``make_episodes`` command;
+  ``build_world``, ``validate_episode``, ``publish_manifest``;
 * ``instructions`` - ``make_instruction``, ``PhrasingSet``, ``load_phrasings``;
 * ``modes``        - ``MODES`` and ``follow_variant`` (the follow-only twin);
 * ``metrics``      - ``EpisodeEvaluator``, ``EpisodeLimitsConfig``, ``aggregate``, the

@@ -1,7 +1,6 @@
 """Pictures of the world.
 
-* ``draw``  - ``draw_topdown`` (the map panel), ``draw_apartment``; the
-  ``draw_apartment`` command;
+* ``draw``  - ``draw_topdown`` (the map panel), ``draw_apartment``, ``with_title``;
 * ``video`` - ``EpisodeVideo``: camera | top-down map, one frame per step.
 
 No rclpy.

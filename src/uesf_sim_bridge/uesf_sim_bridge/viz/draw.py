@@ -1,7 +1,5 @@
-"""Top-down pictures of apartments (cv2, RGB uint8), and the `draw_apartment` command.
-
-    ros2 run uesf_sim_bridge draw_apartment --seed 3 --out apt.png
-    ros2 run uesf_sim_bridge draw_apartment --episode test/single/0 --out ep.png
+"""Top-down pictures of apartments (cv2, RGB uint8); the `draw_apartment` command
+(``cli/draw_apartment.py``) writes them to PNG files.
 
 ``draw_topdown`` is the map panel of the bench's --video: static layers (floors,
 furniture, walls, doors, labels) are drawn once per apartment and size and
@@ -9,16 +7,12 @@ cached; each call only adds the robot path, people, target and phase.
 """
 from __future__ import annotations
 
-import argparse
 import math
-import sys
-from pathlib import Path
 
 import cv2
 import numpy as np
 
-from ..task import episodes
-from ..world.layout import Apartment, generate_apartment
+from ..world.layout import Apartment
 
 DEFAULT_SIZE = 480            # px, the longer side of the picture
 MARGIN_PX = 12
@@ -159,63 +153,8 @@ def draw_apartment(apt: Apartment, size: int = 900, **overlays) -> np.ndarray:
     return draw_topdown(apt, size=size, furniture_labels=True, **overlays)
 
 
-def _episode_overlays(ref: str):
-    """(apartment, overlays, title) of an episode given as split/setting/index or a JSON file."""
-    p = Path(ref)
-    if p.suffix == ".json" and p.exists():
-        try:   # validated as the bridge does at start-up: finite, in range, buildable
-            spec = episodes.EpisodeSpec.from_json(p.read_text(encoding="utf-8"))
-            episodes.validate_episode(spec)
-        except (OSError, ValueError) as exc:   # EpisodeError, UnicodeDecodeError are ValueErrors
-            raise ValueError(f"{p}: {exc}") from None
-    else:
-        parts = ref.split("/")
-        if len(parts) != 3 or not parts[2].isdigit():
-            raise ValueError(f"--episode must be SPLIT/SETTING/INDEX (e.g. test/single/0) or a .json file, got {ref!r}")
-        spec = episodes.generate_episode(parts[0], parts[1], int(parts[2]))
-    apt = generate_apartment(spec.scene_seed)
-    people = np.array([[q.route[0][0], q.route[0][1]] for q in spec.people])
-    x, y, yaw = spec.robot_start
-    return apt, dict(people_xy=people, robot_path=[(x, y)], robot_yaw=yaw), spec.instruction
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="draw_apartment", description="Draw a generated apartment (top-down PNG).")
-    ap.add_argument("--seed", type=int, default=0, help="scene seed (ignored with --episode)")
-    ap.add_argument("--rooms", type=int, default=None, help="number of rooms, 3-8 (default: from the seed)")
-    ap.add_argument("--episode", default=None, help="draw an episode's scene, people and robot start: "
-                                                     "SPLIT/SETTING/INDEX or an episode JSON file")
-    ap.add_argument("--size", type=int, default=900, help="longer side of the picture in pixels")
-    ap.add_argument("--out", required=True, help="output PNG path")
-    args = ap.parse_args(argv)
-    if args.size < 100:
-        ap.error("--size must be at least 100 px")
-    try:
-        if args.episode:
-            apt, overlays, title = _episode_overlays(args.episode)
-        else:
-            apt, overlays, title = generate_apartment(args.seed, args.rooms), {}, None
-    except ValueError as e:
-        print(f"draw_apartment: {e}", file=sys.stderr)
-        return 2
-    img = draw_apartment(apt, size=args.size, **overlays)
-    if title:
-        bar = np.full((28, img.shape[1], 3), 255, np.uint8)
-        _text(bar, title[:140], (6, 18), 0.45, centre=False)
-        img = np.vstack([bar, img])
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        ok = cv2.imwrite(str(out), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
-    except cv2.error:   # no writer for the name's extension (a directory, no .png)
-        ok = False
-    if not ok:
-        print(f"draw_apartment: could not write {out} (use a .png path in a writable folder)", file=sys.stderr)
-        return 2
-    kinds = ", ".join(r.kind for r in apt.rooms)
-    print(f"{out}: seed {apt.seed}, {len(apt.rooms)} rooms ({kinds}), {img.shape[1]}x{img.shape[0]} px")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+def with_title(img: np.ndarray, title: str, max_chars: int = 140) -> np.ndarray:
+    """``img`` below a white bar holding ``title`` (cut to ``max_chars``), RGB uint8."""
+    bar = np.full((28, img.shape[1], 3), 255, np.uint8)
+    _text(bar, title[:max_chars], (6, 18), 0.45, centre=False)
+    return np.vstack([bar, img])
