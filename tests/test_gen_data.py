@@ -165,6 +165,17 @@ def test_digest_describes_the_code_loaded_not_the_files_now(data_dir, tmp_path, 
             assert res.returncode == 0, res.stderr[-2000:]
 
 
+def test_sim_sources_name_the_files_that_exist():
+    """The code digest covers real files: a moved or split module is listed under its new
+    path, and a listed package with every module in it."""
+    from uesf_sim_bridge.cli import gen_data
+    root = gen_data.PACKAGE_DIR
+    assert [s for s in gen_data.SIM_SOURCES if not (root / s).is_file()] == []
+    for init in (s for s in gen_data.SIM_SOURCES if s.endswith("/__init__.py")):
+        modules = {p.relative_to(root).as_posix() for p in (root / init).parent.glob("*.py")}
+        assert modules - set(gen_data.SIM_SOURCES) == set(), init
+
+
 def test_rollout_is_deterministic(data_dir):
     from uesf_sim_bridge.task.episodes import generate_episode
     from uesf_sim_bridge.cli.gen_data import GenDataConfig, rollout

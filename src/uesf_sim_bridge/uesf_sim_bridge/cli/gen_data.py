@@ -59,9 +59,12 @@ CARD_VERSION = 1
 # entry records a digest of these files and a resumed run refuses to mix digests.
 # Paths are relative to PACKAGE_DIR.
 PACKAGE_DIR = Path(__file__).resolve().parents[1]   # uesf_sim_bridge/
+# A package is listed as its __init__.py and every module in it (tests/test_gen_data.py checks).
 SIM_SOURCES = ("task/episodes.py", "expert/expert.py", "expert/teacher.py", "world/world.py", "world/robot.py",
-               "world/layout.py", "world/furniture.py", "world/grid.py", "world/people.py", "task/metrics.py",
-               "task/instructions.py", "task/modes.py", "task/rollout.py", "expert/labels.py",
+               "world/layout.py", "world/furniture.py", "world/grid.py",
+               "world/people/__init__.py", "world/people/attributes.py", "world/people/description.py",
+               "world/people/avatar.py", "world/people/walker.py",
+               "task/metrics.py", "task/instructions.py", "task/modes.py", "task/rollout.py", "expert/labels.py",
                "expert/follow_planner.py", "cli/gen_data.py")
 # Who drives the data: the camera-imitable teacher (the default: what the policy learns) or the
 # privileged expert (the benchmark's ceiling; its seek uses the hidden target's position).
@@ -90,8 +93,9 @@ def loaded_code_digest() -> str:
 
 # load every module of SIM_SOURCES now (several are imported lazily elsewhere), so that
 # the digest taken here describes the code this process runs
-for _source in SIM_SOURCES:
-    importlib.import_module("uesf_sim_bridge." + _source.removesuffix(".py").replace("/", "."))
+for _source in SIM_SOURCES:   # a package's __init__.py is imported as the package
+    importlib.import_module("uesf_sim_bridge." + _source.removesuffix(".py").removesuffix("/__init__")
+                            .replace("/", "."))
 _LOADED_DIGEST = code_digest()
 
 

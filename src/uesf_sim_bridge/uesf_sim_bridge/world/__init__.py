@@ -6,7 +6,8 @@
   primitives);
 * ``grid``   - ``OccupancyGrid`` (A*, geodesic distance, line of sight);
 * ``robot``  - the differential-drive base and its camera (constants, builder);
-* ``people`` - ``PersonAttributes``, ``sample_attributes``, avatars, ``Walker``;
+* ``people`` - a package: ``attributes`` (``PersonAttributes``, ``sample_attributes``),
+  ``description`` (``describe``), ``avatar`` (``build_avatar``), ``walker`` (``Walker``);
 * ``world``  - ``World(apartment, people, ...)``: step, render, poses;
   ``PersonSpec``;
 * ``scan``   - ``LaserScanner`` (the simulated 2-D lidar, ``LaserScanConfig``).
