@@ -13,6 +13,11 @@ against the walls (the dining table stands in the middle) and keeps clear of the
 doors; a layout whose rooms are not all reachable on the robot-inflated grid,
 or whose room lacks its defining furniture, is rejected and redrawn from the
 next sub-seed, so ``generate_apartment(seed)`` is deterministic.
+
+One module (~540 lines) on purpose: the plan's data classes (Door, Wall,
+Furniture, Room, Apartment) and the generator that fills them (``_Builder``) are
+read together, every field being set in one place of the builder; what each
+furniture kind is made of is already apart, in ``furniture``.
 """
 from __future__ import annotations
 

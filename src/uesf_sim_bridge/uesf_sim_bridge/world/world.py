@@ -14,6 +14,12 @@ the robot touches both; nothing else collides with anything).
 ``step(v, omega)`` = one 0.1 s control step: people move (mocap bodies, limbs
 swung by re-posing their geoms), then the robot's physics runs for several
 substeps with its velocity servos targeting the unicycle command.
+
+One module (~550 lines) on purpose: nearly all of it is the one ``World`` class,
+whose methods are the world's whole API (step, poses, forecasts, contacts,
+line of sight, rendering) over one compiled model and its name-looked-up
+indices; the entities' own builders are apart (``robot``, ``people.avatar``,
+``furniture``), the apartment's static body stays here beside its only user.
 """
 from __future__ import annotations
 
