@@ -21,8 +21,8 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from uesf_sim_bridge.task import episodes as ep  # noqa: E402
 from uesf_sim_bridge.cli.bench import BenchConfig, make_policy, run_episode  # noqa: E402
+from uesf_sim_bridge.task import episodes as ep  # noqa: E402
 from uesf_sim_bridge.task.metrics import aggregate, format_row, table_header  # noqa: E402
 
 

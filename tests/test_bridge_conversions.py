@@ -12,8 +12,7 @@ from geometry_msgs.msg import Twist, TwistStamped
 from std_msgs.msg import String
 
 from uesf_sim_bridge.ros import conversions as conv
-from uesf_sim_bridge.ros.bridge_core import (BridgeConfig, BridgeConfigError, CommandWatchdog,
-                                         LockstepGate)
+from uesf_sim_bridge.ros.bridge_core import BridgeConfig, BridgeConfigError, CommandWatchdog, LockstepGate
 
 
 def test_image_msg_is_rgb8_row_major():

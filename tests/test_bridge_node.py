@@ -33,8 +33,7 @@ class Recorder:
     def __init__(self, node, stamped: bool = False):
         from geometry_msgs.msg import PoseArray, PoseStamped, Twist, TwistStamped
         from nav_msgs.msg import Odometry
-        from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy,
-                               qos_profile_sensor_data)
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import CameraInfo, Image
         from std_msgs.msg import String
@@ -375,8 +374,8 @@ def test_lockstep_expert_over_dds_reaches_follow_and_matches_in_process(rclpy_no
     the world in step (lockstep is deterministic), asks the expert on the copy and
     sends its command.  The episode is found and followed, and the end event's
     metrics equal those of an evaluator on the copy."""
-    from uesf_sim_bridge.task.episodes import build_world, generate_episode
     from uesf_sim_bridge.expert.expert import Expert
+    from uesf_sim_bridge.task.episodes import build_world, generate_episode
     from uesf_sim_bridge.task.metrics import EpisodeEvaluator, EpisodeLimitsConfig
 
     index, follow_steps = 2, 10

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from test_bridge_node import START_TIMEOUT_S, Recorder, start_bridge, stamp_ns
+from test_bridge_node import START_TIMEOUT_S, Recorder, stamp_ns, start_bridge
 
 pytestmark = [pytest.mark.ros, pytest.mark.sim]
 

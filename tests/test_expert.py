@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from uesf_sim_bridge.task import episodes as ep
 from uesf_sim_bridge.expert.expert import Expert, ExpertConfig, future_waypoints
+from uesf_sim_bridge.task import episodes as ep
 from uesf_sim_bridge.task.metrics import EpisodeEvaluator
 
 

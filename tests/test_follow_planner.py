@@ -7,8 +7,8 @@ import math
 import numpy as np
 
 from uesf_sim_bridge.expert.follow_planner import FollowPlanner, PlannerConfig, segments_visible, view_grid
-from uesf_sim_bridge.world.layout import Apartment, FloorStyle, Furniture, Room, Wall
 from uesf_sim_bridge.task.metrics import following_success
+from uesf_sim_bridge.world.layout import Apartment, FloorStyle, Furniture, Room, Wall
 
 DT = 0.1
 T = 0.1

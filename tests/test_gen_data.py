@@ -133,6 +133,7 @@ def test_digest_describes_the_code_loaded_not_the_files_now(data_dir, tmp_path, 
     """Entries record the digest of the sources the process imported; a worker that
     loaded other sources than the run started with refuses to work."""
     import pytest
+
     from uesf_sim_bridge.cli import gen_data
     entry = json.loads((data_dir / "episodes" / "train-single-0000.json").read_text())
     assert entry["code_digest"] == gen_data.loaded_code_digest()
@@ -177,8 +178,8 @@ def test_sim_sources_name_the_files_that_exist():
 
 
 def test_rollout_is_deterministic(data_dir):
-    from uesf_sim_bridge.task.episodes import generate_episode
     from uesf_sim_bridge.cli.gen_data import GenDataConfig, rollout
+    from uesf_sim_bridge.task.episodes import generate_episode
     rec = rollout(generate_episode("train", "single", 0),
                   GenDataConfig(out=str(data_dir), seek_budget=SEEK_BUDGET, follow_steps=FOLLOW_STEPS))
     stored = _episodes(data_dir).episodes[0]

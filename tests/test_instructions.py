@@ -5,9 +5,16 @@ import random
 
 import pytest
 
-from uesf_sim_bridge.task.instructions import (PLACEHOLDERS, TEST_ONLY_PHRASINGS, TRAIN_PHRASINGS,
-                                          InstructionFileError, load_phrasings, make_instruction,
-                                          placeholders_of, render)
+from uesf_sim_bridge.task.instructions import (
+    PLACEHOLDERS,
+    TEST_ONLY_PHRASINGS,
+    TRAIN_PHRASINGS,
+    InstructionFileError,
+    load_phrasings,
+    make_instruction,
+    placeholders_of,
+    render,
+)
 
 DESC = "the tall woman with a brown ponytail in a red hoodie and black jeans"
 

@@ -3,8 +3,14 @@ import numpy as np
 import pytest
 
 from uesf_sim_bridge.world.furniture import FOOTPRINT, PART_BUILDERS, Placer, furniture_parts
-from uesf_sim_bridge.world.layout import (MAX_ROOMS, MIN_ROOMS, OPTIONAL_FURNITURE, REQUIRED_FURNITURE,
-                                          ROOM_TYPES, generate_apartment)
+from uesf_sim_bridge.world.layout import (
+    MAX_ROOMS,
+    MIN_ROOMS,
+    OPTIONAL_FURNITURE,
+    REQUIRED_FURNITURE,
+    ROOM_TYPES,
+    generate_apartment,
+)
 
 SEEDS = range(0, 40)
 ROBOT_RADIUS = 0.25

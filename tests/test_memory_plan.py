@@ -7,8 +7,8 @@ import subprocess
 import sys
 
 import pytest
-from conftest import make_expert_episode
 
+from conftest import make_expert_episode
 from uesf_policy_node import memory_plan as mp
 
 # Runs in a fresh process: the trainer's own train_step on real data, peak resident memory measured.

@@ -6,8 +6,16 @@ import math
 import pytest
 
 from uesf_sim_bridge.task import metrics as M
-from uesf_sim_bridge.task.metrics import (EpisodeLimitsConfig, StepObservation, TrajectoryEvaluator,
-                                     aggregate, facing, format_row, found, wilson_interval)
+from uesf_sim_bridge.task.metrics import (
+    EpisodeLimitsConfig,
+    StepObservation,
+    TrajectoryEvaluator,
+    aggregate,
+    facing,
+    format_row,
+    found,
+    wilson_interval,
+)
 
 
 def euclid(a, b):

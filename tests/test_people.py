@@ -2,8 +2,16 @@
 import numpy as np
 import pytest
 
-from uesf_sim_bridge.world.people import (ATTRIBUTE_SPACE, PersonAttributes, describe, described_values,
-                                    n_combinations, pronoun, sample_attributes, visible_fields)
+from uesf_sim_bridge.world.people import (
+    ATTRIBUTE_SPACE,
+    PersonAttributes,
+    describe,
+    described_values,
+    n_combinations,
+    pronoun,
+    sample_attributes,
+    visible_fields,
+)
 
 PAPER_COMBINATIONS = 4859   # task-and-metrics.md: at least this many distinct combinations
 

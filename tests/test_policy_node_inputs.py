@@ -8,8 +8,15 @@ import numpy as np
 import pytest
 
 from uesf_bringup.camera_clip import CorridorScene, parse_size
-from uesf_policy_node.node import (MAX_IMAGE_SIDE, BadImage, PolicyNodeConfig, StartupError, compressed_to_rgb,
-                                   image_to_rgb, yaw_to_quaternion)
+from uesf_policy_node.node import (
+    MAX_IMAGE_SIDE,
+    BadImage,
+    PolicyNodeConfig,
+    StartupError,
+    compressed_to_rgb,
+    image_to_rgb,
+    yaw_to_quaternion,
+)
 
 RNG = np.random.default_rng(0)
 RGB = RNG.integers(0, 256, size=(5, 7, 3), dtype=np.uint8)      # (H, W, 3)
@@ -85,6 +92,7 @@ def test_a_decompression_bomb_is_dropped_before_decoding(tmp_path, kind, side):
     6000^2 (each side allowed, 36 M px) is over the pixel budget."""
     import subprocess
     import sys
+
     from conftest import jpeg_bomb, png_bomb
     f = tmp_path / f"bomb.{kind}"
     f.write_bytes(png_bomb(side) if kind == "png" else jpeg_bomb(side))

@@ -5,8 +5,7 @@ import contextlib
 
 import pytest
 import torch
-from transformers import (DINOv3ViTConfig, DINOv3ViTModel, Qwen3Config, Qwen3ForCausalLM, SiglipConfig,
-                          SiglipModel)
+from transformers import DINOv3ViTConfig, DINOv3ViTModel, Qwen3Config, Qwen3ForCausalLM, SiglipConfig, SiglipModel
 
 from uesf_policy_node import presets
 from uesf_policy_node.checkpoint import load_checkpoint, save_checkpoint

@@ -12,8 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from uesf_bringup.bagio import (BagError, BagReader, BagSink, BagWriter, QosSpec,
-                                recover_bag)
+from uesf_bringup.bagio import BagError, BagReader, BagSink, BagWriter, QosSpec, recover_bag
 
 PY = sys.executable
 
@@ -34,7 +33,7 @@ def _string(text: str):
 # ------------------------------------------------------------------ plain bagio
 @pytest.mark.parametrize("compression", ["none", "zstd"])
 def test_bag_roundtrip_readable_by_rosbags_and_mcap(tmp_path, compression):
-    from rclpy.serialization import serialize_message, deserialize_message
+    from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import Image
     bag = tmp_path / "bag"
     w = BagWriter(bag, {"checkpoint_sha256": "deadbeef"}, compression=compression)
@@ -345,6 +344,7 @@ def test_sink_splits_on_episode_end_and_counts_drops(tmp_path):
 def _noise_image(i: int, side: int = 128) -> bytes:
     """A serialised rgb8 frame of incompressible bytes (fills a disk even with zstd)."""
     import os as _os
+
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import Image
     m = Image(height=side, width=side, encoding="rgb8", step=3 * side,
@@ -420,11 +420,10 @@ def test_sink_close_is_bounded_and_says_what_it_did(tmp_path):
 
 # ------------------------------------------------------------- record over DDS
 def _publishers(node):
-    from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy,
-                           qos_profile_sensor_data)
+    from geometry_msgs.msg import Twist
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from sensor_msgs.msg import Image
     from std_msgs.msg import String
-    from geometry_msgs.msg import Twist
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
     events = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,

@@ -69,8 +69,7 @@ def test_bad_inputs_give_one_clear_line(tmp_path, ros2_cmd):
 @pytest.mark.parametrize("rate", [1.0, 2.5])
 def test_replay_timing_clock_and_qos(tmp_path, rclpy_node, ros2_cmd, rate):
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy,
-                           qos_profile_sensor_data)
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Image
     from std_msgs.msg import String
@@ -126,6 +125,7 @@ def test_replay_timing_clock_and_qos(tmp_path, rclpy_node, ros2_cmd, rate):
 @pytest.mark.ros
 def test_replay_loops_until_sigterm(tmp_path, rclpy_node, ros2_cmd):
     import signal
+
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Image

@@ -204,7 +204,7 @@ def test_shipped_bags_replay_check():
         if meta.get("checkpoint_sha256") != checkpoint_hash(_default_ckpt()):
             pytest.fail(f"{bag.name} was recorded with another checkpoint than the shipped "
                         "default: regenerate bags/ (bash bags/regenerate.sh, bags/README.md)")
-    from uesf_bringup.replay_check import check_bag   # in-process: one torch start-up
+    from uesf_bringup.replay_check import check_bag  # in-process: one torch start-up
     for bag in SHIPPED:
         report = check_bag(bag)
         assert report.ok, f"{bag.name}: {report.divergence.line()}"
@@ -253,6 +253,7 @@ def test_checkpoint_hash_covers_the_model_files_only(tmp_path):
     """The hash bags store changes with the weights, config or tokenizer, not with a
     model card or training logs beside them."""
     import shutil
+
     from uesf_bringup.bagio import CHECKPOINT_FILES
     from uesf_policy_node.checkpoint import CONFIG_FILE, WEIGHTS_FILE
     from uesf_policy_node.tokenization import TOKENIZER_FILE

@@ -17,15 +17,14 @@ import pytest
 from conftest import default_sigint
 from uesf_bringup.bagio import BagReader
 
-
 # Short episodes: the test checks the plumbing, not the policy.
 SEEK_BUDGET, FOLLOW_STEPS = 25, 10
 
 
 def _world_available():
     try:
-        import uesf_sim_bridge.world.world  # noqa: F401
         import uesf_sim_bridge.task.episodes  # noqa: F401
+        import uesf_sim_bridge.world.world  # noqa: F401
     except ImportError as exc:
         pytest.skip(f"the MuJoCo world is not importable yet ({exc})")
 
@@ -156,6 +155,7 @@ def test_sim_fails_the_episode_when_the_recorder_runs_out_of_disk(tmp_path, ros2
 def test_demo_video_and_router_plot_from_a_shipped_bag(tmp_path):
     """What `make demo` leaves besides the bag, made from bags/single."""
     import cv2
+
     from uesf_bringup.sim import found_time, plot_router_weights, trace_from_bag, write_video
     bag = Path(__file__).resolve().parents[1] / "bags" / "single"
     tr = trace_from_bag(bag)
@@ -181,8 +181,10 @@ def test_demo_video_and_router_plot_from_a_shipped_bag(tmp_path):
 def _episode_bag(path: Path, episode_id: str) -> Path:
     """A closed bag as the recorder leaves it: its start event names the episode."""
     import json as _json
+
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
+
     from uesf_bringup.bagio import BagSink, QosSpec
     sink = BagSink(path, split_on_episode=True)
     sink.add_topic("/uesf/episode", "std_msgs/msg/String", [QosSpec.for_class("latched")])

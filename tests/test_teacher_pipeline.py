@@ -77,8 +77,8 @@ def test_teacher_finds_and_follows_a_single_person():
 def test_servo_teacher_follows_without_the_planner(monkeypatch):
     """The visual-servo teacher follows a single person (follow-only) with its reactive law
     alone: the follow planner, which forecasts where people will walk, is never asked."""
-    from uesf_sim_bridge.expert import follow_planner
     from uesf_sim_bridge.cli.bench import BenchConfig, ServoTeacherPolicy, run_episode
+    from uesf_sim_bridge.expert import follow_planner
 
     def refuse(*args, **kwargs):
         raise AssertionError("the servo teacher asked the follow planner")

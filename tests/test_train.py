@@ -9,8 +9,8 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import make_expert_episode
 
+from conftest import make_expert_episode
 from uesf_policy_node import train
 
 # Small, fast runs: 1 CPU thread, batches of 8 windows (2 chunks of 4).

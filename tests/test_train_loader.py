@@ -10,9 +10,9 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import make_expert_episode
 import torch
 
+from conftest import make_expert_episode
 from uesf_policy_node import train
 
 FAST = ["--threads", "1", "--batch", "8", "--chunk-len", "4", "--no-progress", "--log-every", "1", "--lr", "1e-3",

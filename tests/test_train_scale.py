@@ -5,9 +5,9 @@ import json
 
 import numpy as np
 import pytest
-from conftest import make_expert_episode
 import torch
 
+from conftest import make_expert_episode
 from uesf_policy_node import train
 
 

@@ -53,6 +53,7 @@ def test_parallel_runs_get_different_dds_domains(tmp_path):
     import subprocess
     import sys
     from pathlib import Path
+
     import conftest
     tests = Path(__file__).resolve().parent
     locks = tmp_path / "locks"

@@ -40,10 +40,8 @@ from pathlib import Path
 from typing import Iterable, Iterator
 
 import yaml
-from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
-                                QosReliability, QosTime)
-from rosbags.rosbag2 import (CompressionFormat, CompressionMode, Reader, StoragePlugin,
-                             Writer)
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from .topics import LATCHED_DEPTH, RELIABLE_DEPTH, SENSOR_DEPTH

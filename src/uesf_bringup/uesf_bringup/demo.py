@@ -215,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         if "--clip" in args:
             args.remove("--clip")
             return run_demo(build_parser().parse_args(args))
-        from .sim import run_demo as run_episode_demo   # the full simulated episode
+        from .sim import run_demo as run_episode_demo  # the full simulated episode
         return run_episode_demo(args)
     except KeyboardInterrupt:
         print("demo: interrupted", flush=True)

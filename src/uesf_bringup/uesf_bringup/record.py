@@ -19,12 +19,11 @@ import argparse
 import sys
 
 import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
-                       ReliabilityPolicy)
-from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .bagio import DEFAULT_QUEUE_BYTES, FLUSH_INTERVAL_S, BagError, BagSink, QosSpec
 from .topics import EPISODE_TOPIC, EPISODE_TOPICS, INSTRUCTION_TOPIC, default_qos_class, message_class

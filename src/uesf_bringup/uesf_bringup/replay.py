@@ -22,8 +22,7 @@ import sys
 import time
 
 from .bagio import BagError, BagReader, QosSpec
-from .topics import (CAMERA_TOPIC, CLOCK_TOPIC, INSTRUCTION_TOPIC, default_qos_class,
-                     message_class)
+from .topics import CAMERA_TOPIC, CLOCK_TOPIC, INSTRUCTION_TOPIC, default_qos_class, message_class
 
 # What a policy node subscribes to (--policy-inputs).
 POLICY_INPUTS = (CAMERA_TOPIC, "/camera/camera_info", "/camera/image_raw/compressed",
@@ -173,8 +172,8 @@ def main(args: list[str] | None = None) -> int:
 
     rclpy.init(args=argv)
     node = rclpy.create_node("uesf_replay")
-    from rclpy.executors import ExternalShutdownException
     from rclpy._rclpy_pybind11 import RCLError
+    from rclpy.executors import ExternalShutdownException
     code = 0
     try:
         pubs = _publishers(node, bag, chosen, explicit=bool(opts.topics))

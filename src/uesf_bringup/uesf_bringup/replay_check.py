@@ -50,8 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from .bagio import BagError, BagReader, checkpoint_hash
-from .topics import (CAMERA_TOPIC, CLOCK_TOPIC, CMD_TOPIC, INSTRUCTION_TOPIC, PHASE_TOPIC, ROUTER_TOPIC,
-                     WAYPOINTS_TOPIC)
+from .topics import CAMERA_TOPIC, CLOCK_TOPIC, CMD_TOPIC, INSTRUCTION_TOPIC, PHASE_TOPIC, ROUTER_TOPIC, WAYPOINTS_TOPIC
 
 # Absolute tolerance for v [m/s], omega [rad/s], p_seek/p_follow and waypoints
 # [m, rad].  The same CPU and torch give bit-equal results; other BLAS builds
@@ -518,6 +517,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     _keep_freed_memory()
     import torch
+
     from uesf_policy_node.checkpoint import CheckpointError
     torch.set_num_threads(max(1, args.threads))
     worst = 0

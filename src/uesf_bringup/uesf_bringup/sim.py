@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
 from uesf_sim_bridge.ros.procs import ChildProcess
 from uesf_sim_bridge.ros.ros_runner import BRIDGE, EpisodeRun, RosRunError
 
@@ -303,6 +304,7 @@ def _recorder_failure(child: ChildProcess) -> str | None:
 
 def _record_meta(opts: SimConfig) -> dict:
     from uesf_policy_node.checkpoint import DEFAULT_CHECKPOINT_DIR
+
     from .bagio import checkpoint_hash
     ckpt = Path(opts.checkpoint) if opts.checkpoint else Path(DEFAULT_CHECKPOINT_DIR)
     meta = {"checkpoint": "default" if not opts.checkpoint else str(ckpt),
@@ -322,6 +324,7 @@ def _name_bags(folder: Path, out) -> list[str]:
     that do not open, or that the recorder closed after a write failure).
     """
     from uesf_sim_bridge.task.episodes import is_episode_id
+
     from .bagio import BagError, BagReader
     problems = []
     if not folder.is_dir():
@@ -375,6 +378,7 @@ class EpisodeTrace:
 
 def trace_from_bag(bag_path) -> EpisodeTrace:
     import math
+
     from .bagio import BagReader
     from .replay_check import image_to_rgb
     tr = EpisodeTrace()
@@ -487,9 +491,10 @@ class _TraceWorld:
 def write_video(tr: EpisodeTrace, path: Path) -> Path | None:
     """Camera beside a top-down map, one video frame per camera frame."""
     import bisect
+
     from uesf_sim_bridge.task.episodes import generate_episode, parse_episode_id
-    from uesf_sim_bridge.world.layout import generate_apartment
     from uesf_sim_bridge.viz.video import EpisodeVideo
+    from uesf_sim_bridge.world.layout import generate_apartment
     spec = generate_episode(*parse_episode_id(tr.start["episode_id"]))
     world = _TraceWorld(generate_apartment(spec.scene_seed))
     video = EpisodeVideo(path, world)

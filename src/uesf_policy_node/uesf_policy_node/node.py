@@ -121,7 +121,9 @@ def compressed_size(data) -> tuple[int, int, str]:
     """(width, height, format) from a compressed image's header (PNG IHDR, JPEG SOF, ...),
     read by Pillow without decoding any pixel; BadImage if no known format parses."""
     import io
-    from PIL import Image as PILImage, UnidentifiedImageError
+
+    from PIL import Image as PILImage
+    from PIL import UnidentifiedImageError
 
     try:
         with PILImage.open(io.BytesIO(bytes(data))) as im:   # lazy: the header only

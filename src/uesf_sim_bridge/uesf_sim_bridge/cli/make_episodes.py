@@ -17,8 +17,18 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..task.episodes import (EPISODE_VERSION, MANIFEST_PATH, PUBLISHED_N, SETTINGS, SPLITS, EpisodeError,
-                             generate_episode, list_digest, publish_manifest, write_jsonl)
+from ..task.episodes import (
+    EPISODE_VERSION,
+    MANIFEST_PATH,
+    PUBLISHED_N,
+    SETTINGS,
+    SPLITS,
+    EpisodeError,
+    generate_episode,
+    list_digest,
+    publish_manifest,
+    write_jsonl,
+)
 
 
 def main(argv=None) -> int:

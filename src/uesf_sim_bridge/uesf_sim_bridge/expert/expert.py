@@ -28,8 +28,16 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..task.metrics import (COLLISION_DISTANCE_M, FOLLOW_STEPS, GRID_RESOLUTION_M, ROBOT_RADIUS_M, bearing, found,
-                            observe, wrap_angle)
+from ..task.metrics import (
+    COLLISION_DISTANCE_M,
+    FOLLOW_STEPS,
+    GRID_RESOLUTION_M,
+    ROBOT_RADIUS_M,
+    bearing,
+    found,
+    observe,
+    wrap_angle,
+)
 from ..world import robot as robot_mod
 from ..world.layout import walls_grid
 from .follow_planner import FollowPlanner, view_grid

@@ -17,7 +17,7 @@ from ..task import episodes
 from ..task.metrics import FOLLOW_STEPS, SEEK_BUDGET, EpisodeLimitsConfig
 from ..task.rollout import Action, Episode, StepHook
 from ..world.scan import LaserScanner
-from ..world.world import MAX_RENDER_SIZE   # (H, W); World accepts up to twice it
+from ..world.world import MAX_RENDER_SIZE  # (H, W); World accepts up to twice it
 
 MODES = ("realtime", "lockstep")
 SPLITS = ("train", "val", "test")

@@ -19,10 +19,10 @@ from geometry_msgs.msg import PoseArray, PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.exceptions import ParameterException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import CameraInfo, Image, LaserScan
@@ -33,11 +33,21 @@ from ..world.robot import CAMERA_FORWARD, CAMERA_HEIGHT, HFOV_DEG
 from ..world.scan import SCAN_PERIOD_S, LaserScanConfig
 from ..world.world import MAX_RENDER_SIZE
 from . import conversions as conv
-from .bridge_core import (DEFAULT_CMD_TIMEOUT_S, DEFAULT_IMAGE_HEIGHT, DEFAULT_IMAGE_WIDTH,
-                          DEFAULT_INSTRUCTION_SETTLE_S, DEFAULT_LOCKSTEP_TIMEOUT_S,
-                          DEFAULT_POLICY_TIMEOUT_S, BridgeConfig, BridgeConfigError,
-                          CommandWatchdog, EpisodeSelectionError, LockstepGate, SimEpisode,
-                          select_episodes)
+from .bridge_core import (
+    DEFAULT_CMD_TIMEOUT_S,
+    DEFAULT_IMAGE_HEIGHT,
+    DEFAULT_IMAGE_WIDTH,
+    DEFAULT_INSTRUCTION_SETTLE_S,
+    DEFAULT_LOCKSTEP_TIMEOUT_S,
+    DEFAULT_POLICY_TIMEOUT_S,
+    BridgeConfig,
+    BridgeConfigError,
+    CommandWatchdog,
+    EpisodeSelectionError,
+    LockstepGate,
+    SimEpisode,
+    select_episodes,
+)
 
 try:  # a ROS 2 install's, or the workspace's src/tf2_msgs (built by scripts/setup.sh)
     from geometry_msgs.msg import TransformStamped

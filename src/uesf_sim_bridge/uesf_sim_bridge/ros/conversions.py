@@ -29,8 +29,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import (Pose, PoseArray, PoseStamped, Quaternion, TransformStamped, Twist,
-                               TwistStamped)
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped, Quaternion, TransformStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, LaserScan

@@ -39,7 +39,7 @@ import mujoco  # noqa: E402
 import numpy as np
 
 from . import robot as robot_mod
-from .layout import Apartment, WALL_HEIGHT
+from .layout import WALL_HEIGHT, Apartment
 from .people import SPEED_RANGE, Avatar, PeopleForecast, PersonAttributes, Walker, build_avatar
 
 DT = 0.1                    # s, control step (task-and-metrics.md: 10 Hz)
