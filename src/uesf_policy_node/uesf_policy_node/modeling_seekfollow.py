@@ -19,8 +19,7 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 from torch import nn
-from transformers import (DINOv3ViTConfig, DINOv3ViTModel, Qwen3Config, Qwen3Model, SiglipVisionConfig,
-                          SiglipVisionModel)
+from transformers import DINOv3ViTConfig, DINOv3ViTModel, Qwen3Config, Qwen3Model, SiglipVisionConfig, SiglipVisionModel
 
 from .configuration_seekfollow import SeekFollowConfig
 

@@ -38,8 +38,15 @@ import torch.nn.functional as F
 from torch import nn
 
 from . import dataset as ds
-from .checkpoint import (RESUME_FIX, STATE_READ_ERRORS, CheckpointError, build_random_model, load_checkpoint,
-                         read_state_json, save_checkpoint)
+from .checkpoint import (
+    RESUME_FIX,
+    STATE_READ_ERRORS,
+    CheckpointError,
+    build_random_model,
+    load_checkpoint,
+    read_state_json,
+    save_checkpoint,
+)
 from .modeling_seekfollow import grid_pool
 from .preprocessing import FramePreprocessor
 

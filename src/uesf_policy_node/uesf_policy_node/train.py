@@ -53,8 +53,16 @@ import torch
 from torch import nn
 
 from . import dataset as ds
-from .checkpoint import (RESUME_FIX, STATE_READ_ERRORS, CheckpointError, build_random_model, check_state_fields,
-                         load_checkpoint, read_state_json, save_checkpoint)
+from .checkpoint import (
+    RESUME_FIX,
+    STATE_READ_ERRORS,
+    CheckpointError,
+    build_random_model,
+    check_state_fields,
+    load_checkpoint,
+    read_state_json,
+    save_checkpoint,
+)
 from .configuration_seekfollow import HEADS
 from .modeling_seekfollow import SeekFollowVLA, masked_waypoint_mse
 from .preprocessing import FramePreprocessor
