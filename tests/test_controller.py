@@ -92,3 +92,15 @@ def test_config_carries_controller_constants():
         assert np.all(np.abs(wp) / np.array(cfg.waypoint_scale) <= 0.8 + 1e-9)
     with pytest.raises(ValueError, match="ctrl_lookahead"):
         make_config("tiny", ctrl_lookahead=11)
+
+
+def test_the_simulated_robot_clamps_with_the_same_function():
+    """World.step clamps with clamp_command at the robot's limits, which are the spec's defaults."""
+    from uesf_sim_bridge.world import robot
+
+    limits = (robot.V_MAX, robot.OMEGA_MAX, robot.V_MIN)
+    for v, omega in ((2.0, 3.0), (-1.0, -3.0), (0.4, -0.5), (1.2, 2.0), (-0.3, -2.0)):
+        assert clamp_command(v, omega, *limits) == clamp_command(v, omega)
+    assert clamp_command(5.0, -9.0, *limits) == (1.2, -2.0)
+    assert clamp_command(float("nan"), 1.0, *limits) == (0.0, 0.0)       # a stop, not a clamp
+    assert clamp_command(0.5, float("-inf"), *limits) == (0.0, 0.0)

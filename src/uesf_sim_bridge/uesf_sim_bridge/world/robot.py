@@ -53,14 +53,6 @@ def hfov_to_fovy(hfov_deg: float, width: int, height: int) -> float:
     return math.degrees(2.0 * math.atan(math.tan(math.radians(hfov_deg) / 2.0) * height / width))
 
 
-def clamp_command(v: float, omega: float) -> tuple[float, float]:
-    """(v, omega) clamped to the spec limits; a non-finite command is a stop."""
-    v, omega = float(v), float(omega)
-    if not (math.isfinite(v) and math.isfinite(omega)):
-        return 0.0, 0.0
-    return min(max(v, V_MIN), V_MAX), min(max(omega, -OMEGA_MAX), OMEGA_MAX)
-
-
 def _camera_quat() -> list[float]:
     # columns: camera x, y, z axes in the base frame
     mat = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])

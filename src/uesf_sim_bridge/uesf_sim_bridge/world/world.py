@@ -38,6 +38,8 @@ if os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
 import mujoco  # noqa: E402
 import numpy as np
 
+from uesf_policy_node.controller import clamp_command
+
 from . import robot as robot_mod
 from .layout import WALL_HEIGHT, Apartment
 from .people import SPEED_RANGE, Avatar, PeopleForecast, PersonAttributes, Walker, build_avatar
@@ -342,7 +344,7 @@ class World:
     def step(self, v: float, omega: float) -> None:
         """Advance one control step (0.1 s) with the command clamped to the spec limits
         (a non-finite command is a stop)."""
-        v, omega = robot_mod.clamp_command(v, omega)
+        v, omega = clamp_command(v, omega, robot_mod.V_MAX, robot_mod.OMEGA_MAX, robot_mod.V_MIN)
         self._last_cmd = (v, omega)
         robot_xy = self.robot_pose()[:2]
         for w in self._walkers:           # people step aside for the robot where it is now
