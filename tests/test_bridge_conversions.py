@@ -11,6 +11,7 @@ import pytest
 from geometry_msgs.msg import Twist, TwistStamped
 from std_msgs.msg import String
 
+from uesf_policy_node.conversions import yaw_to_quaternion
 from uesf_sim_bridge.ros import conversions as conv
 from uesf_sim_bridge.ros.bridge_core import BridgeConfig, BridgeConfigError, CommandWatchdog, LockstepGate
 
@@ -69,6 +70,25 @@ def test_yaw_quaternion_round_trip(yaw):
     q = conv.yaw_to_quaternion(yaw)
     assert q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w == pytest.approx(1.0)
     assert conv.wrap_angle(conv.quaternion_to_yaw(q) - yaw) == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7, -2.9, math.pi, 12.0])
+def test_quaternion_message_is_the_policy_nodes_tuple(yaw):
+    """The bridge's Quaternion and the policy node's waypoint orientation come from one function."""
+    q = conv.yaw_to_quaternion(yaw)
+    assert (q.x, q.y, q.z, q.w) == yaw_to_quaternion(yaw)
+
+
+def test_relative_heading_is_wrapped_to_minus_pi_inclusive():
+    """Odometry headings lie in [-pi, pi) like the metrics' bearings (one wrap_angle); within
+    2e-15 rad of atan2(sin, cos), and a half turn is -pi, the same rotation as +pi."""
+    rng = np.random.default_rng(0)
+    for oyaw, yaw in rng.uniform(-7.0, 7.0, size=(200, 2)):
+        _, _, rel = conv.relative_pose((0.0, 0.0, oyaw), (1.0, 1.0, yaw))
+        assert -math.pi <= rel < math.pi
+        assert rel == pytest.approx(math.atan2(math.sin(yaw - oyaw), math.cos(yaw - oyaw)), abs=2e-15)
+    _, _, half_turn = conv.relative_pose((0.0, 0.0, 0.0), (0.0, 0.0, math.pi))
+    assert half_turn == -math.pi
 
 
 def test_relative_pose_and_body_twist():

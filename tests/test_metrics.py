@@ -44,6 +44,18 @@ def drive_to_found(ev, target=(5.0, 0.0)):
     return x
 
 
+def test_wrap_angle_is_half_open_at_minus_pi():
+    """[-pi, pi): a half turn is -pi either way; the metrics and the bridge's odometry rely on it."""
+    assert M.wrap_angle(math.pi) == -math.pi
+    assert M.wrap_angle(-math.pi) == -math.pi
+    assert M.wrap_angle(0.0) == 0.0
+    assert M.wrap_angle(1.5 * math.pi) == pytest.approx(-0.5 * math.pi, abs=1e-15)
+    assert M.wrap_angle(-7.0) == pytest.approx(-7.0 + 2.0 * math.pi, abs=1e-15)
+    for a in (-1e3, -4.0, -3.2, 3.2, 4.0, 1e3):
+        assert -math.pi <= M.wrap_angle(a) < math.pi
+    assert math.isnan(M.wrap_angle(float("nan")))
+
+
 def test_facing_and_found_geometry():
     # 25 deg off the heading: facing; 35 deg: not.
     r = (0.0, 0.0, 0.0)

@@ -8,15 +8,8 @@ import numpy as np
 import pytest
 
 from uesf_bringup.camera_clip import CorridorScene, parse_size
-from uesf_policy_node.node import (
-    MAX_IMAGE_SIDE,
-    BadImage,
-    PolicyNodeConfig,
-    StartupError,
-    compressed_to_rgb,
-    image_to_rgb,
-    yaw_to_quaternion,
-)
+from uesf_policy_node.conversions import MAX_IMAGE_SIDE, BadImage, compressed_to_rgb, image_to_rgb, yaw_to_quaternion
+from uesf_policy_node.node import PolicyNodeConfig, StartupError
 
 RNG = np.random.default_rng(0)
 RGB = RNG.integers(0, 256, size=(5, 7, 3), dtype=np.uint8)      # (H, W, 3)
@@ -73,7 +66,7 @@ def test_compressed_round_trip_and_garbage():
 
 _DECODE_PEAK = """
 import resource, sys
-from uesf_policy_node.node import BadImage, compressed_to_rgb
+from uesf_policy_node.conversions import BadImage, compressed_to_rgb
 data = open(sys.argv[1], "rb").read()
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 try:

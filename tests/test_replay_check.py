@@ -269,3 +269,34 @@ def test_checkpoint_hash_covers_the_model_files_only(tmp_path):
     cfg = ck / CONFIG_FILE
     cfg.write_text(cfg.read_text().replace('"dt"', '"dt" ', 1))
     assert checkpoint_hash(ck) != h0
+
+
+@pytest.mark.parametrize("encoding,pixels", [
+    ("rgb8", lambda rgb: rgb), ("bgr8", lambda rgb: rgb[..., ::-1]),
+    ("rgba8", lambda rgb: np.dstack([rgb, np.full(rgb.shape[:2], 9, np.uint8)])),
+    ("mono8", lambda rgb: rgb[..., :1]),
+])
+def test_recorded_frames_decode_as_the_policy_node_converts_them(encoding, pixels):
+    """A frame read back from a bag reaches the runtime as the node's live conversion gives it
+    (row padding dropped, channels reordered), contiguous; a frame the node drops is a BagError."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Image
+
+    from uesf_bringup.bagio import BagError, decode
+    from uesf_bringup.replay_check import image_to_rgb
+    from uesf_policy_node.conversions import image_to_rgb as node_image_to_rgb
+
+    src = np.ascontiguousarray(pixels(_frame(3)[:5, :7]))           # (5, 7, C)
+    h, w, c = src.shape
+    rows = np.pad(src.reshape(h, w * c), ((0, 0), (0, 2)), constant_values=77)   # 2 pad bytes a row
+    msg = Image(height=h, width=w, encoding=encoding, step=rows.shape[1], data=rows.tobytes())
+    img = decode("sensor_msgs/msg/Image", serialize_message(msg))
+    out = image_to_rgb(img)
+    live = node_image_to_rgb(msg.encoding, msg.height, msg.width, msg.step, msg.data)
+    assert out.flags.c_contiguous and out.dtype == np.uint8 and out.shape == (h, w, 3)
+    assert np.array_equal(out, live)
+    expected = np.repeat(src, 3, axis=2) if encoding == "mono8" else _frame(3)[:5, :7]
+    assert np.array_equal(out, expected)
+    img.encoding = "yuv422"
+    with pytest.raises(BagError, match="cannot be fed to the policy: unknown encoding"):
+        image_to_rgb(img)

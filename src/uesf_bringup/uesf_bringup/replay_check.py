@@ -49,6 +49,8 @@ from pathlib import Path
 
 import numpy as np
 
+from uesf_policy_node import conversions
+
 from .bagio import BagError, BagReader, checkpoint_hash
 from .topics import CAMERA_TOPIC, CLOCK_TOPIC, CMD_TOPIC, INSTRUCTION_TOPIC, PHASE_TOPIC, ROUTER_TOPIC, WAYPOINTS_TOPIC
 
@@ -65,8 +67,6 @@ HALF_TICK_NS = 50_000_000
 # per frame.  Same value as uesf_policy_node.runtime.OFFLINE_BATCH (not imported here, so
 # that bad input fails before torch is imported).
 DEFAULT_BATCH = 16
-# Image encodings the policy node accepts -> channels (node.py ENCODING_CHANNELS).
-ENCODING_CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "mono8": 1}
 
 
 @dataclass(frozen=True)
@@ -151,22 +151,12 @@ def _stamp_ns(stamp) -> int:
 
 
 def image_to_rgb(img) -> np.ndarray:
-    """A decoded sensor_msgs/Image -> (H, W, 3) uint8 RGB, as the policy node converts it."""
-    channels = ENCODING_CHANNELS.get(img.encoding)
-    if channels is None or img.height <= 0 or img.width <= 0:
-        raise BagError(f"camera frame with encoding {img.encoding!r} and size {img.width}x"
-                       f"{img.height} cannot be fed to the policy")
-    data = np.asarray(img.data, dtype=np.uint8)
-    if data.size != img.step * img.height:
-        raise BagError(f"camera frame data length {data.size} != step*height")
-    rows = data.reshape(img.height, img.step)                               # (H, step)
-    px = rows[:, :img.width * channels].reshape(img.height, img.width, channels)
-    if img.encoding == "bgr8":
-        px = px[..., ::-1]
-    elif img.encoding == "rgba8":
-        px = px[..., :3]
-    elif img.encoding == "mono8":
-        px = np.repeat(px, 3, axis=2)
+    """A decoded sensor_msgs/Image -> (H, W, 3) uint8 RGB (contiguous), by the policy node's
+    own conversion; a frame the node would drop is a BagError."""
+    try:
+        px = conversions.image_to_rgb(img.encoding, img.height, img.width, img.step, img.data)
+    except conversions.BadImage as exc:
+        raise BagError(f"camera frame cannot be fed to the policy: {exc}") from None
     return np.ascontiguousarray(px)                                         # (H, W, 3)
 
 

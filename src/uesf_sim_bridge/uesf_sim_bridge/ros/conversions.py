@@ -35,6 +35,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import String
 
+from uesf_policy_node.conversions import yaw_to_quaternion as heading_quaternion
+
+from ..task.metrics import wrap_angle
+
 NS_PER_S = 1_000_000_000
 
 # Rotation of the ROS optical frame in base_link (x, y, z, w): the standard
@@ -70,19 +74,14 @@ def clock_msg(sim_time_ns: int) -> Clock:
 
 
 def yaw_to_quaternion(yaw: float) -> Quaternion:
-    """Planar heading (rad, ccw about +z) -> unit quaternion."""
-    half = 0.5 * float(yaw)
-    return Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half))
+    """Planar heading (rad, ccw about +z) -> unit quaternion message."""
+    x, y, z, w = heading_quaternion(float(yaw))
+    return Quaternion(x=x, y=y, z=z, w=w)
 
 
 def quaternion_to_yaw(q: Quaternion) -> float:
     """Unit quaternion -> heading about +z (rad, in (-pi, pi])."""
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
-def wrap_angle(a: float) -> float:
-    """Angle -> (-pi, pi]."""
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 def image_msg(frame: np.ndarray, sim_time_ns: int, frame_id: str) -> Image:
