@@ -66,6 +66,9 @@ DEFAULT_CMD_VEL_IN_TIMEOUT_S = 0.5
 DEFAULT_SOURCE_TIMEOUT_S = 0.5
 # Approach: at most this many simulated steps (time_before_collision / step).
 MAX_SIMULATION_STEPS = 1000
+# Approach: points within the footprint's travel plus this are simulated (a margin for
+# rounding only: a point beyond the travel is never inside, so the answer is the same).
+NEAR_MARGIN_M = 1e-6
 # The node name both ours and Nav2's collision monitor use: the YAML section.
 NODE_NAME = "collision_monitor"
 # The shipped parameter file, in uesf_bringup's config (share/ once installed).
@@ -168,6 +171,12 @@ class PolygonConfig:
             x_cross = a[:, 0] + (y - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
         return (straddles & (x < x_cross)).sum(axis=-1) % 2 == 1
 
+    def reach(self) -> float:
+        """The farthest a point of the zone is from the base centre [m]."""
+        if self.type == "circle":
+            return float(self.radius)
+        return max(math.hypot(x, y) for x, y in self.points)
+
 
 @dataclass
 class CollisionMonitorConfig:
@@ -236,18 +245,35 @@ def unicycle_poses(v: float, omega: float, times: np.ndarray) -> np.ndarray:
 
 
 @dataclass
+class _ScanCache:
+    """What ``process`` needs of one scan that no command changes (computed once per scan)."""
+
+    points: np.ndarray                          # the (K, 2) array it was computed from
+    norms: np.ndarray | None = None             # (K,) |p|
+    # stop / slowdown zone name -> points inside it with p_x > 0, with p_x < 0, in all
+    counts: dict = field(default_factory=dict)
+
+
+@dataclass
 class CollisionMonitor:
     """Keeps the latest scan points; ``process`` makes one command safe."""
 
     config: CollisionMonitorConfig
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))   # (K, 2) base frame
     scan_stamp: float | None = None          # seconds, the clock of ``process``'s ``now``
+    _cache: _ScanCache | None = field(default=None, repr=False, compare=False)
 
     def update_scan(self, points: np.ndarray, stamp: float) -> None:
         """The latest scan's obstacle points (base frame) and its time stamp [s]."""
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         self.points = pts[np.isfinite(pts).all(axis=1)]
         self.scan_stamp = float(stamp)
+
+    def _scan_cache(self) -> _ScanCache:
+        # keyed on the array itself, so a new scan (or points set directly) starts afresh
+        if self._cache is None or self._cache.points is not self.points:
+            self._cache = _ScanCache(self.points)
+        return self._cache
 
     def scan_stale(self, now: float) -> bool:
         return self.scan_stamp is None or now - self.scan_stamp > self.config.source_timeout
@@ -277,27 +303,49 @@ class CollisionMonitor:
         return {p.name: int(p.contains(self.points).sum()) for p in self.config.polygons
                 if p.enabled}
 
+    def _zone_count(self, poly: PolygonConfig, v: float) -> int:
+        """Stop / slowdown: the scan points inside ``poly`` that count for forward speed ``v``.
+
+        With ``ignore_receding`` those the command brings closer (v * p_x > 0: the points
+        ahead for v > 0, behind for v < 0, none for v = 0), else all of them.  The zone
+        is fixed in the base frame, so the three counts are computed once per scan.
+        """
+        cache = self._scan_cache()
+        counts = cache.counts.get(poly.name)
+        if counts is None:
+            pts = cache.points
+            inside = poly.contains(pts)
+            counts = (int((inside & (pts[:, 0] > 0.0)).sum()),
+                      int((inside & (pts[:, 0] < 0.0)).sum()), int(inside.sum()))
+            cache.counts[poly.name] = counts
+        if not self.config.ignore_receding:
+            return counts[2]
+        return counts[0] if v > 0.0 else counts[1] if v < 0.0 else 0
+
     def _zone_scale(self, poly: PolygonConfig, v: float, omega: float) -> tuple[float, int]:
         """(scale this zone asks for, points that triggered it); (1, 0) when it does not act."""
-        pts = self.points
-        approached = pts[:, 0] * v > 0.0 if self.config.ignore_receding else None
         if poly.action_type in (ACTION_STOP, ACTION_SLOWDOWN):
-            inside = poly.contains(pts)
-            if approached is not None:
-                inside &= approached
-            count = int(inside.sum())
+            count = self._zone_count(poly, v)
             if count < poly.min_points:
                 return 1.0, 0
             return (0.0 if poly.action_type == ACTION_STOP else poly.slowdown_ratio), count
         # approach: the footprint along the command's arc, first time it holds min_points
-        if approached is not None:
+        pts = self.points
+        if self.config.ignore_receding:
             # a point already inside the footprint that the command moves away from
             # is no collision ahead (backing out of a corner)
-            pts = pts[approached | ~poly.contains(pts)]
+            pts = pts[(pts[:, 0] * v > 0.0) | ~poly.contains(pts)]
         if (v == 0.0 and omega == 0.0) or len(pts) < poly.min_points:
             return 1.0, 0
         n = int(math.floor(poly.time_before_collision / poly.simulation_time_step + 1e-9))
         times = poly.simulation_time_step * np.arange(n + 1)            # (T,) from t = 0
+        # The footprint's centre travels at most |v| t (an arc, its chord shorter), so no
+        # point farther than that plus the footprint's reach is ever inside it: only the
+        # near points are carried through the T poses (the same counts, far less work).
+        reach = abs(v) * times[-1] + poly.reach() + NEAR_MARGIN_M
+        pts = pts[np.einsum("ij,ij->i", pts, pts) <= reach * reach]
+        if len(pts) < poly.min_points:
+            return 1.0, 0
         poses = unicycle_poses(v, omega, times)                         # (T, 3)
         c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
         d = pts[None, :, :] - poses[:, None, :2]                        # (T, K, 2)
