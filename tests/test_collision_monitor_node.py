@@ -235,6 +235,7 @@ def test_monitor_over_dds(rclpy_node, ros2_cmd, repo_root, tmp_path):
     ("PolygonSlow.slowdown_ratio:=1.5", "PolygonSlow.slowdown_ratio"),
     ("PolygonStop.points:=[[0.4, 0.2], [0.4]]", "points"),
     ("scan.type:=pointcloud", "scan.type must be 'scan'"),
+    ("executor:=multi_threaded", "executor must be one of"),
 ])
 def test_bad_parameters_end_start_up_with_one_line(ros2_cmd, repo_root, tmp_path, override, words):
     proc = Proc(monitor_cmd(ros2_cmd, repo_root, "-p", override), tmp_path / "bad.log")
@@ -246,12 +247,14 @@ def test_bad_parameters_end_start_up_with_one_line(ros2_cmd, repo_root, tmp_path
     assert len(lines) == 1 and words in lines[0], out
 
 
-def test_stamped_commands_keep_their_stamp(rclpy_node, ros2_cmd, repo_root, tmp_path):
+@pytest.mark.parametrize("executor", ["events", "single_threaded"])
+def test_stamped_commands_keep_their_stamp(rclpy_node, ros2_cmd, repo_root, tmp_path, executor):
     """enable_stamped_cmd_vel: TwistStamped in and out; the input's stamp is kept (the
-    lockstep bridge matches a stamped command to its frame by it)."""
+    lockstep bridge matches a stamped command to its frame by it).  On either executor
+    (the first test runs the default, events)."""
     side = LidarAndPolicy(rclpy_node, stamped=True)       # a clear scan, the base_scan mount
-    proc = Proc(monitor_cmd(ros2_cmd, repo_root, "-p", "enable_stamped_cmd_vel:=true"),
-                tmp_path / "stamped.log")
+    proc = Proc(monitor_cmd(ros2_cmd, repo_root, "-p", "enable_stamped_cmd_vel:=true",
+                            "-p", f"executor:={executor}"), tmp_path / "stamped.log")
     try:
         assert proc.wait_for("zones:", START_TIMEOUT_S), proc.output()
         deadline = time.monotonic() + WAIT_S
@@ -271,3 +274,24 @@ def test_stamped_commands_keep_their_stamp(rclpy_node, ros2_cmd, repo_root, tmp_
     finally:
         proc.stop()
         side.close()
+
+
+def test_events_executor_falls_back_where_rclpy_has_none(rclpy_node, monkeypatch):
+    """executor events: rclpy's EventsExecutor where installed; else the SingleThreadedExecutor,
+    said once."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    from uesf_policy_node import ros_main
+
+    said: list[str] = []
+    if ros_main.events_executor_class() is not None:
+        ex = ros_main.make_executor("events", context=rclpy_node.context, log=said.append)
+        assert not isinstance(ex, SingleThreadedExecutor) and said == []
+        ex.shutdown()
+    monkeypatch.setattr(ros_main, "events_executor_class", lambda: None)
+    ex = ros_main.make_executor("events", context=rclpy_node.context, log=said.append)
+    assert isinstance(ex, SingleThreadedExecutor)
+    assert len(said) == 1 and "no EventsExecutor" in said[0]
+    ex.shutdown()
+    with pytest.raises(ValueError, match="executor must be one of"):
+        ros_main.make_executor("multi_threaded", context=rclpy_node.context)

@@ -16,6 +16,13 @@ lockstep run never sees a timeout while the simulation waits for the policy.
 - No scan, or a scan older than ``source_timeout``: zero (stale scan).
 - Malformed scans are dropped with a throttled error; the previous scan ages.
 - On SIGINT/SIGTERM the last command published is zero.
+
+Latency (docs/safety.md, benchmarks/bench_monitor.py): the node spins on rclpy's
+EventsExecutor by default (parameter ``executor``; the SingleThreadedExecutor where
+rclpy has none, or on request), whose callbacks run in arrival order with far
+less per-callback overhead; the scan subscription is created before the command
+one, so the SingleThreadedExecutor too takes a new scan before a command that
+arrived with it; zone counts are computed once per scan (CollisionMonitor).
 """
 from __future__ import annotations
 
@@ -41,7 +48,7 @@ from uesf_policy_node.collision_monitor import (
     DEFAULT_TIME_BEFORE_COLLISION_S, NO_INPUT, SHAPE_TYPES, CollisionMonitor,
     CollisionMonitorConfig, CollisionMonitorConfigError, MonitorState, PolygonConfig,
     points_from_scan)
-from uesf_policy_node.ros_main import StartupError, run
+from uesf_policy_node.ros_main import EXECUTOR_EVENTS, EXECUTOR_KINDS, StartupError, run
 
 try:  # a ROS 2 install's, or the workspace's src/tf2_msgs
     from tf2_msgs.msg import TFMessage
@@ -107,9 +114,12 @@ class CollisionMonitorNode(Node):
         self.cmd_pub = self.create_publisher(cmd_type, self.cmd_out_topic, QOS_CMD)
         self.state_pub = self.create_publisher(String, self.state_topic, QOS_CMD)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        cmd_sub = self.create_subscription(cmd_type, self.cmd_in_topic, self._on_cmd, QOS_CMD)
+        # The scan subscription first: when a scan and a command are ready in the same wait,
+        # the SingleThreadedExecutor runs callbacks in creation order, so the command is
+        # judged against the new scan rather than answered on the old one.
         scan_sub = self.create_subscription(LaserScan, self.scan_topic, self._on_scan,
                                             qos_profile_sensor_data)
+        cmd_sub = self.create_subscription(cmd_type, self.cmd_in_topic, self._on_cmd, QOS_CMD)
         # resolved names (after remapping), for the logs
         self.cmd_in_topic, self.cmd_out_topic = cmd_sub.topic_name, self.cmd_pub.topic_name
         self.scan_topic = scan_sub.topic_name
@@ -150,6 +160,12 @@ class CollisionMonitorNode(Node):
                              "std_msgs/String JSON: action, polygon, scale per command")
         self.stamped = d("enable_stamped_cmd_vel", False,
                          "geometry_msgs/TwistStamped in and out instead of Twist")
+        self.executor_kind = d("executor", EXECUTOR_EVENTS,
+                               f"rclpy executor: {', '.join(EXECUTOR_KINDS)} (events: rclpy's "
+                               f"EventsExecutor where installed, else single_threaded)")
+        if self.executor_kind not in EXECUTOR_KINDS:
+            raise StartupError(f"executor must be one of {', '.join(EXECUTOR_KINDS)}, got "
+                               f"{self.executor_kind!r}")
         source_timeout = d("source_timeout", DEFAULT_SOURCE_TIMEOUT_S,
                            "scan older than this [s] -> stop", float_range=(0.01, 60.0))
         cmd_timeout = d("cmd_vel_in_timeout", DEFAULT_CMD_VEL_IN_TIMEOUT_S,
