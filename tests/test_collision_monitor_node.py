@@ -156,8 +156,11 @@ def test_monitor_over_dds(rclpy_node, ros2_cmd, repo_root, tmp_path):
 
         # a clear scan: the command passes unchanged
         side.lidar_on = True
-        time.sleep(0.5)
+        deadline = time.monotonic() + WAIT_S   # until the first scan has reached the monitor
         cmd, state = side.answer(0.5, 0.2)
+        while state["polygon"] == "stale_scan" and time.monotonic() < deadline:
+            time.sleep(0.1)
+            cmd, state = side.answer(0.5, 0.2)
         assert (cmd.linear.x, cmd.angular.z) == pytest.approx((0.5, 0.2))
         assert state["action"] == "do_nothing"
 
