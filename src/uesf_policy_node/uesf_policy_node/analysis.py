@@ -63,6 +63,8 @@ def loss_split(checkpoint, train_dirs, val_dirs, stride: int = 4, batch: int = 6
     sums = {g: [0.0, 0.0, 0] for g in GROUPS}       # model sq. error, baseline sq. error, valid entries
     commands = {g: [] for g in GROUPS}               # (v, omega) of the model, then of the label
     look = config.ctrl_lookahead
+    kw = {"dt": config.dt, "lookahead": look, "max_linear": config.max_linear,
+          "max_angular": config.max_angular, "min_linear": config.min_linear}   # the controller's conversion
     for i in range(0, len(samples), batch):
         chunk = samples[i:i + batch]
         b, _ = maker(chunk)
@@ -82,8 +84,6 @@ def loss_split(checkpoint, train_dirs, val_dirs, stride: int = 4, batch: int = 6
             if n == 0:
                 continue
             if bool(b["waypoint_mask"][k].reshape(len(target[k]), -1)[look - 1].all()):
-                kw = {"dt": config.dt, "lookahead": look, "max_linear": config.max_linear,
-                      "max_angular": config.max_angular, "min_linear": config.min_linear}
                 pred = model.metric_waypoints(out["waypoints"][k]).numpy()
                 commands[_group(stage, visible)].append(
                     (*waypoints_to_velocity(pred, **kw), *waypoints_to_velocity(b["waypoints"][k].numpy(), **kw)))
