@@ -76,7 +76,7 @@ OPTIMIZER_FILE = "optimizer.safetensors"
 STATE_FILE = "trainer_state.json"
 BEST_TMP_DIR = ".best.tmp"
 # aux_*_acc: validation accuracy of the auxiliary heads (--aux-heads), blank otherwise
-AUX_ACC_FIELDS = ("aux_visible_acc", "aux_bearing_acc", "aux_distance_acc")
+AUX_ACC_FIELDS = tuple(f"aux_{n}_acc" for n in SeekFollowVLA.AUX_NAMES)  # the names aux_loss reports
 METRIC_FIELDS = ("step", "epoch", "phase", "loss", "l_wp", "ce", "router_acc", "lr", "val_loss",
                  "samples_per_s", "unique_frames", "wall_s") + AUX_ACC_FIELDS
 TRAINER_STATE_VERSION = 1
