@@ -76,6 +76,26 @@ def test_sampler_covers_each_sample_once_per_epoch_and_shards():
         ds.ChunkBatchSampler([3], batch_size=8)
 
 
+def test_sampler_repeats_weight_episodes_per_epoch():
+    lengths = [20, 12, 30]
+    s = ds.ChunkBatchSampler(lengths, batch_size=4, chunk_len=3, stride=2, seed=1, repeats=[1, 3, 1])
+    flat = [x for b in s.epoch(0) for x in b]
+    assert len(s) == (20 + 3 * 12 + 30) // 4 and len(flat) == len(s) * 4
+    counts = {}
+    for x in flat:
+        counts[x] = counts.get(x, 0) + 1
+    # 86 windows = 21 batches + 2 cut from the stream's end: a window of episode 1 is in the
+    # epoch three times (twice if one copy was cut), every other window once
+    assert sorted({counts[x] for x in counts if x[0] == 1}) in ([3], [2, 3])
+    assert {counts[x] for x in counts if x[0] != 1} == {1}
+    assert ds.ChunkBatchSampler(lengths, 4, 3, 2, seed=1, repeats=None).epoch(0) == \
+        ds.ChunkBatchSampler(lengths, 4, 3, 2, seed=1, repeats=[1, 1, 1]).epoch(0)
+    with pytest.raises(ValueError, match="one each"):
+        ds.ChunkBatchSampler(lengths, 4, repeats=[1, 2])
+    with pytest.raises(ValueError, match="whole numbers"):
+        ds.ChunkBatchSampler(lengths, 4, repeats=[1, 0, 1])
+
+
 def test_batch_frames_encodes_each_frame_once(episode_dir):
     dset = ds.ExpertDataset([episode_dir])
     samples = [(0, t) for t in range(10, 21)]  # 11 consecutive windows

@@ -213,7 +213,7 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     try:
         assert train.main(["--head", "dual-td", "--data", str(labelled), "--val", str(labelled), "--out", str(out),
                            "--init", str(perc),
-                           "--freeze-vision", "--aux-heads", "--grid-pos-embed",
+                           "--freeze-vision", "--aux-heads", "--grid-pos-embed", "--data-repeat", "2",
                            "--token-noise", "0.5", "--token-dropout", "0.2",
                            "--steps", "6", "--val-every", "3", "--val-batches", "1",
                            "--batch", "8", "--threads", "1", "--no-progress", "--log-every", "2"]) == 0
@@ -222,6 +222,7 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     meta = json.loads((out / "training.json").read_text())
     assert meta["freeze_vision"] and meta["encoder_hash"] == report["encoder_hash"] and meta["aux_heads"]
     assert meta["token_noise"] == 0.5 and meta["token_dropout"] == 0.2
+    assert meta["data"]["train_repeat"] == [2]
     import csv
     with open(out / "metrics.csv", newline="") as fh:
         val_rows = [r for r in csv.DictReader(fh) if r["phase"] == "val"]

@@ -138,6 +138,9 @@ def test_bad_input_is_one_line_error(tmp_path, capsys):
     assert err.startswith("train:") and "gen_data" in err and "\n" not in err
     with pytest.raises(SystemExit):
         train.main(["--head", "dual-pa", "--data", "x", "--out", "y", "--lr", "0"])
+    with pytest.raises(SystemExit):   # one --data-repeat per --data directory
+        train.main(["--head", "dual-pa", "--data", "x", "z", "--out", "y", "--data-repeat", "2"])
+    assert "--data-repeat" in capsys.readouterr().err
 
 
 def test_hparam_presets():

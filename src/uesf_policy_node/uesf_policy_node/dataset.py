@@ -354,7 +354,8 @@ class ExpertDataset:
         self.directories = [Path(d) for d in directories]
         self.window = int(window)
         self.episodes: list[EpisodeData] = []
-        for d in self.directories:
+        self.directory_index: list[int] = []   # per episode: which of ``directories`` holds it
+        for k, d in enumerate(self.directories):
             if not d.is_dir():
                 raise DatasetError(f"dataset directory {d} does not exist: create it with "
                                    f"`ros2 run uesf_sim_bridge gen_data --out {d} ...`")
@@ -365,6 +366,7 @@ class ExpertDataset:
             for entry in entries:
                 npz, _ = episode_paths(d, entry["episode_id"])
                 self.episodes.append(EpisodeData(npz, entry))
+                self.directory_index.append(k)
         ids = [e.episode_id for e in self.episodes]
         if len(set(ids)) != len(ids):
             raise DatasetError("the same episode appears in two dataset directories: pass each once")
@@ -410,8 +412,9 @@ class ChunkBatchSampler:
     Each episode's steps are split by residue modulo `stride` into runs
     r, r + stride, r + 2 stride, ... cut into chunks of `chunk_len`; the chunks of
     all episodes are shuffled (seeded by (seed, epoch)), concatenated and cut into
-    batches of `batch_size`.  Every sample appears exactly once per epoch (the
-    remainder that does not fill a last batch is dropped), and the windows of a
+    batches of `batch_size`.  Every sample appears exactly once per epoch, or
+    ``repeats[episode]`` times when given (the remainder that does not fill a last
+    batch is dropped; a repeat's chunks are shuffled like any other), and the windows of a
     chunk share most of their frames, so a trainer encodes each frame once per
     batch.  With several ranks each takes every world_size-th batch (equal counts).
     """
@@ -423,15 +426,27 @@ class ChunkBatchSampler:
     seed: int = 0
     rank: int = 0
     world_size: int = 1
+    repeats: Sequence[int] | None = None   # per episode: times its windows appear per epoch (None: once)
 
     def __post_init__(self):
         if self.batch_size < 1 or self.chunk_len < 1 or self.stride < 1:
             raise ValueError("batch_size, chunk_len and stride must be >= 1")
+        if self.repeats is not None:
+            if len(self.repeats) != len(self.lengths):
+                raise ValueError(f"{len(self.repeats)} repeats for {len(self.lengths)} episodes: give one each")
+            if any(int(r) != r or r < 1 for r in self.repeats):
+                raise ValueError(f"repeats must be whole numbers >= 1, got {sorted(set(self.repeats))}")
         if not 0 <= self.rank < self.world_size:
             raise ValueError(f"rank {self.rank} outside world_size {self.world_size}")
-        if sum(self.lengths) < self.batch_size * self.world_size:
+        if self._samples() < self.batch_size * self.world_size:
             raise ValueError(f"{sum(self.lengths)} samples cannot fill one batch of {self.batch_size} per rank "
                              f"on {self.world_size} rank(s): generate more episodes or lower --batch")
+
+    def _repeat(self, ep: int) -> int:
+        return 1 if self.repeats is None else int(self.repeats[ep])
+
+    def _samples(self) -> int:
+        return sum(n * self._repeat(ep) for ep, n in enumerate(self.lengths))
 
     def chunks(self) -> list[list[tuple[int, int]]]:
         out = []
@@ -439,7 +454,7 @@ class ChunkBatchSampler:
             for r in range(min(self.stride, n)):
                 steps = list(range(r, n, self.stride))
                 for i in range(0, len(steps), self.chunk_len):
-                    out.append([(ep, t) for t in steps[i:i + self.chunk_len]])
+                    out.extend([(ep, t) for t in steps[i:i + self.chunk_len]] for _ in range(self._repeat(ep)))
         return out
 
     def epoch(self, epoch: int) -> list[list[tuple[int, int]]]:
@@ -453,7 +468,7 @@ class ChunkBatchSampler:
         return batches[self.rank::self.world_size]
 
     def __len__(self) -> int:
-        n = sum(self.lengths) // self.batch_size
+        n = self._samples() // self.batch_size
         return (n - n % self.world_size) // self.world_size
 
 

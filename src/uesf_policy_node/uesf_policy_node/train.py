@@ -575,6 +575,7 @@ class TrainConfig:
     data: list[str]
     out: str
     val: list[str] = field(default_factory=list)
+    data_repeat: list[int] | None = None  # per --data directory: times its windows appear per epoch
     hparams: str = "tiny"
     hp: OptimConfig | None = None
     steps: int | None = None  # total optimiser steps (default: max_epochs epochs)
@@ -613,6 +614,10 @@ class TrainConfig:
             raise ValueError(f"--head {self.head!r} unknown: use one of {HEADS}")
         if not self.data:
             raise ValueError("--data: give at least one dataset directory (made by gen_data)")
+        if self.data_repeat is not None and (len(self.data_repeat) != len(self.data)
+                                             or min(self.data_repeat) < 1):
+            raise ValueError(f"--data-repeat: one whole number >= 1 per --data directory ({len(self.data)}), "
+                             f"got {self.data_repeat}")
         if self.steps is not None and self.steps < 1:
             raise ValueError("--steps must be >= 1")
         if self.stop_after is not None and self.stop_after < 1:
@@ -693,8 +698,11 @@ class Trainer:
                 raise ds.DatasetError(f"data in {d.directories[0]} is {d.image_size[0]} px but the model takes "
                                       f"{self.config.image_size}: regenerate with gen_data --image-size "
                                       f"{self.config.image_size}")
+        repeats = None if cfg.data_repeat is None else \
+            [cfg.data_repeat[k] for k in self.train_set.directory_index]
         self.sampler = ds.ChunkBatchSampler(self.train_set.lengths, self.hp.batch, self.hp.chunk_len,
-                                            self.hp.stride, cfg.seed, self.dist.rank, self.dist.world_size)
+                                            self.hp.stride, cfg.seed, self.dist.rank, self.dist.world_size,
+                                            repeats=repeats)
         self.grad_accum = resolve_grad_accum(self.hp.batch, self.dist.world_size, cfg.grad_accum, cfg.global_batch)
         self.global_batch = self.hp.batch * self.dist.world_size * self.grad_accum
         self.steps_per_epoch = len(self.sampler) // self.grad_accum
@@ -872,7 +880,8 @@ class Trainer:
                 "aux_heads": bool(self.config.aux_heads), "aux_weight": float(self.config.aux_weight),
                 "grid_pos_embed": bool(self.config.grid_pos_embed),
                 "token_noise": self.cfg.token_noise, "token_dropout": self.cfg.token_dropout,
-                "data": {"train": self.train_set.summary(), "val": self.val_set.summary() if self.val_set else None},
+                "data": {"train": self.train_set.summary(), "val": self.val_set.summary() if self.val_set else None,
+                         "train_repeat": self.cfg.data_repeat},
                 # val L_wp of predictors that ignore the images: a model that has learnt nothing but
                 # the mean motion sits at "mean" (or "stage_mean" if it knows the stage)
                 "val_l_wp_baselines": self.val_baselines(),
@@ -1265,6 +1274,9 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--head", choices=HEADS, required=True)
     p.add_argument("--data", nargs="+", required=True, help="training dataset directories (gen_data --out)")
     p.add_argument("--val", nargs="+", default=[], help="validation dataset directories")
+    p.add_argument("--data-repeat", nargs="+", type=int, default=None, metavar="N",
+                   help="per --data directory: times its windows appear per epoch (default 1 each), e.g. to "
+                        "weight on-policy rounds")
     p.add_argument("--out", required=True, help="output checkpoint directory")
     p.add_argument("--hparams", choices=sorted(HPARAM_PRESETS), default=None,
                    help="hyper-parameter preset (default: tiny for --preset tiny, paper otherwise)")
@@ -1326,7 +1338,8 @@ def parse_args(argv=None) -> TrainConfig:
             if v is not None}
     try:
         hp = OptimConfig(**{**asdict(HPARAM_PRESETS[hp_name]), **over})
-        return TrainConfig(preset=a.preset, head=a.head, data=a.data, val=a.val, out=a.out, hparams=hp_name, hp=hp,
+        return TrainConfig(preset=a.preset, head=a.head, data=a.data, val=a.val, data_repeat=a.data_repeat,
+                           out=a.out, hparams=hp_name, hp=hp,
                            steps=a.steps, stop_after=a.stop_after, time_limit=a.time_limit,
                            val_batches=a.val_batches, log_every=a.log_every, save_every=a.save_every, seed=a.seed,
                            device=a.device, amp=a.amp, threads=a.threads, resume=a.resume, init=a.init,
