@@ -281,7 +281,7 @@ def summary(xs: list[float], unit: str = "ms", digits: int = 2) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from uesf_policy_node.ros_main import EXECUTOR_KINDS
+    from uesf_policy_node.ros.ros_main import EXECUTOR_KINDS
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--scans", type=int, default=500, help="core: scans processed")

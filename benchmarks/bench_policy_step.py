@@ -35,9 +35,9 @@ def _build_runtime(args, cache: bool):
         return PolicyRuntime.from_checkpoint(args.checkpoint, device=args.device, cache_frames=cache,
                                              num_threads=args.threads)
     # Random weights of the real sizes (no pretrained files needed); tiny tokenizer ids are valid ids.
-    from uesf_policy_node.modeling_seekfollow import SeekFollowVLA
-    from uesf_policy_node.presets import make_config
-    from uesf_policy_node.tokenization import train_tiny_tokenizer
+    from uesf_policy_node.model.modeling_seekfollow import SeekFollowVLA
+    from uesf_policy_node.model.presets import make_config
+    from uesf_policy_node.model.tokenization import train_tiny_tokenizer
 
     cfg = make_config(args.preset, "dual-td", eos_token="[EOS]")
     torch.manual_seed(0)

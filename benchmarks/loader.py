@@ -40,7 +40,7 @@ def _make_data(out: Path, image_size: int, follow_steps: int, seek_budget: int) 
 
 
 def _batches(lengths, batch: int, chunk_len: int, n: int):
-    from uesf_policy_node.dataset import ChunkBatchSampler
+    from uesf_policy_node.training.dataset import ChunkBatchSampler
     sampler = ChunkBatchSampler(lengths, batch, chunk_len, 1, seed=0)
     out, epoch = [], 0
     while len(out) < n:
@@ -51,7 +51,7 @@ def _batches(lengths, batch: int, chunk_len: int, n: int):
 
 def _time_setting(dataset, tokenizer, config, device, batches, n, uint8):
     """(seconds for batches[1:], frames made) with n loader workers (0: in this process)."""
-    from uesf_policy_node import train
+    from uesf_policy_node.training import train
     maker = train.BatchMaker(dataset, tokenizer, config, device)
     if uint8:
         maker.normalise_on_host = False              # host() leaves the frames uint8, as for a GPU
@@ -79,9 +79,9 @@ def measure(data: Path, workers: list[int], n_batches: int, batch: int, chunk_le
             uint8: bool = False, rounds: int = 1):
     import torch
 
-    from uesf_policy_node.dataset import ExpertDataset
-    from uesf_policy_node.presets import make_config
-    from uesf_policy_node.tokenization import train_tiny_tokenizer
+    from uesf_policy_node.model.presets import make_config
+    from uesf_policy_node.model.tokenization import train_tiny_tokenizer
+    from uesf_policy_node.training.dataset import ExpertDataset
 
     torch.set_num_threads(1)
     probe = ExpertDataset([data])

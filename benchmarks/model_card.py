@@ -62,7 +62,8 @@ def card(checkpoint: Path, eval_dir: Path | None, name: str, notes: str = "") ->
         f"(world size {tr['world_size']}, bf16 {tr['amp_bf16']}), finished {tr.get('finished_utc', '?')}.",
         f"- Hyper-parameters (`{tr['hparams_preset']}`): " + ", ".join(f"{k} {v}" for k, v in hp.items()) + ".",
         *([f"- Vision: the towers were pretrained on single frames against the simulator's labels "
-           f"(`python -m uesf_policy_node.perception`), then frozen; the policy trained on their cached tokens "
+           f"(`python -m uesf_policy_node.training.perception`), then frozen; the policy trained on their cached "
+           f"tokens "
            f"(encoder hash `{tr.get('encoder_hash')}`); auxiliary target heads "
            f"{'on, weight ' + str(tr.get('aux_weight')) if tr.get('aux_heads') else 'off'}."]
           if tr.get("freeze_vision") else []),

@@ -45,17 +45,17 @@ gen --split train --setting single --episodes "$TRAIN_SINGLE" --out "$DATA"
 
 stage "2/4 perception pretraining -> $RUNS/perception"
 resume=(); [ -f "$RUNS/perception/last/state.json" ] && resume=(--resume)
-$NICE python -m uesf_policy_node.perception --data "$DATA" --val "$VAL" --out "$RUNS/perception" \
+$NICE python -m uesf_policy_node.training.perception --data "$DATA" --val "$VAL" --out "$RUNS/perception" \
   --head "$HEAD" --steps "$PERCEPTION_STEPS" --threads 1 --no-progress "${resume[@]}"
 
 stage "3/4 feature caches (frozen towers)"
-$NICE python -m uesf_policy_node.feature_cache --checkpoint "$RUNS/perception" --data "$DATA" "$VAL" \
+$NICE python -m uesf_policy_node.training.feature_cache --checkpoint "$RUNS/perception" --data "$DATA" "$VAL" \
   --threads 1 --no-progress
 
 stage "4/4 policy on cached tokens -> $RUNS/default-$HEAD"
 resume=(); [ -f "$RUNS/default-$HEAD/last/trainer_state.json" ] && resume=(--resume)
 init=(--init "$RUNS/perception"); [ ${#resume[@]} -gt 0 ] && init=()
-$NICE python -m uesf_policy_node.train --preset tiny --head "$HEAD" --data "$DATA" --val "$VAL" \
+$NICE python -m uesf_policy_node.training.train --preset tiny --head "$HEAD" --data "$DATA" --val "$VAL" \
   --out "$RUNS/default-$HEAD" "${init[@]}" "${resume[@]}" --freeze-vision --aux-heads --grid-pos-embed \
   --steps "$POLICY_STEPS" --lr 3e-4 --weight-decay 0.1 --token-noise 0.5 --token-dropout 0.2 --chunk-len 1 \
   --val-every 250 --val-batches 40 --patience 6 --threads 1 --no-progress

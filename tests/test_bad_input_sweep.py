@@ -196,7 +196,7 @@ class Corpus:
 
     # -- saved training states (--resume)
     def runs(self) -> None:
-        from uesf_policy_node import perception, train
+        from uesf_policy_node.training import perception, train
         good = self.root / "run-train-good"
         assert train.main(["--head", "single", "--data", self["data_good"], "--out", str(good), "--batch", "2",
                            "--steps", "2", "--stop-after", "1", "--val-batches", "1", "--no-progress",
@@ -261,7 +261,7 @@ def _c(name):
     return lambda c: c[name]
 
 
-def _data(tool_argv, fault, subprocess=False, tool="uesf_policy_node.train"):
+def _data(tool_argv, fault, subprocess=False, tool="uesf_policy_node.training.train"):
     return Case(tool, f"data {fault}", lambda c, t: tool_argv(c, t, c[f"data_{fault}"]),
                 _c(f"data_{fault}_file") if fault not in ("missing", "file", "empty_dir") else _c(fault),
                 subprocess=subprocess)
@@ -368,52 +368,54 @@ CASES: list[Case] = [
     # ---- train
     _data(_train, "npz_truncated", subprocess=True),
     *[_data(_train, f) for f in DATA_FAULTS[1:] if f not in ("npz_empty", "entry_truncated", "entry_list")],
-    *[Case("uesf_policy_node.train", f"data {f}", (lambda k: lambda c, t: _train(c, t, c[k]))(f), _c(f))
+    *[Case("uesf_policy_node.training.train", f"data {f}", (lambda k: lambda c, t: _train(c, t, c[k]))(f), _c(f))
       for f in ("missing", "file", "empty_dir")],
-    *[Case("uesf_policy_node.train", f"--init {f}", (lambda k: lambda c, t: [
+    *[Case("uesf_policy_node.training.train", f"--init {f}", (lambda k: lambda c, t: [
         *_train(c, t, c["data_good"]), "--init", c[k]])(f"ckpt_{f}"), _c(f"ckpt_{f}"))
       for f in ("weights_truncated", "config_nan", "config_huge")],
-    *[Case("uesf_policy_node.train", f"--resume {f}", (lambda k: lambda c, t: [
+    *[Case("uesf_policy_node.training.train", f"--resume {f}", (lambda k: lambda c, t: [
         "--data", c["data_good"], "--out", c[k], "--head", "single", "--batch", "2", "--steps", "2",
         "--val-batches", "1", "--no-progress", "--threads", "1", "--resume"])(f"train_{f}"), _c(f"train_{f}"))
       for f in ("state_truncated", "state_list", "state_wrong_type", "state_nan",
                                                    "optimizer_truncated", "rng_is_json", "metrics_no_step")],
     # ---- perception
-    _data(_perception, "npz_bitflip", subprocess=True, tool="uesf_policy_node.perception"),
-    _data(_perception, "entry_wrong_types", tool="uesf_policy_node.perception"),
-    Case("uesf_policy_node.perception", "--init checkpoint config wrong type", lambda c, t: [
+    _data(_perception, "npz_bitflip", subprocess=True, tool="uesf_policy_node.training.perception"),
+    _data(_perception, "entry_wrong_types", tool="uesf_policy_node.training.perception"),
+    Case("uesf_policy_node.training.perception", "--init checkpoint config wrong type", lambda c, t: [
         *_perception(c, t, c["data_good"]), "--init", c["ckpt_config_wrong_type"]], _c("ckpt_config_wrong_type")),
-    Case("uesf_policy_node.perception", "--init heads bit-flipped", lambda c, t: [
+    Case("uesf_policy_node.training.perception", "--init heads bit-flipped", lambda c, t: [
         *_perception(c, t, c["data_good"]), "--init", c["perception_init_heads_bitflip"]],
         _c("perception_init_heads_bitflip")),
-    *[Case("uesf_policy_node.perception", f"--resume {f}", (lambda k: lambda c, t: [
+    *[Case("uesf_policy_node.training.perception", f"--resume {f}", (lambda k: lambda c, t: [
         "--data", c["data_good"], "--out", c[k], "--steps", "2", "--batch", "2", "--val-every", "1", "--no-progress",
         "--threads", "1", "--resume"])(f"perception_{f}"), _c(f"perception_{f}"))
       for f in ("state_wrong_type", "state_nan", "heads_truncated")],
     # ---- feature_cache
-    Case("uesf_policy_node.feature_cache", "checkpoint config NaN", lambda c, t: [
+    Case("uesf_policy_node.training.feature_cache", "checkpoint config NaN", lambda c, t: [
         "--checkpoint", c["ckpt_config_nan"], "--data", c["data_good"], "--no-progress"], _c("ckpt_config_nan"),
         subprocess=True),
-    *[Case("uesf_policy_node.feature_cache", f"checkpoint {f}", (lambda k: lambda c, t: [
+    *[Case("uesf_policy_node.training.feature_cache", f"checkpoint {f}", (lambda k: lambda c, t: [
         "--checkpoint", c[k], "--data", c["data_good"], "--no-progress"])(f"ckpt_{f}"), _c(f"ckpt_{f}"))
       for f in ("weights_are_json", "weights_bitflip", "config_list", "tokenizer_truncated")],
-    *[_data(_feature_cache, f, tool="uesf_policy_node.feature_cache") for f in
+    *[_data(_feature_cache, f, tool="uesf_policy_node.training.feature_cache") for f in
       ("npz_truncated", "npz_strings", "entry_bitflip", "entry_wrong_types", "entry_huge")],
     # ---- analysis
-    _data(_analysis, "entry_wrong_types", subprocess=True, tool="uesf_policy_node.analysis"),
-    *[_data(_analysis, f, tool="uesf_policy_node.analysis") for f in ("npz_empty", "entry_nan", "npz_is_json")],
-    Case("uesf_policy_node.analysis", "checkpoint config huge", lambda c, t: [
+    _data(_analysis, "entry_wrong_types", subprocess=True, tool="uesf_policy_node.training.analysis"),
+    *[_data(_analysis, f, tool="uesf_policy_node.training.analysis")
+      for f in ("npz_empty", "entry_nan", "npz_is_json")],
+    Case("uesf_policy_node.training.analysis", "checkpoint config huge", lambda c, t: [
         "--checkpoint", c["ckpt_config_huge"], "--train", c["data_good"], "--val", c["data_good"]],
         _c("ckpt_config_huge")),
-    Case("uesf_policy_node.analysis", "--json a directory", lambda c, t: [
+    Case("uesf_policy_node.training.analysis", "--json a directory", lambda c, t: [
         "--checkpoint", str(CKPT), "--train", c["data_good"], "--val", c["data_good"], "--json", c["empty_dir"]],
         _c("empty_dir")),
     # ---- memory_plan (numbers only)
-    Case("uesf_policy_node.memory_plan", "--gpu-gb NaN", lambda c, t: ["--gpu-gb", "nan"], lambda c: "--gpu-gb",
-         subprocess=True),
-    Case("uesf_policy_node.memory_plan", "--gpu-gb huge (inf)", lambda c, t: ["--gpu-gb", "1e400"],
+    Case("uesf_policy_node.training.memory_plan", "--gpu-gb NaN", lambda c, t: ["--gpu-gb", "nan"],
+         lambda c: "--gpu-gb", subprocess=True),
+    Case("uesf_policy_node.training.memory_plan", "--gpu-gb huge (inf)", lambda c, t: ["--gpu-gb", "1e400"],
          lambda c: "--gpu-gb"),
-    Case("uesf_policy_node.memory_plan", "--frames negative", lambda c, t: ["--frames", "-5"], lambda c: "--frames"),
+    Case("uesf_policy_node.training.memory_plan", "--frames negative", lambda c, t: ["--frames", "-5"],
+         lambda c: "--frames"),
     # ---- record, camera_clip (ROS nodes: real subprocesses only; they start rclpy first)
     Case("uesf_bringup.record", "--out an existing file", lambda c, t: ["--out", c["file"]], _c("file"),
          subprocess=True),

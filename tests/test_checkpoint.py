@@ -8,9 +8,9 @@ import pytest
 import torch
 from safetensors.torch import load_file, save_file
 
-from uesf_policy_node import checkpoint as ck
-from uesf_policy_node.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from uesf_policy_node.tokenization import EOS_TOKEN, encode_instruction, load_tokenizer, train_tiny_tokenizer
+from uesf_policy_node.model import checkpoint as ck
+from uesf_policy_node.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from uesf_policy_node.model.tokenization import EOS_TOKEN, encode_instruction, load_tokenizer, train_tiny_tokenizer
 
 
 @pytest.fixture(scope="module")

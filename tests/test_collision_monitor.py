@@ -6,9 +6,19 @@ import numpy as np
 import pytest
 
 from uesf_policy_node.collision_monitor import (
-    ACTION_APPROACH, ACTION_DO_NOTHING, ACTION_SLOWDOWN, ACTION_STOP, STALE_SCAN, CollisionMonitor,
-    CollisionMonitorConfig, CollisionMonitorConfigError, PolygonConfig, parse_points,
-    points_from_scan, unicycle_poses)
+    ACTION_APPROACH,
+    ACTION_DO_NOTHING,
+    ACTION_SLOWDOWN,
+    ACTION_STOP,
+    STALE_SCAN,
+    CollisionMonitor,
+    CollisionMonitorConfig,
+    CollisionMonitorConfigError,
+    PolygonConfig,
+    parse_points,
+    points_from_scan,
+    unicycle_poses,
+)
 
 STOP_BOX = "[[0.4, 0.25], [0.4, -0.25], [0.0, -0.25], [0.0, 0.25]]"
 SLOW_BOX = "[[1.0, 0.3], [1.0, -0.3], [0.0, -0.3], [0.0, 0.3]]"

@@ -284,7 +284,7 @@ def test_events_executor_falls_back_where_rclpy_has_none(rclpy_node, monkeypatch
     said once."""
     from rclpy.executors import SingleThreadedExecutor
 
-    from uesf_policy_node import ros_main
+    from uesf_policy_node.ros import ros_main
 
     said: list[str] = []
     if ros_main.events_executor_class() is not None:

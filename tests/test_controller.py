@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from uesf_policy_node.controller import clamp_command, waypoints_to_velocity
-from uesf_policy_node.presets import make_config
+from uesf_policy_node.model.presets import make_config
 
 
 def unicycle_waypoints(v: float, omega: float, m: int = 10, dt: float = 0.1) -> np.ndarray:

@@ -36,7 +36,7 @@ def data_dir(tmp_path_factory):
 
 
 def _episodes(data_dir):
-    from uesf_policy_node.dataset import ExpertDataset
+    from uesf_policy_node.training.dataset import ExpertDataset
     return ExpertDataset([data_dir])
 
 
@@ -228,5 +228,5 @@ def test_a_dead_worker_ends_the_run_with_one_line_and_resume_makes_the_rest(tmp_
     assert proc.returncode == 2 and len(lines) == 1 and "worker process died" in lines[0], err
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
-    from uesf_policy_node import dataset as ds
+    from uesf_policy_node.training import dataset as ds
     assert len(ds.ExpertDataset([out]).episodes) == 4

@@ -6,8 +6,8 @@ import math
 import pytest
 import torch
 
-from uesf_policy_node.modeling_seekfollow import SeekFollowVLA, masked_waypoint_mse
-from uesf_policy_node.presets import make_config
+from uesf_policy_node.model.modeling_seekfollow import SeekFollowVLA, masked_waypoint_mse
+from uesf_policy_node.model.presets import make_config
 
 
 def test_masked_mse_hand_computed():

@@ -9,14 +9,14 @@ import sys
 import pytest
 
 from conftest import make_expert_episode
-from uesf_policy_node import memory_plan as mp
+from uesf_policy_node.training import memory_plan as mp
 
 # Runs in a fresh process: the trainer's own train_step on real data, peak resident memory measured.
 _MEASURE = r"""
 import json, re, sys
 import torch
-from uesf_policy_node import dataset as ds, memory_plan as mp
-from uesf_policy_node.train import OptimConfig, Trainer, TrainConfig
+from uesf_policy_node.training import dataset as ds, memory_plan as mp
+from uesf_policy_node.training.train import OptimConfig, Trainer, TrainConfig
 
 data, out, ckpt = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
 def status(key):
@@ -114,7 +114,8 @@ def test_the_docs_table_is_the_planners_output(repo_root):
     """docs/training.md section 5 shows `memory_plan --sweep` as it is (regenerate it when the planner changes)."""
     docs = (repo_root / "docs" / "training.md").read_text()
     table = mp.sweep_table()
-    assert table in docs, "docs/training.md's table differs from `python -m uesf_policy_node.memory_plan --sweep`"
+    assert table in docs, \
+        "docs/training.md's table differs from `python -m uesf_policy_node.training.memory_plan --sweep`"
     rows = [r for r in table.splitlines()[2:]]
     assert any(r.startswith("| paper | fsdp") and "= 22 |" in r and r.endswith("| yes |") for r in rows)
     assert any(r.startswith("| open | ddp x 1 |") and r.endswith("| yes |") for r in rows)

@@ -4,8 +4,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from uesf_policy_node.modeling_seekfollow import SeekFollowVLA, align_grid, grid_pool, tokens_to_grid
-from uesf_policy_node.presets import make_config
+from uesf_policy_node.model.modeling_seekfollow import SeekFollowVLA, align_grid, grid_pool, tokens_to_grid
+from uesf_policy_node.model.presets import make_config
 
 HEADS = ("single", "dual-pa", "dual-td")
 B, T, S = 2, 32, 128
@@ -179,9 +179,9 @@ def test_training_step_reaches_every_head(head):
 def test_grid_pos_embed_marks_each_cell_and_survives_a_checkpoint(tmp_path):
     """With grid_pos_embed, the projected fine token of cell k carries fine_pos[k] and every history
     frame's coarse cell j carries coarse_pos[j]; the embedding is saved and reloaded with the checkpoint."""
-    from uesf_policy_node.checkpoint import load_checkpoint, save_checkpoint
-    from uesf_policy_node.presets import TINY_VOCAB_SIZE
-    from uesf_policy_node.tokenization import train_tiny_tokenizer
+    from uesf_policy_node.model.checkpoint import load_checkpoint, save_checkpoint
+    from uesf_policy_node.model.presets import TINY_VOCAB_SIZE
+    from uesf_policy_node.model.tokenization import train_tiny_tokenizer
     torch.manual_seed(0)
     m = SeekFollowVLA(make_config("tiny", "single")).eval()
     fine, coarse = torch.randn(1, 64, m.vision.channels), torch.randn(1, 31, 4, m.vision.channels)

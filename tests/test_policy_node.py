@@ -445,7 +445,7 @@ def _peak_rss_mb(pid: int) -> int:
 def test_stamped_compressed_and_sigint(ros2_cmd, tmp_path, checkpoint_config, image_bombs):
     """Also: an untrained checkpoint (make_default_checkpoint's placeholder) is announced
     at start-up and keeps the diagnostics at WARN."""
-    from uesf_policy_node.checkpoint import make_default_checkpoint
+    from uesf_policy_node.model.checkpoint import make_default_checkpoint
     cfg, _ = checkpoint_config
     untrained = make_default_checkpoint(tmp_path / "untrained", seed=0)
     ctx, node = make_bus_node()

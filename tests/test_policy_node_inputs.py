@@ -9,7 +9,7 @@ import pytest
 
 from uesf_bringup.camera_clip import CorridorScene, parse_size
 from uesf_policy_node.conversions import MAX_IMAGE_SIDE, BadImage, compressed_to_rgb, image_to_rgb, yaw_to_quaternion
-from uesf_policy_node.node import PolicyNodeConfig, StartupError
+from uesf_policy_node.ros.node import PolicyNodeConfig, StartupError
 
 RNG = np.random.default_rng(0)
 RGB = RNG.integers(0, 256, size=(5, 7, 3), dtype=np.uint8)      # (H, W, 3)

@@ -7,10 +7,10 @@ import pytest
 import torch
 from transformers import DINOv3ViTConfig, DINOv3ViTModel, Qwen3Config, Qwen3ForCausalLM, SiglipConfig, SiglipModel
 
-from uesf_policy_node import presets
-from uesf_policy_node.checkpoint import load_checkpoint, save_checkpoint
-from uesf_policy_node.modeling_seekfollow import SeekFollowVLA
-from uesf_policy_node.tokenization import TOKENIZER_FILE, train_tiny_tokenizer
+from uesf_policy_node.model import presets
+from uesf_policy_node.model.checkpoint import load_checkpoint, save_checkpoint
+from uesf_policy_node.model.modeling_seekfollow import SeekFollowVLA
+from uesf_policy_node.model.tokenization import TOKENIZER_FILE, train_tiny_tokenizer
 
 # (preset, DINOv3 width, SigLIP width, Qwen3 width)
 REAL_SIZES = [("open", 384, 1152, 1024), ("paper", 1024, 1152, 2560)]
@@ -83,7 +83,7 @@ def _save_tiny_pretrained(root):
 
 
 def test_local_pretrained_dirs_code_path(tmp_path):
-    from uesf_policy_node.checkpoint import build_random_model
+    from uesf_policy_node.model.checkpoint import build_random_model
 
     paths, (qwen, siglip, dino) = _save_tiny_pretrained(tmp_path / "hf")
     model, tokenizer = build_random_model("open", "dual-td", image_size=64, grid_size=4, fine_tokens=16,

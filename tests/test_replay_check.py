@@ -255,8 +255,8 @@ def test_checkpoint_hash_covers_the_model_files_only(tmp_path):
     import shutil
 
     from uesf_bringup.bagio import CHECKPOINT_FILES
-    from uesf_policy_node.checkpoint import CONFIG_FILE, WEIGHTS_FILE
-    from uesf_policy_node.tokenization import TOKENIZER_FILE
+    from uesf_policy_node.model.checkpoint import CONFIG_FILE, WEIGHTS_FILE
+    from uesf_policy_node.model.tokenization import TOKENIZER_FILE
     assert set(CHECKPOINT_FILES) == {CONFIG_FILE, WEIGHTS_FILE, TOKENIZER_FILE}
     ck = tmp_path / "ck"
     ck.mkdir()

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from uesf_policy_node.checkpoint import CheckpointError
+from uesf_policy_node.model.checkpoint import CheckpointError
 from uesf_policy_node.runtime import PolicyRuntime, StepResult
 
 INSTRUCTION = "Find the tall woman with a brown ponytail in a red hoodie in the kitchen and follow her."
@@ -121,7 +121,7 @@ def test_instruction_matters(runtime):
 
 
 def test_single_head_checkpoint_reports_unknown_phase(tmp_path):
-    from uesf_policy_node.checkpoint import build_random_model, save_checkpoint
+    from uesf_policy_node.model.checkpoint import build_random_model, save_checkpoint
 
     model, tok = build_random_model("tiny", "single", seed=1)
     rt = PolicyRuntime.from_checkpoint(save_checkpoint(model, tok, tmp_path / "single"))

@@ -92,9 +92,9 @@ def test_servo_teacher_follows_without_the_planner(monkeypatch):
 def test_on_policy_round_labels_the_drivers_states_with_the_teacher(tmp_path):
     """gen_data --driver: the checkpoint drives (beta 0) or the teacher does (beta 1); either way
     the teacher's command at each visited state is the label, as waypoints the controller inverts."""
-    from uesf_policy_node.checkpoint import DEFAULT_CHECKPOINT_DIR
     from uesf_policy_node.controller import waypoints_to_velocity
-    from uesf_policy_node.dataset import ExpertDataset
+    from uesf_policy_node.model.checkpoint import DEFAULT_CHECKPOINT_DIR
+    from uesf_policy_node.training.dataset import ExpertDataset
     from uesf_sim_bridge.cli.gen_data import main
     common = ["--split", "train", "--setting", "single", "--episodes", "1", "--mode", "follow",
               "--teacher", "teacher-servo", "--follow-steps", "15", "--no-progress", "--no-labels"]
@@ -158,7 +158,7 @@ def labelled(tmp_path_factory):
 
 
 def test_gen_data_stores_labels_that_match_the_scene(labelled):
-    from uesf_policy_node.dataset import ExpertDataset
+    from uesf_policy_node.training.dataset import ExpertDataset
     data = ExpertDataset([labelled])
     assert sorted(e.episode_id for e in data.episodes) == ["train-single-0000", "train-single-0000-follow"]
     fol = next(e for e in data.episodes if e.episode_id.endswith("-follow"))
@@ -180,8 +180,8 @@ def test_gen_data_stores_labels_that_match_the_scene(labelled):
 
 
 def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
-    from uesf_policy_node import feature_cache, perception, train
-    from uesf_policy_node.dataset import ExpertDataset
+    from uesf_policy_node.training import feature_cache, perception, train
+    from uesf_policy_node.training.dataset import ExpertDataset
 
     perc = tmp_path / "perc"
     assert perception.main(["--data", str(labelled), "--val", str(labelled), "--out", str(perc), "--steps", "4",
@@ -207,7 +207,7 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
         raise AssertionError("the towers ran during frozen-vision training")
 
     out = tmp_path / "ckpt"
-    import uesf_policy_node.modeling_seekfollow as mod
+    import uesf_policy_node.model.modeling_seekfollow as mod
     orig = mod.VisionTowers.forward
     mod.VisionTowers.forward = boom
     try:
@@ -228,7 +228,7 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
         val_rows = [r for r in csv.DictReader(fh) if r["phase"] == "val"]
     assert val_rows and all(0.0 <= float(r["aux_bearing_acc"]) <= 1.0 for r in val_rows)
     # the augmentation changes training batches only; validation batches are the cached tokens
-    from uesf_policy_node.checkpoint import load_checkpoint
+    from uesf_policy_node.model.checkpoint import load_checkpoint
     model, tok, cfg = load_checkpoint(out, "cpu")
     data = ExpertDataset([labelled])
     samples = [(0, 3), (1, 5)]
@@ -245,7 +245,7 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     assert meta["grid_pos_embed"] and "fine_pos" in after and "fine_pos" not in before and cfg.grid_pos_embed
 
     # the loss split reads the same cache and sets each group beside the image-blind baseline
-    from uesf_policy_node.analysis import format_table, loss_split
+    from uesf_policy_node.training.analysis import format_table, loss_split
     split = loss_split(out, [labelled], [labelled], stride=3)
     assert split["source"] == "feature cache" and "follow/visible" in split["groups"]
     assert all(r["entries"] > 0 and r["l_wp"] >= 0 and r["ratio"] > 0 for r in split["groups"].values())
@@ -263,7 +263,7 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
 
 
 def test_command_agreement_scores_a_policy_that_does_not_turn_at_zero():
-    from uesf_policy_node.analysis import command_agreement
+    from uesf_policy_node.training.analysis import command_agreement
     rng = np.random.default_rng(0)
     label = np.stack([rng.uniform(0, 1, 200), rng.normal(0, 0.5, 200)], axis=1)
     exact = command_agreement(np.concatenate([label, label], axis=1))

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import make_expert_episode
-from uesf_policy_node import train
+from uesf_policy_node.training import train
 
 # Small, fast runs: 1 CPU thread, batches of 8 windows (2 chunks of 4).
 FAST = ["--threads", "1", "--batch", "8", "--chunk-len", "4", "--no-progress", "--log-every", "2"]
@@ -47,7 +47,7 @@ def test_training_reduces_the_loss_and_writes_a_trained_checkpoint(data_dir, tmp
     assert 0.0 < base["stage_mean"] <= base["mean"]
     rt = PolicyRuntime.from_checkpoint(out)
     assert rt.config.trained and rt.config.head == "dual-td"
-    from uesf_policy_node.dataset import ExpertDataset
+    from uesf_policy_node.training.dataset import ExpertDataset
     e = ExpertDataset([data_dir]).episodes[0]
     rt.reset(e.instruction)
     res = rt.step(e.frame(0))
@@ -109,7 +109,7 @@ def test_ctrl_c_saves_the_state_and_resume_continues(data_dir, tmp_path):
     import signal
     import time
     out = tmp_path / "ckpt"
-    cmd = [sys.executable, "-m", "uesf_policy_node.train", "--head", "single", "--data", str(data_dir),
+    cmd = [sys.executable, "-m", "uesf_policy_node.training.train", "--head", "single", "--data", str(data_dir),
            "--out", str(out), "--steps", "100000", "--save-every", "100000", *FAST]   # still running at the SIGINT
     from conftest import default_sigint
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -156,7 +156,7 @@ def test_torchrun_ddp_two_ranks(data_dir, tmp_path):
     out = tmp_path / "ddp"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
-           "-m", "uesf_policy_node.train", "--head", "dual-pa", "--data", str(data_dir), "--out", str(out),
+           "-m", "uesf_policy_node.training.train", "--head", "dual-pa", "--data", str(data_dir), "--out", str(out),
            "--steps", "1", *FAST]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]

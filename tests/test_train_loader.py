@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from conftest import make_expert_episode
-from uesf_policy_node import train
+from uesf_policy_node.training import train
 
 FAST = ["--threads", "1", "--batch", "8", "--chunk-len", "4", "--no-progress", "--log-every", "1", "--lr", "1e-3",
         "--warmup", "0"]
@@ -66,8 +66,8 @@ def _weights(directory):
 
 def test_train_with_loader_workers_saves_a_checkpoint_and_resumes_in_order(data_dir, tmp_path, monkeypatch,
                                                                            capsys):
-    from uesf_policy_node.dataset import ExpertDataset
     from uesf_policy_node.runtime import PolicyRuntime
+    from uesf_policy_node.training.dataset import ExpertDataset
     delivered = []
     real_next = train.BatchLoader.next
 

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from conftest import make_expert_episode
-from uesf_policy_node import train
+from uesf_policy_node.training import train
 
 
 @pytest.fixture(scope="module")
@@ -111,7 +111,7 @@ def _torchrun(*args, timeout=300):
     import sys
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
-           "-m", "uesf_policy_node.train", *map(str, args)]
+           "-m", "uesf_policy_node.training.train", *map(str, args)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return proc
@@ -138,8 +138,8 @@ def _assert_same_weights(a_dir, b_dir, atol):
 def test_fsdp_two_ranks_matches_ddp_saves_one_checkpoint_and_resumes(data_dir, tmp_path):
     import shutil
 
-    from uesf_policy_node.dataset import ExpertDataset
     from uesf_policy_node.runtime import PolicyRuntime
+    from uesf_policy_node.training.dataset import ExpertDataset
     # 3 validation batches over 2 ranks: under FSDP the rank with one batch runs an extra, uncounted forward.
     args = ["--head", "dual-td", "--data", data_dir, "--val", data_dir, "--val-every", "2", "--val-batches", "3",
             "--steps", "4", *FAST]
@@ -176,9 +176,9 @@ def test_fsdp_with_frozen_towers_reads_the_feature_cache(data_dir, tmp_path):
     """The paper configuration's path: towers frozen and sharded (never gathered), windows from the cache."""
     import shutil
 
-    from uesf_policy_node.checkpoint import build_random_model, save_checkpoint
-    from uesf_policy_node.feature_cache import main as cache_main
+    from uesf_policy_node.model.checkpoint import build_random_model, save_checkpoint
     from uesf_policy_node.runtime import PolicyRuntime
+    from uesf_policy_node.training.feature_cache import main as cache_main
     data = tmp_path / "data"
     shutil.copytree(data_dir, data)
     init = tmp_path / "init"
@@ -208,7 +208,7 @@ def test_shards_from_separate_directories_merge_into_one_index(data_dir, tmp_pat
     copied into one directory and `gen_data --reindex` make one dataset (index, card, trainer)."""
     import shutil
 
-    from uesf_policy_node.dataset import ExpertDataset
+    from uesf_policy_node.training.dataset import ExpertDataset
     from uesf_sim_bridge.cli.gen_data import main
     shard = tmp_path / "shard1"
     assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--start", "1", "--out", str(shard),

@@ -22,10 +22,10 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "policy = uesf_policy_node.node:main",
-            "collision_monitor = uesf_policy_node.collision_monitor_node:main",
-            "train = uesf_policy_node.train:main",
-            "make_default_checkpoint = uesf_policy_node.checkpoint:make_default_main",
+            "policy = uesf_policy_node.ros.node:main",
+            "collision_monitor = uesf_policy_node.ros.collision_monitor_node:main",
+            "train = uesf_policy_node.training.train:main",
+            "make_default_checkpoint = uesf_policy_node.model.checkpoint:make_default_main",
         ],
     },
 )

@@ -152,7 +152,7 @@ def decode(msgtype: str, data: bytes, topic: str = "?"):
                        f"({type(exc).__name__}: {exc}); the bag is corrupt") from None
 
 
-# The files that make a checkpoint (uesf_policy_node.checkpoint: CONFIG_FILE, WEIGHTS_FILE,
+# The files that make a checkpoint (uesf_policy_node.model.checkpoint: CONFIG_FILE, WEIGHTS_FILE,
 # TOKENIZER_FILE; named here so that recording never imports torch).  Anything else in
 # the directory (a model card, training logs, resume state) does not change the model.
 CHECKPOINT_FILES = ("config.json", "model.safetensors", "tokenizer.json")

@@ -7,7 +7,7 @@ published (commands, phase, router weights, waypoints).  Prints the first
 divergence (time, topic, expected, got) and exits 1 on a mismatch, 0 when every
 tick matches, 2 on bad input.
 
-How bag messages map to the node's control ticks (uesf_policy_node.node):
+How bag messages map to the node's control ticks (uesf_policy_node.ros.node):
 every tick publishes exactly one /cmd_vel and one /uesf/phase, and unless idle
 one /uesf/router_weights and one /uesf/waypoints (stamped with the /clock value
 that fired the tick).  DDS keeps the order within a topic but not across
@@ -508,7 +508,7 @@ def main(argv: list[str] | None = None) -> int:
     _keep_freed_memory()
     import torch
 
-    from uesf_policy_node.checkpoint import CheckpointError
+    from uesf_policy_node.model.checkpoint import CheckpointError
     torch.set_num_threads(max(1, args.threads))
     worst = 0
     for bag in args.bag:

@@ -303,7 +303,7 @@ def _recorder_failure(child: ChildProcess) -> str | None:
 
 
 def _record_meta(opts: SimConfig) -> dict:
-    from uesf_policy_node.checkpoint import DEFAULT_CHECKPOINT_DIR
+    from uesf_policy_node.model.checkpoint import DEFAULT_CHECKPOINT_DIR
 
     from .bagio import checkpoint_hash
     ckpt = Path(opts.checkpoint) if opts.checkpoint else Path(DEFAULT_CHECKPOINT_DIR)

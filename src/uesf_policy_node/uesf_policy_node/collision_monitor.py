@@ -388,8 +388,9 @@ def default_params_file():
 
 def load_params_file(path=None) -> CollisionMonitorConfig:
     """CollisionMonitorConfig from a ROS 2 params file (its ``collision_monitor`` section)."""
-    import yaml
     from pathlib import Path
+
+    import yaml
     path = Path(path) if path is not None else default_params_file()
     try:
         data = yaml.safe_load(path.read_text())

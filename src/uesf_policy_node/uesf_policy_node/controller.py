@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .configuration_seekfollow import SPEC_MAX_ANGULAR, SPEC_MAX_LINEAR, SPEC_MIN_LINEAR
+from .model.configuration_seekfollow import SPEC_MAX_ANGULAR, SPEC_MAX_LINEAR, SPEC_MIN_LINEAR
 
 # Below this |theta_k| [rad] the arc factor (theta/2)/sin(theta/2) is taken as 1 (its error < 1e-7).
 _SMALL_ANGLE = 1e-3

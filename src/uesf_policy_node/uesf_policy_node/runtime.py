@@ -28,12 +28,12 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from .checkpoint import DEFAULT_CHECKPOINT_DIR, CheckpointError, load_checkpoint
-from .configuration_seekfollow import SeekFollowConfig
 from .controller import waypoints_to_velocity
-from .modeling_seekfollow import FOLLOW, SEEK, SeekFollowVLA
-from .preprocessing import FramePreprocessor
-from .tokenization import encode_instruction
+from .model.checkpoint import DEFAULT_CHECKPOINT_DIR, CheckpointError, load_checkpoint
+from .model.configuration_seekfollow import SeekFollowConfig
+from .model.modeling_seekfollow import FOLLOW, SEEK, SeekFollowVLA
+from .model.preprocessing import FramePreprocessor
+from .model.tokenization import encode_instruction
 
 __all__ = ["PolicyRuntime", "StepResult", "CheckpointError", "resolve_device", "OFFLINE_BATCH"]
 

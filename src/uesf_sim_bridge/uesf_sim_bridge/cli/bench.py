@@ -167,7 +167,7 @@ def make_policy(name: str, device: str = "cpu", seed: int = BENCH_SEED):
     if name != "default" and not Path(name).is_dir():
         _exit_bad_input(f"--policy {name!r} is not expert, teacher, teacher-servo, random, default or a "
                         "checkpoint directory")
-    from uesf_policy_node.checkpoint import CheckpointError
+    from uesf_policy_node.model.checkpoint import CheckpointError
     try:
         return RuntimePolicy(None if name == "default" else name, device)
     except CheckpointError as exc:

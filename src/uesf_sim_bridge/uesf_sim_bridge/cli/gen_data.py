@@ -17,7 +17,7 @@ checkpoint drive (the teacher's command executed on a share B of the steps), the
 teacher acting on every visited state; its command, held for the horizon
 (expert.command_waypoints), is each step's label, and episode ids get "-dN".
 
-Stored per episode (uesf_policy_node.dataset): episodes/<id>.npz (PNG frames
+Stored per episode (uesf_policy_node.training.dataset): episodes/<id>.npz (PNG frames
 concatenated + arrays) and episodes/<id>.json (index entry, written last).
 Episodes already complete are skipped, so a killed run resumes where it
 stopped; the same DIR may hold several splits/settings.  index.json and the
@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from uesf_policy_node import dataset as ds
+from uesf_policy_node.training import dataset as ds
 
 from ..expert.expert import NUM_WAYPOINTS, Expert, command_waypoints, future_waypoints
 from ..expert.labels import CLASS_NAMES, FrameLabeler, stack_labels

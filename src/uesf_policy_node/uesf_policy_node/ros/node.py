@@ -43,10 +43,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension, String
 
-from uesf_policy_node.configuration_seekfollow import SPEC_MAX_ANGULAR, SPEC_MAX_LINEAR, SPEC_MIN_LINEAR
 from uesf_policy_node.controller import clamp_command
 from uesf_policy_node.conversions import BadImage, compressed_to_rgb, image_to_rgb, yaw_to_quaternion
-from uesf_policy_node.ros_main import EXIT_STARTUP_ERROR, ShutdownRequested, StartupError, run  # noqa: F401
+from uesf_policy_node.model.configuration_seekfollow import SPEC_MAX_ANGULAR, SPEC_MAX_LINEAR, SPEC_MIN_LINEAR
+from uesf_policy_node.ros.ros_main import EXIT_STARTUP_ERROR, ShutdownRequested, StartupError, run  # noqa: F401
 
 NODE_NAME = "uesf_policy"
 DIAG_STATUS_NAME = "uesf_policy"            # the DiagnosticStatus.name other tools look for
@@ -190,7 +190,7 @@ class PolicyNode(Node):
     def _load_runtime(self) -> None:
         # Imported here, not at module level: torch + transformers take seconds to import,
         # and a bad parameter should be reported before paying for them.
-        from uesf_policy_node.checkpoint import CheckpointError
+        from uesf_policy_node.model.checkpoint import CheckpointError
         from uesf_policy_node.runtime import PolicyRuntime, resolve_device
 
         s = self.settings

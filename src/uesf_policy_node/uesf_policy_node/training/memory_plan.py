@@ -1,8 +1,8 @@
 """Memory per rank of a training configuration, estimated without any weights.
 
-    python -m uesf_policy_node.memory_plan --preset paper --head dual-td --batch 4 \\
+    python -m uesf_policy_node.training.memory_plan --preset paper --head dual-td --batch 4 \\
         --strategy fsdp --ranks 8 --freeze-vision [--grad-checkpointing] [--json]
-    python -m uesf_policy_node.memory_plan --sweep      # the table of docs/training.md
+    python -m uesf_policy_node.training.memory_plan --sweep      # the table of docs/training.md
 
 The model is built on the meta device (shapes only, nothing allocated), so the
 open and paper presets plan on any CPU.  Every figure is an ESTIMATE, per rank,
@@ -116,8 +116,8 @@ class PlanConfig:
 # --------------------------------------------------------------------------- the model on meta
 def build_meta_model(preset: str, head: str):
     """SeekFollowVLA of a preset on the meta device: shapes and configs only, no memory."""
-    from .modeling_seekfollow import SeekFollowVLA
-    from .presets import make_config
+    from ..model.modeling_seekfollow import SeekFollowVLA
+    from ..model.presets import make_config
     with torch.device("meta"):
         return SeekFollowVLA(make_config(preset, head))
 
@@ -330,8 +330,8 @@ def sweep_table(head: str = "dual-td", gpu_gb: float = 80.0) -> str:
 
 # --------------------------------------------------------------------------- CLI
 def parse_args(argv=None) -> tuple[argparse.Namespace, PlanConfig | None]:
-    from .configuration_seekfollow import HEADS
-    from .presets import preset_names
+    from ..model.configuration_seekfollow import HEADS
+    from ..model.presets import preset_names
     p = argparse.ArgumentParser(prog="memory_plan", description="Estimated memory per rank of a train "
                                 "configuration (model built on the meta device: no weights, any CPU).")
     p.add_argument("--preset", choices=preset_names(), default="paper")

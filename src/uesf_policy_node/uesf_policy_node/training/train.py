@@ -2,7 +2,7 @@
 
     train --preset tiny --head dual-td --data data/train --val data/val --out runs/tiny-dual-td
     train ... --resume                                  # continue from OUT/last
-    torchrun --nproc_per_node 8 -m uesf_policy_node.train --preset open ... --dino-path ... (GPUs)
+    torchrun --nproc_per_node 8 -m uesf_policy_node.training.train --preset open ... --dino-path ... (GPUs)
 
 Losses are the model's own `forward(batch)` (model.md "Losses"): L_wp masked
 MSE on scaled waypoints; dual-td adds beta_nav * L_wp + CE(router, z).
@@ -52,8 +52,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from . import dataset as ds
-from .checkpoint import (
+from ..model.checkpoint import (
     RESUME_FIX,
     STATE_READ_ERRORS,
     CheckpointError,
@@ -63,11 +62,12 @@ from .checkpoint import (
     read_state_json,
     save_checkpoint,
 )
-from .configuration_seekfollow import HEADS
-from .modeling_seekfollow import SeekFollowVLA, masked_waypoint_mse
-from .preprocessing import FramePreprocessor
-from .presets import preset_names
-from .tokenization import encode_instruction
+from ..model.configuration_seekfollow import HEADS
+from ..model.modeling_seekfollow import SeekFollowVLA, masked_waypoint_mse
+from ..model.preprocessing import FramePreprocessor
+from ..model.presets import preset_names
+from ..model.tokenization import encode_instruction
+from ..training import dataset as ds
 
 LAST_DIR = "last"
 METRICS_FILE = "metrics.csv"
@@ -299,7 +299,7 @@ class FeatureBatchMaker(BatchMaker):
                  token_noise: float = 0.0, token_dropout: float = 0.0, training: bool = False):
         super().__init__(dataset, tokenizer, config, device)
         self.token_noise, self.token_dropout, self.training = float(token_noise), float(token_dropout), training
-        from .feature_cache import features_path, load_features
+        from ..training.feature_cache import features_path, load_features
         self.fine, self.coarse = [], []
         for ep in dataset.episodes:
             directory = ep.path.parent.parent
@@ -711,7 +711,7 @@ class Trainer:
                                   "accumulated batches: generate more episodes or lower --grad-accum")
         self.total_steps = cfg.steps or self.hp.max_epochs * self.steps_per_epoch
         if cfg.freeze_vision:
-            from .feature_cache import encoder_hash
+            from ..training.feature_cache import encoder_hash
             for p in self.model.vision.parameters():
                 p.requires_grad_(False)
             self.encoder = encoder_hash(self.model)
@@ -1213,7 +1213,7 @@ def routing_trace(checkpoint: str | Path, data: str | Path, episode_id: str | No
     returns {"episode_id", "stage" (T,), "p_seek" (T,), "p_follow" (T,)} and, with
     `png`, plots them over time with the true stage (the paper's Fig. 3 layout).
     """
-    from .runtime import PolicyRuntime
+    from ..runtime import PolicyRuntime
     rt = PolicyRuntime.from_checkpoint(checkpoint)
     if not rt.config.is_dual:
         raise ValueError(f"{checkpoint} has a single head: routing needs dual-pa or dual-td")

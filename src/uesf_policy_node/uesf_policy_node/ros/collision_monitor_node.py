@@ -37,18 +37,29 @@ from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
 
 from uesf_policy_node.collision_monitor import (
-    ACTION_STOP, ACTION_TYPES, DEFAULT_CMD_VEL_IN_TIMEOUT_S, DEFAULT_MIN_POINTS,
-    DEFAULT_SIMULATION_TIME_STEP_S, DEFAULT_SLOWDOWN_RATIO, DEFAULT_SOURCE_TIMEOUT_S,
-    DEFAULT_TIME_BEFORE_COLLISION_S, NO_INPUT, SHAPE_TYPES, CollisionMonitor,
-    CollisionMonitorConfig, CollisionMonitorConfigError, MonitorState, PolygonConfig,
-    points_from_scan)
-from uesf_policy_node.ros_main import EXECUTOR_EVENTS, EXECUTOR_KINDS, StartupError, run
+    ACTION_STOP,
+    ACTION_TYPES,
+    DEFAULT_CMD_VEL_IN_TIMEOUT_S,
+    DEFAULT_MIN_POINTS,
+    DEFAULT_SIMULATION_TIME_STEP_S,
+    DEFAULT_SLOWDOWN_RATIO,
+    DEFAULT_SOURCE_TIMEOUT_S,
+    DEFAULT_TIME_BEFORE_COLLISION_S,
+    NO_INPUT,
+    SHAPE_TYPES,
+    CollisionMonitor,
+    CollisionMonitorConfig,
+    CollisionMonitorConfigError,
+    MonitorState,
+    PolygonConfig,
+    points_from_scan,
+)
+from uesf_policy_node.ros.ros_main import EXECUTOR_EVENTS, EXECUTOR_KINDS, StartupError, run
 
 try:  # a ROS 2 install's, or the workspace's src/tf2_msgs
     from tf2_msgs.msg import TFMessage

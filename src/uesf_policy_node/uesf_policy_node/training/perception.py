@@ -11,7 +11,7 @@ each patch token, so the tokens themselves must carry the information; they
 are dropped afterwards, and the towers are frozen and cached
 (feature_cache.py) for policy training.
 
-    python -m uesf_policy_node.perception --data data/train --val data/val --out runs/perception \
+    python -m uesf_policy_node.training.perception --data data/train --val data/val --out runs/perception \
         --head dual-td --time-limit 1800          # + --resume after an interruption
 
 OUT is a full SeekFollow checkpoint (trained towers, random backbone and heads:
@@ -37,8 +37,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from . import dataset as ds
-from .checkpoint import (
+from ..model.checkpoint import (
     RESUME_FIX,
     STATE_READ_ERRORS,
     CheckpointError,
@@ -47,8 +46,9 @@ from .checkpoint import (
     read_state_json,
     save_checkpoint,
 )
-from .modeling_seekfollow import grid_pool
-from .preprocessing import FramePreprocessor
+from ..model.modeling_seekfollow import grid_pool
+from ..model.preprocessing import FramePreprocessor
+from ..training import dataset as ds
 
 HEADS_FILE = "perception_heads.safetensors"
 REPORT_FILE = "perception.json"
@@ -319,7 +319,7 @@ class PerceptionTrainer:
     def fit(self, time_limit: float | None = None, progress: bool = True) -> dict:
         from tqdm import tqdm
 
-        from .feature_cache import encoder_hash
+        from ..training.feature_cache import encoder_hash
         self.out.mkdir(parents=True, exist_ok=True)
         rng = np.random.default_rng([self.cfg.seed, self.state["step"]])
         log = open(self.out / METRICS_FILE, "a", newline="")

@@ -10,7 +10,7 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-from .configuration_seekfollow import SeekFollowConfig
+from ..model.configuration_seekfollow import SeekFollowConfig
 
 # ---------------------------------------------------------------------------
 # Public model sizes (from their config.json files on the Hugging Face hub).

@@ -1,6 +1,6 @@
 """Where a checkpoint has learnt: validation L_wp split by stage and by target visibility.
 
-    python -m uesf_policy_node.analysis --checkpoint runs/default-dual-td --train data/train --val data/val
+    python -m uesf_policy_node.training.analysis --checkpoint runs/default-dual-td --train data/train --val data/val
 
 For every validation window (or every ``--stride``-th) the model's masked
 waypoint MSE (the training loss L_wp, in tanh units) is set beside the
@@ -30,10 +30,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import dataset as ds
-from .checkpoint import CheckpointError, load_checkpoint
-from .controller import waypoints_to_velocity
-from .modeling_seekfollow import masked_waypoint_mse
+from ..controller import waypoints_to_velocity
+from ..model.checkpoint import CheckpointError, load_checkpoint
+from ..model.modeling_seekfollow import masked_waypoint_mse
+from ..training import dataset as ds
 
 GROUPS = ("seek/hidden", "seek/visible", "follow/hidden", "follow/visible")
 
@@ -44,8 +44,8 @@ def _group(stage: int, visible: bool) -> str:
 
 @torch.no_grad()
 def loss_split(checkpoint, train_dirs, val_dirs, stride: int = 4, batch: int = 64) -> dict:
-    from .feature_cache import encoder_hash
-    from .train import BatchMaker, FeatureBatchMaker
+    from ..training.feature_cache import encoder_hash
+    from ..training.train import BatchMaker, FeatureBatchMaker
     model, tok, config = load_checkpoint(checkpoint, "cpu")
     model.eval()
     train = ds.ExpertDataset(train_dirs, config.window, config.num_waypoints)

@@ -21,7 +21,7 @@ import torch.nn.functional as F
 from torch import nn
 from transformers import DINOv3ViTConfig, DINOv3ViTModel, Qwen3Config, Qwen3Model, SiglipVisionConfig, SiglipVisionModel
 
-from .configuration_seekfollow import SeekFollowConfig
+from ..model.configuration_seekfollow import SeekFollowConfig
 
 # Keys of a transformers config dict that describe the file, not the model.
 _CONFIG_META_KEYS = ("transformers_version", "architectures", "_name_or_path", "torch_dtype", "dtype",

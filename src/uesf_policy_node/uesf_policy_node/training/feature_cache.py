@@ -8,7 +8,7 @@ refused.  Training then never runs the towers.
     DIR/episodes/<id>.features.npz   fine (T, 64, C) float16, coarse (T, 4, C) float16,
                                      encoder_hash (16 hex, a 0-d unicode array)
 
-    python -m uesf_policy_node.feature_cache --checkpoint runs/perception --data data/train data/val
+    python -m uesf_policy_node.training.feature_cache --checkpoint runs/perception --data data/train data/val
 
 The encoder hash covers the towers' weights, their sub-model configs, the input
 size, the normalisation and the token counts: anything that changes a token.
@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import dataset as ds
+from ..training import dataset as ds
 
 FEATURES_SUFFIX = ".features.npz"
 CACHE_DTYPE = np.float16   # halves the cache; the tokens' spread is far inside float16's range
@@ -68,7 +68,7 @@ def load_features(path: Path, expected_hash: str, steps: int) -> tuple[np.ndarra
     """(fine (T, n_f, C), coarse (T, n_c, C)) float16 of one episode; DatasetError when the
     cache is missing, of another encoder, or of another length."""
     if not path.is_file():
-        raise ds.DatasetError(f"{path} is missing: run `python -m uesf_policy_node.feature_cache --checkpoint "
+        raise ds.DatasetError(f"{path} is missing: run `python -m uesf_policy_node.training.feature_cache --checkpoint "
                               f"CKPT --data {path.parent.parent}` with the checkpoint you train from")
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -101,7 +101,7 @@ def cache_directory(model, directory: str | Path, progress: bool = True) -> dict
     """Encode every complete episode of one gen_data directory not yet cached with this encoder."""
     from tqdm import tqdm
 
-    from .preprocessing import FramePreprocessor
+    from ..model.preprocessing import FramePreprocessor
     directory = Path(directory)
     tag = encoder_hash(model)
     pre = FramePreprocessor(model.config, next(model.parameters()).device)
@@ -135,7 +135,7 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
-    from .checkpoint import CheckpointError, load_checkpoint
+    from ..model.checkpoint import CheckpointError, load_checkpoint
     if args.threads:
         torch.set_num_threads(args.threads)
     try:

@@ -5,7 +5,7 @@ import cv2
 import numpy as np
 import torch
 
-from .configuration_seekfollow import SeekFollowConfig
+from ..model.configuration_seekfollow import SeekFollowConfig
 
 
 def check_frame(frame: np.ndarray) -> None:

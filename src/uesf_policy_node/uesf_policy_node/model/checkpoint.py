@@ -18,15 +18,15 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from tokenizers import Tokenizer
 
-from .configuration_seekfollow import CHECKPOINT_FORMAT, CHECKPOINT_FORMAT_VERSION, HEADS, SeekFollowConfig
-from .modeling_seekfollow import SeekFollowVLA
-from .presets import make_config, preset_names
-from .tokenization import TOKENIZER_FILE, load_tokenizer, train_tiny_tokenizer
+from ..model.configuration_seekfollow import CHECKPOINT_FORMAT, CHECKPOINT_FORMAT_VERSION, HEADS, SeekFollowConfig
+from ..model.modeling_seekfollow import SeekFollowVLA
+from ..model.presets import make_config, preset_names
+from ..model.tokenization import TOKENIZER_FILE, load_tokenizer, train_tiny_tokenizer
 
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 # The shipped default lives inside the package (setup.py installs it as package data).
-DEFAULT_CHECKPOINT_DIR = Path(__file__).resolve().parent / "default_checkpoint"
+DEFAULT_CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "default_checkpoint"
 # The shipped default is committed to the repository, so it must stay small.
 MAX_DEFAULT_BYTES = 25 * 1024 * 1024
 FIX_DEFAULT = "run `ros2 run uesf_policy_node make_default_checkpoint`"
@@ -184,7 +184,7 @@ _SUBMODEL_FIELDS = (("dino", "dino_config", "dino_path"), ("siglip", "siglip_con
 
 def _blame_field(config: SeekFollowConfig) -> str:
     """The config.json field that stops the model from being built (best effort), for the message."""
-    from . import modeling_seekfollow as modeling
+    from ..model import modeling_seekfollow as modeling
     classes = {"dino": (modeling.DINOv3ViTModel, modeling.DINOv3ViTConfig),
                "siglip": (modeling.SiglipVisionModel, modeling.SiglipVisionConfig),
                "qwen3": (modeling.Qwen3Model, modeling.Qwen3Config)}
