@@ -40,10 +40,9 @@ from ..task.metrics import (
 )
 from ..world import robot as robot_mod
 from ..world.layout import walls_grid
+from ..world.robot import OMEGA_MAX, V_MAX, V_MIN  # the spec's command limits
 from .follow_planner import FollowPlanner, view_grid
 
-V_MIN, V_MAX = -0.3, 1.2       # m/s, the spec's limits
-OMEGA_MAX = 2.0                # rad/s, the spec's limit
 NUM_WAYPOINTS = 10             # M, the model's horizon
 VIEW_RADII = (1.3, 1.8, 2.4)   # m, rings around a hidden target searched for a viewpoint
 VIEW_ANGLES = 24               # samples per ring

@@ -32,9 +32,8 @@ import numpy as np
 from ..task.metrics import COLLISION_DISTANCE_M, FACING_HALF_ANGLE_RAD, FOLLOW_MAX_M, FOLLOW_MIN_M
 from ..world.grid import OccupancyGrid
 from ..world.layout import walls_grid
+from ..world.robot import OMEGA_MAX, V_MAX, V_MIN  # the spec's command limits
 
-V_MIN, V_MAX = -0.3, 1.2
-OMEGA_MAX = 2.0
 VIEW_GRID_RESOLUTION_M = 0.05
 VIEW_BLOCK_HEIGHT_M = 0.9      # furniture taller than this can hide a torso from the 1.1 m camera
 
