@@ -146,6 +146,32 @@ def test_bench_follow_mode_json(tmp_path):
     assert got["per_episode"][0]["steps"] <= 20
 
 
+def test_bench_trace_has_one_row_per_step_scored_like_the_evaluator(tmp_path):
+    import csv
+
+    from uesf_sim_bridge.cli.bench import main
+    out, trace = tmp_path / "f.json", tmp_path / "trace"
+    assert main(["--split", "test", "--setting", "single", "--episodes", "1", "--policy", "teacher-servo",
+                 "--mode", "follow", "--follow-steps", "25", "--json", str(out), "--trace", str(trace),
+                 "--no-progress"]) == 0
+    ep = json.loads(out.read_text())["per_episode"][0]
+    with open(ep["trace"], newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == ep["steps"] and [int(r["step"]) for r in rows] == list(range(ep["steps"]))
+    assert all(r["stage"] == "1" for r in rows)             # follow-only: found at step 0
+    # row k is state k; the evaluator scored states 1..K, so rows 1.. and its count agree
+    # up to the state after the last command, which has no row
+    ok = [int(r["following_ok"]) for r in rows]
+    assert abs(sum(ok[1:]) - ep["follow_successes"]) <= 1
+    for r in rows:
+        d, b = float(r["target_distance_m"]), abs(float(r["target_bearing_deg"]))
+        assert int(r["following_ok"]) == int(1.0 <= d <= 3.0 and b <= 30.0 and r["line_of_sight"] == "1")
+    with pytest.raises(SystemExit) as exit_:                                 # a file where the folder goes
+        main(["--split", "test", "--setting", "single", "--episodes", "1", "--policy", "random",
+              "--trace", str(out), "--no-progress"])
+    assert exit_.value.code == 2
+
+
 @pytest.fixture(scope="module")
 def labelled(tmp_path_factory):
     """Two short teacher episodes with labels: one seek-follow, one follow-only."""

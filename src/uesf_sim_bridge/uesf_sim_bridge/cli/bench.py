@@ -18,7 +18,9 @@ Plain Python; no rclpy (``ros_runner`` loads it only for ``--ros``).
 from __future__ import annotations
 
 import argparse
+import csv
 import json
+import math
 import random
 import sys
 import time
@@ -33,7 +35,17 @@ from ..ros import ros_runner
 from ..task import episodes as ep
 from ..task import modes
 from ..task.instructions import InstructionFileError, PhrasingSet, load_phrasings, make_instruction
-from ..task.metrics import EpisodeLimitsConfig, aggregate, format_row, table_header
+from ..task.metrics import (
+    EpisodeLimitsConfig,
+    aggregate,
+    facing,
+    following_success,
+    format_row,
+    observe,
+    planar_distance,
+    table_header,
+)
+from ..task.metrics import bearing as target_bearing
 from ..task.rollout import Action, Episode, Step, StepHook, run
 from ..viz.video import EpisodeVideo
 from ..world.scan import LaserScanner
@@ -186,6 +198,7 @@ class BenchConfig:
     image_size: tuple[int, int] = (DEFAULT_IMAGE_SIZE, DEFAULT_IMAGE_SIZE)
     limits: EpisodeLimitsConfig = field(default_factory=EpisodeLimitsConfig)
     video_dir: Path | None = None
+    trace_dir: Path | None = None
 
 
 # Deprecated alias of BenchConfig, kept for one release (configuration classes are *Config).
@@ -218,6 +231,38 @@ class _VideoHook(StepHook):
         self.video.add(step.frame, step.action.phase)
 
 
+class _TraceHook(StepHook):
+    """One CSV row per control step: state k as the policy saw it and the command it answered with.
+
+    The geometry is the evaluator's own (metrics.observe, bearing, facing,
+    following_success), so a trace says why a step failed: the target too near,
+    too far, off the +-30 deg cone or behind a wall."""
+
+    COLUMNS = ("step", "stage", "phase", "v", "omega", "x", "y", "yaw", "target_distance_m", "target_bearing_deg",
+               "line_of_sight", "facing", "following_ok", "nearest_person_m", "contact")
+
+    def __init__(self, path: Path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self._fh = path.open("w", newline="")
+        self._csv = csv.writer(self._fh)
+        self._csv.writerow(self.COLUMNS)
+
+    def before_step(self, episode: Episode, step: Step) -> None:
+        obs = observe(episode.world)
+        pose, torso = obs.robot_pose, obs.target_torso
+        self._csv.writerow([
+            step.index, episode.evaluator.stage, step.action.phase, f"{step.action.v:.4f}",
+            f"{step.action.omega:.4f}", *(f"{c:.4f}" for c in pose), f"{planar_distance(pose, torso):.4f}",
+            f"{math.degrees(target_bearing(pose, torso)):.2f}", int(obs.line_of_sight),
+            int(facing(pose, torso, obs.line_of_sight)), int(following_success(pose, torso, obs.line_of_sight)),
+            f"{min(obs.person_distances):.4f}", int(obs.contact)])
+
+    def close(self) -> Path:
+        self._fh.close()
+        return self.path
+
+
 def run_episode(spec, policy, opts: BenchConfig, hooks: tuple[StepHook, ...] = ()) -> dict:
     """One episode in-process through the step loop (task/rollout.py); returns the evaluator's
     per-episode result.  ``hooks`` see every step too (tests record the trajectory)."""
@@ -229,12 +274,22 @@ def run_episode(spec, policy, opts: BenchConfig, hooks: tuple[StepHook, ...] = (
     if opts.video_dir is not None:
         video = EpisodeVideo(Path(opts.video_dir) / f"{spec.episode_id}.mp4", world)
         episode.hooks.append(_VideoHook(video))
+    trace = None
+    if opts.trace_dir is not None:
+        trace = _TraceHook(Path(opts.trace_dir) / f"{spec.episode_id}.csv")
+        episode.hooks.append(trace)
     t0 = time.perf_counter()
-    result = run(episode, lambda frame: Action(*policy.act(world, frame)))
+    try:
+        result = run(episode, lambda frame: Action(*policy.act(world, frame)))
+    finally:
+        if trace is not None:
+            trace.close()
     result["instruction"] = spec.instruction
     result["wall_s"] = round(time.perf_counter() - t0, 3)
     if video is not None:
         result["video"] = str(video.close())
+    if trace is not None:
+        result["trace"] = str(trace.path)
     return result
 
 
@@ -339,6 +394,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--instructions", help="file of phrasings (one per line, {description} {room} {pronoun})")
     p.add_argument("--json", help="write the summary and per-episode results here")
     p.add_argument("--video", help="directory for one MP4 per episode (camera | top-down map)")
+    p.add_argument("--trace", help="directory for one CSV per episode: each step's command, distance and bearing "
+                                   "to the target, line of sight, facing and following success")
     p.add_argument("--ros", action="store_true", help="run through the real bridge and policy nodes")
     p.add_argument("--safety", action="store_true",
                    help="the collision monitor between the policy and the base, on the simulated lidar")
@@ -355,11 +412,14 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error("--resume continues the run of a --json file: give --json")
     if args.episodes < 1 or args.start < 0:
         p.error("--episodes must be >= 1 and --start >= 0")
-    for flag, path, is_dir in (("--json", args.json, False), ("--video", args.video, True)):
+    for flag, path, is_dir in (("--json", args.json, False), ("--video", args.video, True),
+                               ("--trace", args.trace, True)):
         if path and ((Path(path).is_file() if is_dir else Path(path).is_dir())
                      or any(q.is_file() for q in Path(path).parents)):   # found now, not after the run
             _exit_bad_input(f"{flag} {path} cannot be written: {'a file' if is_dir else 'a directory'} is there, "
                             "or a folder on its path is a file")
+    if args.ros and (args.trace or args.video):
+        p.error("--trace and --video record in-process runs; drop --ros (the bridge's bag has the run)")
     if args.ros and args.mode != modes.DEFAULT_MODE:
         p.error("--ros runs the seek-follow task only (the bridge starts episodes as the spec does); "
                 "run --mode follow in-process")
@@ -371,7 +431,8 @@ def _options(args, policy) -> BenchConfig:
     kw = {k: v for k, v in (("seek_budget", args.seek_budget), ("follow_steps", args.follow_steps))
           if v is not None}
     return BenchConfig(image_size=(size, size), limits=modes.limits_for(args.mode, EpisodeLimitsConfig(**kw)),
-                       video_dir=Path(args.video) if args.video else None)
+                       video_dir=Path(args.video) if args.video else None,
+                       trace_dir=Path(args.trace) if args.trace else None)
 
 
 def main(argv=None) -> int:
