@@ -68,7 +68,7 @@ def _publish_camera(seconds: float, reliable: bool) -> tuple[int, float, int]:
 
 
 def bench_recorder(seconds: float, reliable: bool, shm: bool = False) -> None:
-    from uesf_bringup.bagio import BagReader
+    from uesf_bringup.bags import BagReader
 
     if shm:
         # The bridge's Fast DDS profile (16 MiB shared-memory segment): 640x480
@@ -107,7 +107,7 @@ def bench_recorder(seconds: float, reliable: bool, shm: bool = False) -> None:
 
 
 def bench_episode_bags(bags: list[Path]) -> None:
-    from uesf_bringup.bagio import BagReader
+    from uesf_bringup.bags import BagReader
     if not bags:
         print("episode bags: none found (record them: see bags/README.md)")
         return

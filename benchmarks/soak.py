@@ -124,7 +124,7 @@ def bag_stamps(bag_dir: Path) -> tuple[dict, dict]:
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import Image, LaserScan
 
-    from uesf_bringup.bagio import BagReader
+    from uesf_bringup.bags import BagReader
 
     reader = BagReader(bag_dir)
     types = {"/camera/image_raw": Image, "/scan": LaserScan}

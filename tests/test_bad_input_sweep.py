@@ -293,32 +293,34 @@ DATA_FAULTS = ("npz_truncated", "npz_bitflip", "npz_empty", "npz_is_json", "npz_
 
 CASES: list[Case] = [
     # ---- bag_recover: exit 0 is a recovery (truncated, a damaged chunk skipped); 2 nothing to recover
-    Case("uesf_bringup.bag_recover", "mcap is JSON", lambda c, t: [c["bag_mcap_is_json"], "--out", str(t / "o")],
+    Case("uesf_bringup.bags.bag_recover", "mcap is JSON", lambda c, t: [c["bag_mcap_is_json"], "--out", str(t / "o")],
          _c("bag_mcap_is_json"), subprocess=True),
-    Case("uesf_bringup.bag_recover", "mcap empty", lambda c, t: [c["bag_mcap_empty"], "--out", str(t / "o")],
+    Case("uesf_bringup.bags.bag_recover", "mcap empty", lambda c, t: [c["bag_mcap_empty"], "--out", str(t / "o")],
          _c("bag_mcap_empty")),
-    Case("uesf_bringup.bag_recover", "JSON file", lambda c, t: [c["file"], "--out", str(t / "o")], _c("file")),
-    Case("uesf_bringup.bag_recover", "missing", lambda c, t: [c["missing"], "--out", str(t / "o")], _c("missing")),
-    Case("uesf_bringup.bag_recover", "dir without mcap", lambda c, t: [c["empty_dir"], "--out", str(t / "o")],
+    Case("uesf_bringup.bags.bag_recover", "JSON file", lambda c, t: [c["file"], "--out", str(t / "o")], _c("file")),
+    Case("uesf_bringup.bags.bag_recover", "missing", lambda c, t: [c["missing"], "--out", str(t / "o")], _c("missing")),
+    Case("uesf_bringup.bags.bag_recover", "dir without mcap", lambda c, t: [c["empty_dir"], "--out", str(t / "o")],
          _c("empty_dir")),
-    Case("uesf_bringup.bag_recover", "truncated", lambda c, t: [c["bag_truncated"], "--out", str(t / "o")],
+    Case("uesf_bringup.bags.bag_recover", "truncated", lambda c, t: [c["bag_truncated"], "--out", str(t / "o")],
          _c("bag_truncated"), rc=0, stdout_has="truncated ("),
-    Case("uesf_bringup.bag_recover", "bit-flipped chunk", lambda c, t: [c["bag_bitflip"], "--out", str(t / "o")],
+    Case("uesf_bringup.bags.bag_recover", "bit-flipped chunk", lambda c, t: [c["bag_bitflip"], "--out", str(t / "o")],
          _c("bag_bitflip"), rc=0, stdout_has="chunks damaged and skipped"),
     # ---- replay_check (bags, then a checkpoint)
-    Case("uesf_bringup.replay_check", "mcap is JSON", lambda c, t: [c["bag_mcap_is_json"]], _c("bag_mcap_is_json"),
+    Case("uesf_bringup.bags.replay_check", "mcap is JSON", lambda c, t: [c["bag_mcap_is_json"]], _c("bag_mcap_is_json"),
          subprocess=True),
-    *[Case("uesf_bringup.replay_check", bad, (lambda k: lambda c, t: [c[k]])(key), _c(key)) for bad, key in (
+    *[Case("uesf_bringup.bags.replay_check", bad, (lambda k: lambda c, t: [c[k]])(key), _c(key)) for bad, key in (
         ("truncated", "bag_truncated"), ("bit-flipped chunk", "bag_bitflip"), ("mcap empty", "bag_mcap_empty"),
         ("metadata empty", "bag_metadata_empty"), ("metadata is JSON", "bag_metadata_is_json"),
         ("missing", "missing"), ("JSON file", "file"), ("empty dir", "empty_dir"))],
-    *[Case("uesf_bringup.replay_check", f"checkpoint {f}", (lambda k: lambda c, t: [str(BAG), "--checkpoint", c[k]])(
-        f"ckpt_{f}"), _c(f"ckpt_{f}")) for f in ("config_nan", "weights_truncated")],
+    *[Case("uesf_bringup.bags.replay_check", f"checkpoint {f}",
+           (lambda k: lambda c, t: [str(BAG), "--checkpoint", c[k]])(f"ckpt_{f}"), _c(f"ckpt_{f}"))
+      for f in ("config_nan", "weights_truncated")],
     # ---- replay (publishes over DDS; a bad bag is refused before rclpy starts, a damaged chunk mid-play)
-    Case("uesf_bringup.replay", "truncated", lambda c, t: [c["bag_truncated"]], _c("bag_truncated"), subprocess=True),
-    Case("uesf_bringup.replay", "bit-flipped chunk", lambda c, t: [c["bag_bitflip"], "--delay", "0", "--rate", "50"],
-         _c("bag_bitflip"), subprocess=True),
-    *[Case("uesf_bringup.replay", bad, (lambda k: lambda c, t: ["replay", c[k]])(key), _c(key)) for bad, key in (
+    Case("uesf_bringup.bags.replay", "truncated", lambda c, t: [c["bag_truncated"]], _c("bag_truncated"),
+         subprocess=True),
+    Case("uesf_bringup.bags.replay", "bit-flipped chunk",
+         lambda c, t: [c["bag_bitflip"], "--delay", "0", "--rate", "50"], _c("bag_bitflip"), subprocess=True),
+    *[Case("uesf_bringup.bags.replay", bad, (lambda k: lambda c, t: ["replay", c[k]])(key), _c(key)) for bad, key in (
         ("metadata empty", "bag_metadata_empty"), ("mcap is JSON", "bag_mcap_is_json"), ("JSON file", "file"),
         ("missing", "missing"))],
     # ---- bench
@@ -417,7 +419,7 @@ CASES: list[Case] = [
     Case("uesf_policy_node.training.memory_plan", "--frames negative", lambda c, t: ["--frames", "-5"],
          lambda c: "--frames"),
     # ---- record, camera_clip (ROS nodes: real subprocesses only; they start rclpy first)
-    Case("uesf_bringup.record", "--out an existing file", lambda c, t: ["--out", c["file"]], _c("file"),
+    Case("uesf_bringup.bags.record", "--out an existing file", lambda c, t: ["--out", c["file"]], _c("file"),
          subprocess=True),
     Case("uesf_bringup.camera_clip", "--rate NaN", lambda c, t: ["--rate", "nan", "--no-wait"], lambda c: "--rate",
          subprocess=True),

@@ -1,4 +1,4 @@
-"""Recording: bagio (rosbags MCAP writer/reader), recovery of killed bags, and
+"""Recording: uesf_bringup.bags (rosbags MCAP writer/reader), recovery of killed bags, and
 the `record` node over real DDS (QoS matching, SIGINT/SIGTERM, split per episode)."""
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from uesf_bringup.bagio import BagError, BagReader, BagSink, BagWriter, QosSpec, recover_bag
+from uesf_bringup.bags import BagError, BagReader, BagSink, BagWriter, QosSpec, recover_bag
 
 PY = sys.executable
 
@@ -30,7 +30,7 @@ def _string(text: str):
     return String(data=text)
 
 
-# ------------------------------------------------------------------ plain bagio
+# ------------------------------------------------------------------ plain bags library
 @pytest.mark.parametrize("compression", ["none", "zstd"])
 def test_bag_roundtrip_readable_by_rosbags_and_mcap(tmp_path, compression):
     from rclpy.serialization import deserialize_message, serialize_message
@@ -100,7 +100,7 @@ _KILLED_WRITER = r"""
 import os, signal, sys, time
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
-from uesf_bringup.bagio import BagWriter, QosSpec
+from uesf_bringup.bags import BagWriter, QosSpec
 w = BagWriter(sys.argv[1], {"checkpoint_sha256": "cafe"}, flush_interval_s=0.2)
 w.add_topic("/uesf/phase", "std_msgs/msg/String", [QosSpec()])
 for i in range(int(sys.argv[2])):
@@ -191,7 +191,6 @@ def test_recover_skips_a_chunk_damaged_mid_file_and_keeps_the_rest(tmp_path, ros
 def test_interrupted_in_place_recovery_can_be_rerun(tmp_path, monkeypatch):
     """The process dies at each rename, write and delete of an in-place recovery in turn;
     every rerun finishes with all messages, and the original is kept byte for byte."""
-    import uesf_bringup.bagio as bagio
     reference = tmp_path / "reference"
     _chunked_bag(reference, "zstd")
     original = (reference / "reference.mcap").read_bytes()
@@ -221,7 +220,7 @@ def test_interrupted_in_place_recovery_can_be_rerun(tmp_path, monkeypatch):
 
     clean = fresh("clean")
     calls.clear()
-    expected = bagio.recover_bag(clean).messages
+    expected = recover_bag(clean).messages
     total = dict(calls)
     assert expected > 0 and total["replace"] >= 3, total
     points = 0
@@ -232,9 +231,9 @@ def test_interrupted_in_place_recovery_can_be_rerun(tmp_path, monkeypatch):
             die_at.clear()
             die_at[name] = nth
             with pytest.raises(KeyboardInterrupt):
-                bagio.recover_bag(bag)
+                recover_bag(bag)
             die_at.clear()
-            assert bagio.recover_bag(bag).messages == expected, (name, nth)   # the rerun
+            assert recover_bag(bag).messages == expected, (name, nth)   # the rerun
             r = BagReader(bag)
             assert r.message_count == expected and r.custom_data["checkpoint_sha256"] == "feed"
             assert (bag / f"{bag.name}.mcap.damaged").read_bytes() == cut, (name, nth)
@@ -265,7 +264,7 @@ _STREAMING_SINK = r"""
 import sys, time
 sys.path.insert(0, sys.argv[2])
 from test_record import _noise_image
-from uesf_bringup.bagio import BagSink, QosSpec
+from uesf_bringup.bags import BagSink, QosSpec
 sink = BagSink(sys.argv[1], flush_interval_s=0.2, compression="zstd")
 sink.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", [QosSpec.for_class("sensor")])
 frames = [_noise_image(i) for i in range(400)]
@@ -568,7 +567,7 @@ def test_record_split_and_sigkill_recovery(rclpy_node, spawn, ros2_cmd, tmp_path
 
 def test_bag_recover_ctrl_c_is_one_line_not_a_traceback(tmp_path, monkeypatch, capsys):
     """Ctrl-C during a recovery: one line saying the input is kept and how to finish, exit 130."""
-    from uesf_bringup import bag_recover
+    from uesf_bringup.bags import bag_recover
 
     def interrupted(*_a, **_k):
         raise KeyboardInterrupt

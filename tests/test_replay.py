@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from uesf_bringup.bagio import BagWriter, QosSpec
+from uesf_bringup.bags import BagWriter, QosSpec
 
 FRAMES = 10           # camera frames in the synthetic bag
 PERIOD_NS = 100_000_000   # 10 Hz, the control rate

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uesf_bringup.bagio import BagReader, BagWriter, QosSpec, checkpoint_hash
+from uesf_bringup.bags import BagReader, BagWriter, QosSpec, checkpoint_hash
 
 REPO = Path(__file__).resolve().parents[1]
 INSTRUCTION = "Find the woman with a green backpack in the kitchen and follow her."
@@ -204,7 +204,7 @@ def test_shipped_bags_replay_check():
         if meta.get("checkpoint_sha256") != checkpoint_hash(_default_ckpt()):
             pytest.fail(f"{bag.name} was recorded with another checkpoint than the shipped "
                         "default: regenerate bags/ (bash bags/regenerate.sh, bags/README.md)")
-    from uesf_bringup.replay_check import check_bag  # in-process: one torch start-up
+    from uesf_bringup.bags.replay_check import check_bag  # in-process: one torch start-up
     for bag in SHIPPED:
         report = check_bag(bag)
         assert report.ok, f"{bag.name}: {report.divergence.line()}"
@@ -221,7 +221,7 @@ def test_batched_check_equals_per_step_check(tmp_path):
     the tolerance."""
     from safetensors.torch import load_file, save_file
 
-    from uesf_bringup.replay_check import DEFAULT_BATCH, DEFAULT_TOL, check_bag
+    from uesf_bringup.bags.replay_check import DEFAULT_BATCH, DEFAULT_TOL, check_bag
     assert DEFAULT_BATCH > 1
     for bag in SHIPPED:
         _require_fresh(bag)
@@ -254,7 +254,7 @@ def test_checkpoint_hash_covers_the_model_files_only(tmp_path):
     model card or training logs beside them."""
     import shutil
 
-    from uesf_bringup.bagio import CHECKPOINT_FILES
+    from uesf_bringup.bags import CHECKPOINT_FILES
     from uesf_policy_node.model.checkpoint import CONFIG_FILE, WEIGHTS_FILE
     from uesf_policy_node.model.tokenization import TOKENIZER_FILE
     assert set(CHECKPOINT_FILES) == {CONFIG_FILE, WEIGHTS_FILE, TOKENIZER_FILE}
@@ -282,8 +282,8 @@ def test_recorded_frames_decode_as_the_policy_node_converts_them(encoding, pixel
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import Image
 
-    from uesf_bringup.bagio import BagError, decode
-    from uesf_bringup.replay_check import image_to_rgb
+    from uesf_bringup.bags import BagError, decode
+    from uesf_bringup.bags.replay_check import image_to_rgb
     from uesf_policy_node.conversions import image_to_rgb as node_image_to_rgb
 
     src = np.ascontiguousarray(pixels(_frame(3)[:5, :7]))           # (5, 7, C)

@@ -161,8 +161,8 @@ def _bag_frames_and_instruction(name: str = "single"):
     """A shipped episode bag's camera frames (as the policy node converts them) and instruction."""
     from pathlib import Path
 
-    from uesf_bringup.bagio import BagReader
-    from uesf_bringup.replay_check import image_to_rgb
+    from uesf_bringup.bags import BagReader
+    from uesf_bringup.bags.replay_check import image_to_rgb
     bag = Path(__file__).resolve().parents[1] / "bags" / name
     if not (bag / "metadata.yaml").exists():
         pytest.fail(f"{bag} is missing: bash bags/regenerate.sh (bags/README.md)")
@@ -178,7 +178,7 @@ def test_offline_batched_path_equals_step_on_bag_frames(runtime, batch):
     last layer at the last position only) == step() frame by frame, on a real bag's frames:
     padded, partly padded, full and sliding windows (60 frames > window 32), within the
     replay_check tolerance; and the window is left as step() leaves it."""
-    from uesf_bringup.replay_check import DEFAULT_TOL
+    from uesf_bringup.bags.replay_check import DEFAULT_TOL
     frames, text = _bag_frames_and_instruction()
     assert len(frames) > runtime.config.window + batch
     runtime.reset(text)

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from conftest import default_sigint
-from uesf_bringup.bagio import BagReader
+from uesf_bringup.bags import BagReader
 
 # Short episodes: the test checks the plumbing, not the policy.
 SEEK_BUDGET, FOLLOW_STEPS = 25, 10
@@ -91,7 +91,7 @@ def test_sim_bag_closed_zero_last_and_replay_check(sim_run, ros2_cmd):
         assert r.counts.get(topic, 0) > 0, (topic, r.counts)
     cmds = [m.decode() for m in r.messages(["/cmd_vel"])]
     assert (cmds[-1].linear.x, cmds[-1].angular.z) == (0.0, 0.0)
-    from uesf_bringup.replay_check import check_bag
+    from uesf_bringup.bags.replay_check import check_bag
     report = check_bag(bag)
     assert report.ok, report.divergence.line()
     assert report.steps >= SEEK_BUDGET // 2, report
@@ -185,7 +185,7 @@ def _episode_bag(path: Path, episode_id: str) -> Path:
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
 
-    from uesf_bringup.bagio import BagSink, QosSpec
+    from uesf_bringup.bags import BagSink, QosSpec
     sink = BagSink(path, split_on_episode=True)
     sink.add_topic("/uesf/episode", "std_msgs/msg/String", [QosSpec.for_class("latched")])
     ev = {"event": "start", "episode_id": episode_id}

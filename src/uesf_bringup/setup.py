@@ -26,10 +26,10 @@ setup(
     entry_points={
         "console_scripts": [
             "camera_clip = uesf_bringup.camera_clip:main",
-            "record = uesf_bringup.record:main",
-            "replay = uesf_bringup.replay:main",
-            "replay_check = uesf_bringup.replay_check:main",
-            "bag_recover = uesf_bringup.bag_recover:main",
+            "record = uesf_bringup.bags.record:main",
+            "replay = uesf_bringup.bags.replay:main",
+            "replay_check = uesf_bringup.bags.replay_check:main",
+            "bag_recover = uesf_bringup.bags.bag_recover:main",
             "sim = uesf_bringup.sim:main",
             "demo = uesf_bringup.demo:main",
         ],

@@ -50,7 +50,7 @@ RELAY_CAMERA_TOPIC = "/uesf/sim/camera_raw"
 RELAY_CLOCK_TOPIC = "/uesf/sim/clock"
 # What the bridge publishes that a bag must hold from the episode's first
 # message on (the recorder subscribes to each once its publisher appears).
-# What the recorder logs the moment its bag writer fails (bagio.BagSink.on_error).
+# What the recorder logs the moment its bag writer fails (bags.BagSink.on_error).
 RECORDER_FAILED = "[record] error: bag writer failed"
 BRIDGE_TOPICS = ("/camera/image_raw", "/clock", "/uesf/instruction", "/uesf/episode",
                  "/odom", "/uesf/ground_truth/robot", "/uesf/ground_truth/people")
@@ -305,7 +305,7 @@ def _recorder_failure(child: ChildProcess) -> str | None:
 def _record_meta(opts: SimConfig) -> dict:
     from uesf_policy_node.model.checkpoint import DEFAULT_CHECKPOINT_DIR
 
-    from .bagio import checkpoint_hash
+    from .bags import checkpoint_hash
     ckpt = Path(opts.checkpoint) if opts.checkpoint else Path(DEFAULT_CHECKPOINT_DIR)
     meta = {"checkpoint": "default" if not opts.checkpoint else str(ckpt),
             "checkpoint_sha256": checkpoint_hash(ckpt) if ckpt.is_dir() else "",
@@ -325,7 +325,7 @@ def _name_bags(folder: Path, out) -> list[str]:
     """
     from uesf_sim_bridge.task.episodes import is_episode_id
 
-    from .bagio import BagError, BagReader
+    from .bags import BagError, BagReader
     problems = []
     if not folder.is_dir():
         return problems
@@ -379,8 +379,8 @@ class EpisodeTrace:
 def trace_from_bag(bag_path) -> EpisodeTrace:
     import math
 
-    from .bagio import BagReader
-    from .replay_check import image_to_rgb
+    from .bags import BagReader
+    from .bags.replay_check import image_to_rgb
     tr = EpisodeTrace()
     clock = 0.0
 

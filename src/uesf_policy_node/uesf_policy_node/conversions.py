@@ -2,7 +2,7 @@
 
 - ``image_to_rgb``: sensor_msgs/Image fields -> (H, W, 3) uint8 RGB, the one
   raw-image conversion; the node feeds its camera messages through it and
-  ``uesf_bringup.replay_check`` its recorded frames, so a replayed frame reaches
+  ``uesf_bringup.bags.replay_check`` its recorded frames, so a replayed frame reaches
   the runtime exactly as a live one did;
 - ``compressed_size`` / ``compressed_to_rgb``: sensor_msgs/CompressedImage data
   -> RGB, with the size read from the header before anything is decoded;

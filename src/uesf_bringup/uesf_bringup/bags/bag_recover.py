@@ -17,7 +17,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .bagio import BagError, recover_bag
+from .format import BagError
+from .recovery import recover_bag
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -51,8 +51,9 @@ import numpy as np
 
 from uesf_policy_node import conversions
 
-from .bagio import BagError, BagReader, checkpoint_hash
-from .topics import CAMERA_TOPIC, CLOCK_TOPIC, CMD_TOPIC, INSTRUCTION_TOPIC, PHASE_TOPIC, ROUTER_TOPIC, WAYPOINTS_TOPIC
+from ..topics import CAMERA_TOPIC, CLOCK_TOPIC, CMD_TOPIC, INSTRUCTION_TOPIC, PHASE_TOPIC, ROUTER_TOPIC, WAYPOINTS_TOPIC
+from .format import BagError, checkpoint_hash
+from .reader import BagReader
 
 # Absolute tolerance for v [m/s], omega [rad/s], p_seek/p_follow and waypoints
 # [m, rad].  The same CPU and torch give bit-equal results; other BLAS builds

@@ -21,8 +21,9 @@ import argparse
 import sys
 import time
 
-from .bagio import BagError, BagReader, QosSpec
-from .topics import CAMERA_TOPIC, CLOCK_TOPIC, INSTRUCTION_TOPIC, default_qos_class, message_class
+from ..topics import CAMERA_TOPIC, CLOCK_TOPIC, INSTRUCTION_TOPIC, default_qos_class, message_class
+from .format import BagError, QosSpec
+from .reader import BagReader
 
 # What a policy node subscribes to (--policy-inputs).
 POLICY_INPUTS = (CAMERA_TOPIC, "/camera/camera_info", "/camera/image_raw/compressed",

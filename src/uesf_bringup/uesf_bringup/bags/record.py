@@ -1,6 +1,6 @@
 """`ros2 run uesf_bringup record --out DIR [--topics ...] [--split-on-episode]`.
 
-A thin rclpy adapter around bagio.BagSink: it finds the publishers of the
+A thin rclpy adapter around sink.BagSink: it finds the publishers of the
 episode topic set (topics.EPISODE_TOPICS, or --topics) on the graph, subscribes
 to each with raw (undecoded) subscriptions whose QoS matches what the
 publishers offer (as rosbag2 does: reliable only if every publisher is
@@ -25,8 +25,10 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .bagio import DEFAULT_QUEUE_BYTES, FLUSH_INTERVAL_S, BagError, BagSink, QosSpec
-from .topics import EPISODE_TOPIC, EPISODE_TOPICS, INSTRUCTION_TOPIC, default_qos_class, message_class
+from ..topics import EPISODE_TOPIC, EPISODE_TOPICS, INSTRUCTION_TOPIC, default_qos_class, message_class
+from .format import BagError, QosSpec
+from .sink import DEFAULT_QUEUE_BYTES, BagSink
+from .writer import FLUSH_INTERVAL_S
 
 # How often the graph is polled for publishers of topics not yet subscribed.
 DISCOVERY_PERIOD_S = 0.1
