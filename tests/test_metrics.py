@@ -222,3 +222,22 @@ def test_bad_observation_is_rejected():
     with pytest.raises(ValueError, match="finite"):
         StepObservation(robot_pose=(0.0, math.nan, 0.0), target_torso=(1.0, 1.0),
                         line_of_sight=True, person_distances=(1.0,))
+
+
+def test_following_failure_cause_is_none_exactly_when_the_step_succeeds():
+    import random
+    rng = random.Random(3)
+    seen = set()
+    for _ in range(4000):
+        pose = (rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-math.pi, math.pi))
+        torso = (rng.uniform(-5, 5), rng.uniform(-5, 5))
+        los = rng.random() < 0.8
+        cause = M.following_failure_cause(pose, torso, los)
+        assert (cause is None) == M.following_success(pose, torso, los)
+        assert cause is None or cause in M.FAILURE_CAUSES
+        seen.add(cause)
+    assert seen == {None, *M.FAILURE_CAUSES}
+    assert M.following_failure_cause((0, 0, 0), (2.0, 0.0), False) == "occluded"
+    assert M.following_failure_cause((0, 0, 0), (0.0, 2.0), True) == "off_cone"
+    assert M.following_failure_cause((0, 0, 0), (0.5, 0.0), True) == "too_near"
+    assert M.following_failure_cause((0, 0, 0), (3.5, 0.0), True) == "too_far"

@@ -150,6 +150,7 @@ def test_bench_trace_has_one_row_per_step_scored_like_the_evaluator(tmp_path):
     import csv
 
     from uesf_sim_bridge.cli.bench import main
+    from uesf_sim_bridge.task.metrics import FAILURE_CAUSES
     out, trace = tmp_path / "f.json", tmp_path / "trace"
     assert main(["--split", "test", "--setting", "single", "--episodes", "1", "--policy", "teacher-servo",
                  "--mode", "follow", "--follow-steps", "25", "--json", str(out), "--trace", str(trace),
@@ -166,6 +167,19 @@ def test_bench_trace_has_one_row_per_step_scored_like_the_evaluator(tmp_path):
     for r in rows:
         d, b = float(r["target_distance_m"]), abs(float(r["target_bearing_deg"]))
         assert int(r["following_ok"]) == int(1.0 <= d <= 3.0 and b <= 30.0 and r["line_of_sight"] == "1")
+    # a policy that loses the target: each lost episode says why, the summary counts them
+    lost_json = tmp_path / "lost.json"
+    assert main(["--split", "test", "--setting", "single", "--episodes", "3", "--policy", "random",
+                 "--mode", "follow", "--follow-steps", "80", "--json", str(lost_json), "--trace", str(trace),
+                 "--no-progress"]) == 0
+    got = json.loads(lost_json.read_text())
+    lost = [e for e in got["per_episode"] if e["outcome"] == "lost"]
+    assert lost and all(e["lost_cause"] in FAILURE_CAUSES for e in lost)
+    assert sum(got["lost_causes"].values()) == len(lost)
+    for e in lost:      # the trace's rows from the cause's onset on all fail (row k + 1 = scored state k + 1)
+        with open(e["trace"], newline="") as fh:
+            ok = [r["following_ok"] for r in csv.DictReader(fh)]
+        assert "1" not in ok[-30:]
     with pytest.raises(SystemExit) as exit_:                                 # a file where the folder goes
         main(["--split", "test", "--setting", "single", "--episodes", "1", "--policy", "random",
               "--trace", str(out), "--no-progress"])

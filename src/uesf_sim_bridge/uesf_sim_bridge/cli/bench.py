@@ -36,10 +36,11 @@ from ..task import episodes as ep
 from ..task import modes
 from ..task.instructions import InstructionFileError, PhrasingSet, load_phrasings, make_instruction
 from ..task.metrics import (
+    FAILURE_CAUSES,
     EpisodeLimitsConfig,
     aggregate,
     facing,
-    following_success,
+    following_failure_cause,
     format_row,
     observe,
     planar_distance,
@@ -235,11 +236,14 @@ class _TraceHook(StepHook):
     """One CSV row per control step: state k as the policy saw it and the command it answered with.
 
     The geometry is the evaluator's own (metrics.observe, bearing, facing,
-    following_success), so a trace says why a step failed: the target too near,
-    too far, off the +-30 deg cone or behind a wall."""
+    following_failure_cause), so a trace says why a step failed: the target behind
+    a wall, off the +-30 deg cone, too near or too far.  It also keeps the cause of
+    every state the evaluator scored (1..K), so ``lost_cause`` is the cause at the
+    start of the failing run that lost the episode.
+    """
 
     COLUMNS = ("step", "stage", "phase", "v", "omega", "x", "y", "yaw", "target_distance_m", "target_bearing_deg",
-               "line_of_sight", "facing", "following_ok", "nearest_person_m", "contact")
+               "line_of_sight", "facing", "following_ok", "cause", "nearest_person_m", "contact")
 
     def __init__(self, path: Path):
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -247,16 +251,30 @@ class _TraceHook(StepHook):
         self._fh = path.open("w", newline="")
         self._csv = csv.writer(self._fh)
         self._csv.writerow(self.COLUMNS)
+        self._scored: list[tuple[int, str | None]] = []    # (stage, cause) of states 1..K
 
     def before_step(self, episode: Episode, step: Step) -> None:
         obs = observe(episode.world)
         pose, torso = obs.robot_pose, obs.target_torso
+        cause = following_failure_cause(pose, torso, obs.line_of_sight)
         self._csv.writerow([
             step.index, episode.evaluator.stage, step.action.phase, f"{step.action.v:.4f}",
             f"{step.action.omega:.4f}", *(f"{c:.4f}" for c in pose), f"{planar_distance(pose, torso):.4f}",
             f"{math.degrees(target_bearing(pose, torso)):.2f}", int(obs.line_of_sight),
-            int(facing(pose, torso, obs.line_of_sight)), int(following_success(pose, torso, obs.line_of_sight)),
+            int(facing(pose, torso, obs.line_of_sight)), int(cause is None), cause or "ok",
             f"{min(obs.person_distances):.4f}", int(obs.contact)])
+
+    def after_step(self, episode: Episode, step: Step) -> None:
+        obs = observe(episode.world)
+        self._scored.append((episode.evaluator.stage,
+                             following_failure_cause(obs.robot_pose, obs.target_torso, obs.line_of_sight)))
+
+    def lost_cause(self) -> str | None:
+        """The cause of the first failed step of the final run of failed following steps."""
+        k = len(self._scored)
+        while k > 0 and self._scored[k - 1][0] == 1 and self._scored[k - 1][1] is not None:
+            k -= 1
+        return self._scored[k][1] if k < len(self._scored) else None
 
     def close(self) -> Path:
         self._fh.close()
@@ -290,6 +308,8 @@ def run_episode(spec, policy, opts: BenchConfig, hooks: tuple[StepHook, ...] = (
         result["video"] = str(video.close())
     if trace is not None:
         result["trace"] = str(trace.path)
+        if result.get("outcome") == "lost":
+            result["lost_cause"] = trace.lost_cause()
     return result
 
 
@@ -373,8 +393,19 @@ def run_ros(specs, policy_name: str, opts: BenchConfig, device: str = "cpu",
 
 
 # --------------------------------------------------------------------------- report
+def lost_causes(results: list[dict]) -> dict[str, int] | None:
+    """Lost episodes by the cause of their final failing run (runs with --trace), else None."""
+    causes = [r["lost_cause"] for r in results if r.get("outcome") == "lost" and r.get("lost_cause")]
+    if not causes:
+        return None
+    return {c: causes.count(c) for c in FAILURE_CAUSES if c in causes}
+
+
 def summary(results: list[dict], args, policy_name: str, checkpoint: str | None) -> dict:
     agg = aggregate(results)
+    causes = lost_causes(results)
+    if causes is not None:
+        agg["lost_causes"] = causes
     return {**agg, "split": args.split, "setting": args.setting, "mode": args.mode, "policy": policy_name,
             "checkpoint": checkpoint, "episode_version": ep.EPISODE_VERSION,
             "episode_ids": [r["episode_id"] for r in results],
@@ -478,6 +509,9 @@ def main(argv=None) -> int:
     lo, hi = out["tsr_ci95"]
     print(f"episodes {out['episodes']}  TSR 95% CI [{lo:.2f}, {hi:.2f}]  "
           f"seek collisions {out['seek_collisions']:.2f}  found {out['found_rate']:.2f}")
+    if "lost_causes" in out:
+        print("lost episodes by the cause of their last failing run: "
+              + ", ".join(f"{c} {n}" for c, n in out["lost_causes"].items()))
     if args.json:
         dest = Path(args.json)
         dest.parent.mkdir(parents=True, exist_ok=True)

@@ -82,6 +82,26 @@ def following_success(robot_pose: Sequence[float], torso_xy: Sequence[float],
     return FOLLOW_MIN_M <= d <= FOLLOW_MAX_M and facing(robot_pose, torso_xy, line_of_sight)
 
 
+FAILURE_CAUSES = ("occluded", "off_cone", "too_near", "too_far")
+
+
+def following_failure_cause(robot_pose: Sequence[float], torso_xy: Sequence[float],
+                            line_of_sight: bool) -> str | None:
+    """Why a following step fails, or None when it succeeds: the first that holds of
+    occluded (no line of sight), off_cone (|bearing| > 30 deg), too_near (< 1.0 m),
+    too_far (> 3.0 m).  ``following_success`` is exactly ``cause is None``."""
+    if not line_of_sight:
+        return "occluded"
+    if abs(bearing(robot_pose, torso_xy)) > FACING_HALF_ANGLE_RAD:
+        return "off_cone"
+    d = planar_distance(robot_pose, torso_xy)
+    if d < FOLLOW_MIN_M:
+        return "too_near"
+    if d > FOLLOW_MAX_M:
+        return "too_far"
+    return None
+
+
 @dataclass(frozen=True)
 class StepObservation:
     """The per-step numbers the metrics need.
