@@ -1,17 +1,19 @@
 # Quick start:  make demo   (set-up + the main job)
 #               make test   (set-up + the whole suite)
+#               make test-unit (set-up + tests/unit only: no nodes, no DDS)
 #               make lint   (set-up + ruff, configured in pyproject.toml)
 SHELL := /bin/bash
 .DEFAULT_GOAL := help
 ROOT := $(CURDIR)
 RUN := source $(ROOT)/.venv/bin/activate && source $(ROOT)/ros2_ws/install/setup.bash &&
 
-.PHONY: help setup demo test lint bench bags clean
+.PHONY: help setup demo test test-unit lint bench bags clean
 
 help:
 	@echo "make demo   set up (venv, apt, colcon) and run the demo"
 	@echo "make test   set up and run the whole test suite"
-	@echo "make lint   set up and run ruff over the Python sources (tests/test_lint.py runs the same)"
+	@echo "make test-unit  set up and run tests/unit only (plain Python: no nodes, no DDS, no ros2 run)"
+	@echo "make lint   set up and run ruff over the Python sources (tests/unit/test_lint.py runs the same)"
 	@echo "make bench  set up and run the benchmarks (prints figures)"
 	@echo "make bags   re-record bags/ through the real nodes and replay_check them"
 
@@ -24,7 +26,11 @@ demo: setup
 test: setup
 	@$(RUN) python -m pytest -p no:cacheprovider tests
 
-# tests/test_lint.py runs this same command, so `make test` (and CI) keeps the gate.
+# The fast part: tests/unit/<package>/ (tests/integration/ holds the nodes, DDS and bags).
+test-unit: setup
+	@$(RUN) python -m pytest -p no:cacheprovider tests/unit
+
+# tests/unit/test_lint.py runs this same command, so `make test` (and CI) keeps the gate.
 lint: setup
 	@source $(ROOT)/.venv/bin/activate && ruff check --no-cache src tests benchmarks scripts
 

@@ -17,7 +17,7 @@ names):
   lower bound of what was published: under load a slow reader can lose samples
   of the publishers' KEEP_LAST history, the recorder then holding more;
 - whether the bag opens afterwards.
-tests/test_soak.py runs a short version.
+tests/integration/test_soak.py runs a short version.
 """
 from __future__ import annotations
 

@@ -16,9 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from uesf_sim_bridge.ros.procs import ChildProcess
-
-REPO = Path(__file__).resolve().parents[1]
+from helpers import REPO, Proc, jpeg_bomb, png_bomb
 
 # ROS_DOMAIN_IDs a test run may claim (0-232 are valid with the default ports; the
 # low ones are left to interactive use).
@@ -92,22 +90,6 @@ def rclpy_node():
         rclpy.try_shutdown(context=ctx)
 
 
-def default_sigint() -> None:
-    """preexec_fn for children a test stops with SIGINT: a run started as a background job of a
-    non-interactive shell inherits SIGINT ignored (POSIX), and so would every child."""
-    import signal
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
-class Proc(ChildProcess):
-    """procs.ChildProcess (the project's one child-process helper) with its combined output
-    in `log` and `env` over this process's environment: stop() sends SIGINT, then SIGKILL after
-    15 s, and a child of a run that ignores SIGINT (a background job) gets it at its default."""
-
-    def __init__(self, args: list[str], log: Path, env: dict | None = None):
-        super().__init__(args, log, env={**os.environ, **(env or {})})
-
-
 @pytest.fixture
 def spawn(tmp_path):
     """spawn(args, name) -> Proc; every process is stopped at teardown."""
@@ -149,42 +131,6 @@ def full_disk(tmp_path):
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
-def png_bomb(side: int = 16000) -> bytes:
-    """A valid 1-bit PNG of side x side black pixels: ~30 KB that decode to side^2 * 3 bytes
-    of BGR (768 MB at 16000) in cv2.imdecode(IMREAD_COLOR)."""
-    import struct
-    import zlib
-
-    def chunk(kind: bytes, body: bytes) -> bytes:
-        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
-    z = zlib.compressobj(9)
-    row = b"\x00" + bytes((side + 7) // 8)          # filter 0, then the packed bits
-    idat = b"".join(z.compress(row) for _ in range(side)) + z.flush()
-    ihdr = struct.pack(">IIBBBBB", side, side, 1, 0, 0, 0, 0)   # 1 bit, greyscale
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
-
-
-def jpeg_bomb(side: int = 20000) -> bytes:
-    """A 16x16 JPEG whose frame header (SOF0) claims side x side: libjpeg allocates for that."""
-    import cv2
-    import numpy as np
-    ok, buf = cv2.imencode(".jpg", np.zeros((16, 16, 3), np.uint8))
-    data = bytearray(buf.tobytes())
-    sof = data.index(b"\xff\xc0")
-    data[sof + 5:sof + 9] = side.to_bytes(2, "big") + side.to_bytes(2, "big")
-    return bytes(data)
-
-
 @pytest.fixture(scope="session")
 def image_bombs() -> dict[str, bytes]:
     return {"png": png_bomb(), "jpeg": jpeg_bomb()}
-
-
-def make_expert_episode(tmp_path_factory, name: str):
-    """One short real expert episode (MuJoCo) in a fresh gen_data directory: the training
-    tests' data (each module makes its own, so nothing one writes beside it reaches another)."""
-    from uesf_sim_bridge.cli.gen_data import main
-    out = tmp_path_factory.mktemp(name) / "data"
-    assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--out", str(out),
-                 "--no-progress", "--seek-budget", "70", "--follow-steps", "15"]) == 0
-    return out

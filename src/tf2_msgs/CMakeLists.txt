@@ -2,7 +2,7 @@
 # provides the package (it is not on PyPI).  Field definitions are those of
 # ros2/geometry2 tf2_msgs (Jazzy), so the RIHS01 type hashes are the real
 # package's and a full install's tools (RViz, Foxglove, tf2_ros) interoperate
-# (tests/test_tf2_msgs.py records the hash).  Only the messages: the
+# (tests/integration/test_tf2_msgs.py records the hash).  Only the messages: the
 # LookupTransform action and FrameGraph service are not needed here.
 # scripts/setup.sh skips this package where tf2_msgs is already importable.
 cmake_minimum_required(VERSION 3.8)

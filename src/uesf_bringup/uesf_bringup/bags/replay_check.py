@@ -28,7 +28,7 @@ then runs them in batches (--batch, default DEFAULT_BATCH): the frames of the
 next `batch` steps of an episode go through the vision towers together
 (PolicyRuntime.encode_frames) and their windows through the backbone together
 (PolicyRuntime.steps_from_tokens), which equals PolicyRuntime.step frame by
-frame within float32 summation order (~1e-7 here, tests/test_runtime.py).
+frame within float32 summation order (~1e-7 here, tests/unit/policy_node/test_runtime.py).
 --batch 1 calls PolicyRuntime.step for every frame, the node's own path.
 Ticks are still checked one by one, in order, and the check stops at the first
 divergence; a batch is computed when its first step is checked.

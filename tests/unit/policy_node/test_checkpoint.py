@@ -155,31 +155,6 @@ def test_config_that_cannot_build_a_model_is_one_line_naming_the_field(copy, key
     assert "config.json" in msg and repr(field) in msg, msg
 
 
-@pytest.mark.ros
-def test_bad_checkpoint_is_one_line_and_exit_2_in_every_tool(copy, tmp_path, ros2_cmd):
-    """The policy node, bench --policy and replay_check end with one line and exit code 2."""
-    import subprocess
-    d = json.loads((copy / "config.json").read_text())
-    d["qwen3_config"] = {**d["qwen3_config"], "hidden_size": "wide"}
-    (copy / "config.json").write_text(json.dumps(d))
-    from pathlib import Path
-    bag = Path(__file__).resolve().parents[1] / "bags" / "single"
-    runs = {
-        "node": [ros2_cmd, "run", "uesf_policy_node", "policy", "--ros-args",
-                 "-p", f"checkpoint:={copy}"],
-        "bench": [ros2_cmd, "run", "uesf_sim_bridge", "bench", "--policy", str(copy),
-                  "--episodes", "1", "--no-progress"],
-        "replay_check": [ros2_cmd, "run", "uesf_bringup", "replay_check", str(bag),
-                         "--checkpoint", str(copy)],
-    }
-    for tool, args in runs.items():
-        res = subprocess.run(args, capture_output=True, text=True, timeout=180)
-        err = [ln for ln in res.stderr.splitlines() if ln.strip()]
-        assert res.returncode == 2, (tool, res.returncode, res.stderr[-2000:])
-        assert "Traceback" not in res.stderr + res.stdout, (tool, res.stderr[-2000:])
-        assert any("'qwen3_config'" in ln and "config.json" in ln for ln in err), (tool, err)
-
-
 def test_corrupt_tokenizer(copy):
     (copy / "tokenizer.json").write_text("{}")
     assert "tokenizer.json" in _one_line_error(copy)

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import importlib.util
 import py_compile
-from pathlib import Path
 
 import pytest
 
-LAUNCH_DIR = Path(__file__).resolve().parents[1] / "src" / "uesf_bringup" / "launch"
+from helpers import REPO
+
+LAUNCH_DIR = REPO / "src" / "uesf_bringup" / "launch"
 CONFIG_DIR = LAUNCH_DIR.parent / "config"
 LAUNCH_FILES = ["sim.launch.py", "robot.launch.py"]
 

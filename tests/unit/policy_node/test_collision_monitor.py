@@ -214,7 +214,7 @@ def test_on_the_simulated_lidar_the_robot_never_runs_into_a_slower_person():
     """The world, its ray-cast lidar and the monitor in the loop: the robot is commanded
     at 1 m/s behind a person walking the same way at 0.6 m/s (people_step_aside off);
     through the monitor it slows to the person's pace and never touches them."""
-    from test_scan import _room
+    from helpers import box_room
     from uesf_sim_bridge.world.people import PersonAttributes
     from uesf_sim_bridge.world.scan import LaserScanner
     from uesf_sim_bridge.world.world import PersonSpec, World
@@ -225,7 +225,7 @@ def test_on_the_simulated_lidar_the_robot_never_runs_into_a_slower_person():
                                  top_color="red", bottom_type="jeans", bottom_color="blue",
                                  hat=None, glasses=False, backpack=False)
         walker = PersonSpec(attrs, [(5.0, 4.0), (9.5, 4.0)], 0.6, pause_seed=3)
-        w = World(_room(), [walker], robot_start=(3.0, 4.0, 0.0), people_step_aside=False)
+        w = World(box_room(), [walker], robot_start=(3.0, 4.0, 0.0), people_step_aside=False)
         scanner = LaserScanner(w)
         cfg = scanner.config
         m = CollisionMonitor(CollisionMonitorConfig(polygons=(stop_zone(), approach_zone())))

@@ -86,7 +86,7 @@ def test_a_decompression_bomb_is_dropped_before_decoding(tmp_path, kind, side):
     import subprocess
     import sys
 
-    from conftest import jpeg_bomb, png_bomb
+    from helpers import jpeg_bomb, png_bomb
     f = tmp_path / f"bomb.{kind}"
     f.write_bytes(png_bomb(side) if kind == "png" else jpeg_bomb(side))
     res = subprocess.run([sys.executable, "-c", _DECODE_PEAK, str(f)], capture_output=True,

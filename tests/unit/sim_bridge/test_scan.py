@@ -5,24 +5,16 @@ import math
 import numpy as np
 import pytest
 
+from helpers import WALL_T, box_room
 from uesf_sim_bridge.task.episodes import build_world, generate_episode
-from uesf_sim_bridge.world.layout import Apartment, FloorStyle, Furniture, Part, Room, Wall
+from uesf_sim_bridge.world.layout import Furniture, Part
 from uesf_sim_bridge.world.people import PersonAttributes
 from uesf_sim_bridge.world.scan import LaserScanConfig, LaserScanner
 from uesf_sim_bridge.world.world import PersonSpec, World
 
 pytestmark = pytest.mark.sim
-T = 0.1   # wall thickness
+T = WALL_T   # wall thickness of box_room
 AHEAD, LEFT, BEHIND = 360, 540, 0     # beam indices of the default 720-beam fan
-
-
-def _room(furniture=()) -> Apartment:
-    """One 10 m x 8 m room (wall centre lines at x = 0, 10 and y = 0, 8)."""
-    floor = FloorStyle("flat", (0.5, 0.5, 0.5), (0.5, 0.5, 0.5), 1.0)
-    walls = [Wall((-T / 2, -T / 2, 10 + T / 2, T / 2)), Wall((-T / 2, 8 - T / 2, 10 + T / 2, 8 + T / 2)),
-             Wall((-T / 2, -T / 2, T / 2, 8 + T / 2)), Wall((10 - T / 2, -T / 2, 10 + T / 2, 8 + T / 2))]
-    return Apartment(0, [Room("living room", (0, 0, 10, 8), floor, 0)], walls, [], list(furniture),
-                     (0.9, 0.9, 0.9), hub=0)
 
 
 def _standing_person(x, y) -> PersonSpec:
@@ -45,7 +37,7 @@ def test_default_fan_is_the_issues_lidar():
 
 
 def test_walls_at_their_distance_in_every_direction_and_the_robot_is_not_seen():
-    w = World(_room(), [], robot_start=(3.0, 2.0, 0.0))
+    w = World(box_room(), [], robot_start=(3.0, 2.0, 0.0))
     r = LaserScanner(w).scan()
     assert r.dtype == np.float32 and r.shape == (720,)
     assert r[AHEAD] == pytest.approx(10 - T / 2 - 3.0, abs=1e-3)      # east wall
@@ -56,7 +48,7 @@ def test_walls_at_their_distance_in_every_direction_and_the_robot_is_not_seen():
 
 
 def test_the_fan_turns_with_the_robot():
-    w = World(_room(), [], robot_start=(3.0, 2.0, math.pi / 2))     # facing north
+    w = World(box_room(), [], robot_start=(3.0, 2.0, math.pi / 2))     # facing north
     r = LaserScanner(w).scan()
     assert r[AHEAD] == pytest.approx(8 - T / 2 - 2.0, abs=1e-3)
     assert r[LEFT] == pytest.approx(3.0 - T / 2, abs=1e-3)            # west is now on the left
@@ -65,26 +57,26 @@ def test_the_fan_turns_with_the_robot():
 def test_a_person_and_furniture_block_the_beams():
     sofa = Furniture("sofa", 0, (6.0, 3.0, 7.0, 5.0), 0.8,
                      [Part("box", (6.5, 4.0, 0.4), (0.5, 1.0, 0.4), (0.3, 0.3, 0.6, 1.0))])
-    w = World(_room([sofa]), [_standing_person(3.0, 6.0)], robot_start=(3.0, 4.0, 0.0))
+    w = World(box_room([sofa]), [_standing_person(3.0, 6.0)], robot_start=(3.0, 4.0, 0.0))
     r = LaserScanner(w).scan()
     assert r[AHEAD] == pytest.approx(6.0 - 3.0, abs=1e-3)             # the sofa's face, not the wall
     # the person's legs 2 m to the left: closer than the wall at 3.95 m, a little
     # nearer than the root (legs have a radius and stand apart)
     left = r[LEFT - 10:LEFT + 11]
     assert 1.7 < left.min() < 2.0
-    w_empty = World(_room([sofa]), [], robot_start=(3.0, 4.0, 0.0))
+    w_empty = World(box_room([sofa]), [], robot_start=(3.0, 4.0, 0.0))
     assert LaserScanner(w_empty).scan()[LEFT] == pytest.approx(8 - T / 2 - 4.0, abs=1e-3)
 
 
 def test_nothing_in_range_is_inf_and_a_nearer_limit_is_respected():
-    w = World(_room(), [], robot_start=(3.0, 2.0, 0.0))
+    w = World(box_room(), [], robot_start=(3.0, 2.0, 0.0))
     r = LaserScanner(w, LaserScanConfig(range_max=4.0)).scan()
     assert np.isposinf(r[AHEAD])                      # the east wall is 6.95 m away
     assert r[BEHIND] == pytest.approx(2.95, abs=1e-3)
 
 
 def test_noise_and_dropouts_are_seeded():
-    w = World(_room(), [], robot_start=(3.0, 2.0, 0.0))
+    w = World(box_room(), [], robot_start=(3.0, 2.0, 0.0))
     exact = LaserScanner(w).scan()
     cfg = LaserScanConfig(range_noise_std=0.02, dropout_prob=0.1, seed=7)
     a, b = LaserScanner(w, cfg).scan(), LaserScanner(w, cfg).scan()

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from helpers import REPO
 from uesf_policy_node.model.checkpoint import CheckpointError
 from uesf_policy_node.runtime import PolicyRuntime, StepResult
 
@@ -159,11 +160,9 @@ def test_frame_views_and_sizes(runtime):
 
 def _bag_frames_and_instruction(name: str = "single"):
     """A shipped episode bag's camera frames (as the policy node converts them) and instruction."""
-    from pathlib import Path
-
     from uesf_bringup.bags import BagReader
     from uesf_bringup.bags.replay_check import image_to_rgb
-    bag = Path(__file__).resolve().parents[1] / "bags" / name
+    bag = REPO / "bags" / name
     if not (bag / "metadata.yaml").exists():
         pytest.fail(f"{bag} is missing: bash bags/regenerate.sh (bags/README.md)")
     with BagReader(bag) as r:

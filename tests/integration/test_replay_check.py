@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import REPO
 from uesf_bringup.bags import BagReader, BagWriter, QosSpec, checkpoint_hash
 
-REPO = Path(__file__).resolve().parents[1]
 INSTRUCTION = "Find the woman with a green backpack in the kitchen and follow her."
 SIZE = 128                 # the tiny checkpoint's input size
 PERIOD_NS = 100_000_000    # 10 Hz camera = control rate

@@ -55,7 +55,7 @@ def test_parallel_runs_get_different_dds_domains(tmp_path):
     from pathlib import Path
 
     import conftest
-    tests = Path(__file__).resolve().parent
+    tests = Path(conftest.__file__).parent      # tests/: the suite's conftest
     locks = tmp_path / "locks"
     locks.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}

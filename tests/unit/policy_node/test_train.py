@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import make_expert_episode
+from helpers import default_sigint, make_expert_episode
 from uesf_policy_node.training import train
 
 # Small, fast runs: 1 CPU thread, batches of 8 windows (2 chunks of 4).
@@ -111,7 +111,6 @@ def test_ctrl_c_saves_the_state_and_resume_continues(data_dir, tmp_path):
     out = tmp_path / "ckpt"
     cmd = [sys.executable, "-m", "uesf_policy_node.training.train", "--head", "single", "--data", str(data_dir),
            "--out", str(out), "--steps", "100000", "--save-every", "100000", *FAST]   # still running at the SIGINT
-    from conftest import default_sigint
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=default_sigint)
     deadline = time.monotonic() + 240

@@ -7,8 +7,9 @@ traceback, and its documented exit code (2: bad input; docs/training.md, "Bad in
 One parametrised test.  Each tool runs once as a real subprocess (``python -m ...``, the entry
 point a user runs); its other cases call the same ``main(argv)`` in this process (a python start
 that imports torch costs seconds on this machine).  The nodes' bad messages are swept elsewhere:
-tests/test_policy_node_inputs.py (images, instructions, parameters), tests/test_bridge_node.py
-(episode files, parameters, commands), tests/test_checkpoint.py (a bad checkpoint in the node).
+tests/unit/policy_node/test_policy_node_inputs.py (images, instructions, parameters),
+tests/integration/test_bridge_node.py (episode files, parameters, commands),
+tests/integration/test_ros2_run_tools.py (a bad checkpoint in the node).
 """
 from __future__ import annotations
 
@@ -26,7 +27,8 @@ from typing import Callable
 import numpy as np
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+from helpers import REPO
+
 CKPT = REPO / "src" / "uesf_policy_node" / "uesf_policy_node" / "default_checkpoint"
 BAG = REPO / "bags" / "single"
 EPISODE_ID = "val-single-0000"

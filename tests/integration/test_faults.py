@@ -5,7 +5,7 @@ the collision monitor as processes (the sim --safety graph).
   timeout and the base stops;
 - the policy node restarted: it picks the latched instruction up again and the
   commands flow through the monitor again.
-(The scan stopping and malformed scans: tests/test_collision_monitor_node.py.)
+(The scan stopping and malformed scans: tests/integration/test_collision_monitor_node.py.)
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import time
 
 import pytest
 
-from conftest import Proc
+from helpers import Proc
 
 pytestmark = [pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]
 

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import make_expert_episode
+from helpers import make_expert_episode
 from uesf_policy_node.training import train
 
 
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory):
-    """One short real expert episode (MuJoCo), as tests/test_train.py makes it."""
+    """One short real expert episode (MuJoCo), as tests/unit/policy_node/test_train.py makes it."""
     return make_expert_episode(tmp_path_factory, "scale")
 
 

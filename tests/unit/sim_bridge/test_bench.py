@@ -7,10 +7,9 @@ import subprocess
 import cv2
 import pytest
 
+from helpers import BENCH_JSON_KEYS
 from uesf_sim_bridge.cli import bench
 
-KEYS = {"tsr", "cr", "fr", "spl", "episodes", "seek_collisions", "tsr_ci95", "per_episode",
-        "episode_ids", "checkpoint", "policy"}
 SHORT = ["--seek-budget", "40", "--follow-steps", "20", "--no-progress"]
 
 
@@ -21,27 +20,9 @@ def test_bench_expert_json(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "| single | expert |" in printed
     d = json.loads(out.read_text())
-    assert KEYS <= set(d) and d["episodes"] == 1 and d["episode_ids"] == ["test-single-0001"]
+    assert BENCH_JSON_KEYS <= set(d) and d["episodes"] == 1 and d["episode_ids"] == ["test-single-0001"]
     assert d["policy"] == "expert" and len(d["per_episode"]) == 1
     assert d["per_episode"][0]["success"] and d["tsr"] == 1.0
-
-
-def test_bench_random_through_ros2_run(tmp_path, ros2_cmd):
-    out = tmp_path / "random.json"
-    proc = subprocess.run([ros2_cmd, "run", "uesf_sim_bridge", "bench", "--setting", "multi",
-                           "--episodes", "2", "--policy", "random", "--json", str(out), *SHORT],
-                          capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "| multi | random |" in proc.stdout
-    d = json.loads(out.read_text())
-    assert KEYS <= set(d) and d["episodes"] == 2 and d["policy"] == "random"
-    assert d["episode_ids"] == ["test-multi-0000", "test-multi-0001"]
-    # seeded: the same run gives the same trajectories
-    again = tmp_path / "again.json"
-    bench.main(["--setting", "multi", "--episodes", "2", "--policy", "random", "--json", str(again), *SHORT])
-    a = [r["path_length"] for r in d["per_episode"]]
-    b = [r["path_length"] for r in json.loads(again.read_text())["per_episode"]]
-    assert a == b
 
 
 def test_bench_default_checkpoint_with_instructions_and_video(tmp_path):
@@ -72,7 +53,6 @@ def test_bench_json_survives_a_kill_and_resume_continues(tmp_path):
     episodes and the merged JSON equals an uninterrupted run's."""
     import json
     import signal
-    import subprocess
     import sys
     import time
     args = [sys.executable, "-m", "uesf_sim_bridge.cli.bench", "--split", "test", "--setting", "single",

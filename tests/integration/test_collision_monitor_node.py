@@ -13,11 +13,10 @@ import math
 import signal
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
-from conftest import Proc
+from helpers import REPO, Proc
 
 pytestmark = pytest.mark.ros
 
@@ -26,7 +25,7 @@ BEAMS = 720
 START_TIMEOUT_S = 60.0
 WAIT_S = 5.0
 MOUNT_Z = 0.2
-PARAMS = Path(__file__).resolve().parents[1] / "src/uesf_bringup/config/collision_monitor.yaml"
+PARAMS = REPO / "src/uesf_bringup/config/collision_monitor.yaml"
 
 
 class LidarAndPolicy:

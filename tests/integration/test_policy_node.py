@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import Proc
+from helpers import Proc
 
 pytestmark = pytest.mark.ros
 

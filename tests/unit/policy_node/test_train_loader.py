@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import make_expert_episode
+from helpers import make_expert_episode
 from uesf_policy_node.training import train
 
 FAST = ["--threads", "1", "--batch", "8", "--chunk-len", "4", "--no-progress", "--log-every", "1", "--lr", "1e-3",
@@ -21,7 +21,7 @@ FAST = ["--threads", "1", "--batch", "8", "--chunk-len", "4", "--no-progress", "
 
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory):
-    """One short real expert episode (MuJoCo), as tests/test_train.py makes it."""
+    """One short real expert episode (MuJoCo), as tests/unit/policy_node/test_train.py makes it."""
     return make_expert_episode(tmp_path_factory, "loader")
 
 

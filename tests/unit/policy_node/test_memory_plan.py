@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from conftest import make_expert_episode
+from helpers import make_expert_episode
 from uesf_policy_node.training import memory_plan as mp
 
 # Runs in a fresh process: the trainer's own train_step on real data, peak resident memory measured.
@@ -42,7 +42,7 @@ print(json.dumps({"measured": status("VmHWM") - base, "planned": planned["traini
 
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory):
-    """One short real expert episode (MuJoCo), as tests/test_train.py makes it."""
+    """One short real expert episode (MuJoCo), as tests/unit/policy_node/test_train.py makes it."""
     return make_expert_episode(tmp_path_factory, "plan")
 
 
