@@ -89,6 +89,37 @@ def test_servo_teacher_follows_without_the_planner(monkeypatch):
     assert res["found_step"] == 0 and res["outcome"] == "success", res
 
 
+def test_servo_teacher_regains_an_occluded_target_from_where_the_camera_last_showed_it(monkeypatch):
+    """regain "last-seen": with no line of sight and the last seen point still ahead, the command
+    comes from the path to that point alone; the Expert's regain (which reads the target's current
+    position) is asked only once the robot is within regain_arrive of it."""
+    import math
+
+    from uesf_sim_bridge.cli.bench import BenchConfig, ServoTeacherPolicy, run_episode
+    from uesf_sim_bridge.expert.teacher import ServoTeacher, TeacherConfig
+
+    with pytest.raises(ValueError, match="regain"):
+        TeacherConfig(regain="guess")
+    calls, pursuits = [], []
+    follow, pursuit = ServoTeacher._follow, ServoTeacher._pursuit
+
+    def spy_follow(self, pose, target_pose, visible, speed):
+        far = self.last_seen is not None and math.dist(pose[:2], self.last_seen) >= self.tcfg.regain_arrive
+        calls.append((visible, far))
+        return follow(self, pose, target_pose, visible, speed)
+
+    def spy_pursuit(self, pose, path):
+        pursuits.append(tuple(path[-1]) if len(path) else None)
+        return pursuit(self, pose, path)
+    monkeypatch.setattr(ServoTeacher, "_follow", spy_follow)
+    monkeypatch.setattr(ServoTeacher, "_pursuit", spy_pursuit)
+    spec = modes.follow_variant(ep.generate_episode("test", "single", 6))   # occluded by a wall at step ~19
+    run_episode(spec, ServoTeacherPolicy(), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
+        "follow", EpisodeLimitsConfig(follow_steps=60))))
+    assert pursuits, "the episode never lost the line of sight: pick one that does"
+    assert not [c for c in calls if not c[0] and c[1]]
+
+
 def test_on_policy_round_labels_the_drivers_states_with_the_teacher(tmp_path):
     """gen_data --driver: the checkpoint drives (beta 0) or the teacher does (beta 1); either way
     the teacher's command at each visited state is the label, as waypoints the controller inverts."""

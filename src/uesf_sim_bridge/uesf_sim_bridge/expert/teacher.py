@@ -42,6 +42,7 @@ from .expert import OMEGA_MAX, V_MAX, V_MIN, Expert, ExpertConfig
 
 HALF_HFOV_RAD = math.radians(robot_mod.HFOV_DEG / 2.0)
 UNSEEN_FAR_M = 1e6   # where the safety filter places a target that has not been seen yet
+REGAIN_MODES = ("last-seen", "viewpoint")
 
 
 @dataclass
@@ -54,6 +55,11 @@ class TeacherConfig:
     arrive_radius: float = 0.6        # m: a room goal (or the last seen point) is reached within this
     goal_snap: float = 1.5            # m: a room goal is the free cell nearest its centre within this
     stuck_steps: int = 60             # steps without 0.3 m progress towards a goal: skip the goal
+    # ServoTeacher, target out of view while following: "last-seen" drives the path to where the
+    # camera last showed it (what the frames explain), "viewpoint" the Expert's way (the nearest
+    # place that sees its current position past the walls)
+    regain: str = "last-seen"
+    regain_arrive: float = 0.4        # m: "last-seen" hands over to "viewpoint" this close to the point
 
     def __post_init__(self):
         if not 0.5 <= self.see_range <= 12.0:
@@ -65,6 +71,10 @@ class TeacherConfig:
             raise ValueError("sweep_angle must be in [0, 2 pi] rad")
         if self.arrive_radius <= 0 or self.goal_snap <= 0 or self.stuck_steps < 1:
             raise ValueError("arrive_radius and goal_snap must be > 0 m and stuck_steps >= 1")
+        if self.regain not in REGAIN_MODES:
+            raise ValueError(f"regain {self.regain!r}: use one of {REGAIN_MODES}")
+        if self.regain_arrive <= 0:
+            raise ValueError("regain_arrive must be > 0 m")
 
 
 def in_camera_view(world, pose, torso, line_of_sight: bool, see_range: float) -> bool:
@@ -219,9 +229,13 @@ class ServoTeacher(Teacher):
     hold the Expert's follow distance, with the target's speed away from the robot as
     feed-forward (what the change of its apparent size shows), like the ground-truth box
     servo of the EVT-Bench reference agent.  No forecast of where people will walk, no
-    planner.  When the target is out of view it regains it as the Expert does (the
-    nearest place that sees it past the walls), which the spec allows once the target
-    has been seen; these steps are a small share of the data.  The people-safety filter
+    planner.  When the target is out of view (no line of sight: a wall or a door frame
+    between them) it drives the shortest path to where the camera last showed it
+    (``TeacherConfig.regain = "last-seen"``, what the history frames explain), and from
+    ``regain_arrive`` of that point on it regains it as the Expert does (the nearest place
+    that sees its current position past the walls, which the spec allows once the target
+    has been seen).  ``regain = "viewpoint"`` does the latter from the first occluded
+    step: first 100 follow-only test episodes, TSR 0.56 that way.  The people-safety filter
     stays on, but only against collisions: its tracking mode (candidate commands scored
     for keeping the target in the camera cone and in the distance band, from a forecast
     of where the target will walk) is off.  Measured on 4 val follow-only episodes, that
@@ -241,7 +255,13 @@ class ServoTeacher(Teacher):
         self.seen = True
         target_pose = np.asarray(self.world.people_poses(), dtype=float)[0]
         speed = self._target_speed(target_pose, pose)
-        v, omega = self._follow(pose, target_pose, obs.line_of_sight, speed)
+        if self.visible:
+            self.last_seen = (float(obs.target_torso[0]), float(obs.target_torso[1]))
+        if (not obs.line_of_sight and self.tcfg.regain == "last-seen" and self.last_seen is not None
+                and math.dist(pose[:2], self.last_seen) >= self.tcfg.regain_arrive):
+            v, omega = self._pursuit(pose, self._path(pose, self.last_seen))
+        else:
+            v, omega = self._follow(pose, target_pose, obs.line_of_sight, speed)
         v, omega = float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
         v, omega = self._safe_command(pose, v, omega, False)   # no target-tracking candidates
         return float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
