@@ -1,4 +1,5 @@
-"""bench --safety: the collision monitor's core in-process on the simulated lidar."""
+"""bench --safety: the collision monitor's core in-process on the simulated lidar, and the same
+episode through the real bridge, monitor and policy nodes over DDS (bench --ros --safety)."""
 import json
 
 import pytest
