@@ -3,9 +3,9 @@
     python benchmarks/loader.py                          # makes a tiny 384 px gen_data dir (1 episode)
     python benchmarks/loader.py --data data/train384 --workers 0 1 2 4 --batches 12 [--uint8]
 
-Times what the trainer does before each step (train.BatchMaker: the batch's unique
+Times what the trainer does before each step (batches.BatchMaker: the batch's unique
 frames decoded from PNG/JPEG, resized, normalised per tower, and the targets) for
-`--workers` 0 (in the training process) and N (train.BatchLoader: a DataLoader with N
+`--workers` 0 (in the training process) and N (batches.BatchLoader: a DataLoader with N
 persistent worker processes, LOADER_PREFETCH batches ahead each). The model is not run,
 so the figure is the rate at which batches can be supplied, in windows per second; a
 training step at that rate costs nothing to wait for. The first batch of each setting
@@ -51,14 +51,14 @@ def _batches(lengths, batch: int, chunk_len: int, n: int):
 
 def _time_setting(dataset, tokenizer, config, device, batches, n, uint8):
     """(seconds for batches[1:], frames made) with n loader workers (0: in this process)."""
-    from uesf_policy_node.training import train
-    maker = train.BatchMaker(dataset, tokenizer, config, device)
+    from uesf_policy_node.training.batches import BatchLoader, BatchMaker
+    maker = BatchMaker(dataset, tokenizer, config, device)
     if uint8:
         maker.normalise_on_host = False              # host() leaves the frames uint8, as for a GPU
         maker.to_device = lambda made: made          # the GPU's normalisation: not timed
     loader = None
     if n:
-        loader = train.BatchLoader({"train": maker}, n, device)
+        loader = BatchLoader({"train": maker}, n, device)
         loader.prefetch("train", batches)
         make = lambda s: loader.next("train", s)  # noqa: E731
     else:

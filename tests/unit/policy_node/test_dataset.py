@@ -112,7 +112,7 @@ def test_training_windows_match_the_runtime(episode_dir):
     """The trainer's batch path (unique frames encoded once, gathered, padded, masked text) gives the
     waypoints PolicyRuntime gives when it is fed the same episode frame by frame."""
     from uesf_policy_node.runtime import PolicyRuntime
-    from uesf_policy_node.training.train import BatchMaker
+    from uesf_policy_node.training.batches import BatchMaker
     rt = PolicyRuntime.from_checkpoint(None)
     dset = ds.ExpertDataset([episode_dir])
     e = dset.episodes[0]
@@ -170,7 +170,7 @@ def test_waypoint_baselines_match_a_direct_computation(episode_dir):
     e = d.episodes[0]
     scale = (1.5, 1.1, 2.5)
     samples = [(0, t) for t in range(len(e))]
-    from uesf_policy_node.training.train import waypoint_baselines
+    from uesf_policy_node.training.batches import waypoint_baselines
     got = waypoint_baselines(d, d, samples, scale)
     w = e.waypoints / np.asarray(scale)                       # (T, M, 3), NaN where invalid
     m = e.waypoint_mask.astype(bool)

@@ -16,7 +16,8 @@ _MEASURE = r"""
 import json, re, sys
 import torch
 from uesf_policy_node.training import dataset as ds, memory_plan as mp
-from uesf_policy_node.training.train import OptimConfig, Trainer, TrainConfig
+from uesf_policy_node.training.optim import OptimConfig
+from uesf_policy_node.training.trainer import Trainer, TrainConfig
 
 data, out, ckpt = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
 def status(key):

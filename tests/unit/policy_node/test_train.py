@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from helpers import default_sigint, make_expert_episode
-from uesf_policy_node.training import train
+from uesf_policy_node.training import optim, train, trainer
 
 # Small, fast runs: 1 CPU thread, batches of 8 windows (2 chunks of 4).
 FAST = ["--threads", "1", "--batch", "8", "--chunk-len", "4", "--no-progress", "--log-every", "2"]
@@ -52,7 +52,7 @@ def test_training_reduces_the_loss_and_writes_a_trained_checkpoint(data_dir, tmp
     rt.reset(e.instruction)
     res = rt.step(e.frame(0))
     assert res.finite and res.phase in ("seek", "follow")
-    trace = train.routing_trace(out, data_dir, png=tmp_path / "routing.png")
+    trace = trainer.routing_trace(out, data_dir, png=tmp_path / "routing.png")
     assert len(trace["p_seek"]) == len(trace["stage"]) == len(e)
     np.testing.assert_allclose(trace["p_seek"] + trace["p_follow"], 1.0, atol=1e-5)
     assert (tmp_path / "routing.png").stat().st_size > 1000
@@ -143,10 +143,10 @@ def test_bad_input_is_one_line_error(tmp_path, capsys):
 
 
 def test_hparam_presets():
-    assert train.HPARAM_PRESETS["paper"].lr == 2e-5 and train.HPARAM_PRESETS["paper"].batch == 22
-    assert train.HPARAM_PRESETS["paper"].val_every == 1000 and train.HPARAM_PRESETS["paper"].max_epochs == 10
-    hp = train.HPARAM_PRESETS["tiny"]
-    lrs = [train.lr_at(s, 1000, hp) for s in range(1000)]
+    assert optim.HPARAM_PRESETS["paper"].lr == 2e-5 and optim.HPARAM_PRESETS["paper"].batch == 22
+    assert optim.HPARAM_PRESETS["paper"].val_every == 1000 and optim.HPARAM_PRESETS["paper"].max_epochs == 10
+    hp = optim.HPARAM_PRESETS["tiny"]
+    lrs = [optim.lr_at(s, 1000, hp) for s in range(1000)]
     assert max(lrs) == pytest.approx(hp.lr) and lrs[-1] < 0.2 * hp.lr and lrs[0] < lrs[hp.warmup]
 
 

@@ -13,7 +13,11 @@ import pytest
 import torch
 
 from helpers import make_expert_episode
+from uesf_policy_node.training import dataset as ds
 from uesf_policy_node.training import train
+from uesf_policy_node.training.batches import BatchLoader, LoaderBatchMaker
+from uesf_policy_node.training.optim import OptimConfig
+from uesf_policy_node.training.trainer import TrainConfig, Trainer
 
 FAST = ["--threads", "1", "--batch", "8", "--chunk-len", "4", "--no-progress", "--log-every", "1", "--lr", "1e-3",
         "--warmup", "0"]
@@ -33,11 +37,11 @@ def _assert_same_batch(a: dict, b: dict) -> None:
 
 
 def test_loader_batches_equal_the_in_process_batches(data_dir, tmp_path):
-    hp = train.OptimConfig(lr=1e-3, batch=8, chunk_len=4, warmup=0)
-    trainer = train.Trainer(train.TrainConfig(preset="tiny", head="dual-td", data=[str(data_dir)],
-                                              val=[str(data_dir)], out=str(tmp_path / "o"), hp=hp, threads=1,
-                                              progress=False, loader_workers=2))
-    assert isinstance(trainer.make_train, train.LoaderBatchMaker) and trainer.loader.workers == 2
+    hp = OptimConfig(lr=1e-3, batch=8, chunk_len=4, warmup=0)
+    trainer = Trainer(TrainConfig(preset="tiny", head="dual-td", data=[str(data_dir)],
+                                  val=[str(data_dir)], out=str(tmp_path / "o"), hp=hp, threads=1,
+                                  progress=False, loader_workers=2))
+    assert isinstance(trainer.make_train, LoaderBatchMaker) and trainer.loader.workers == 2
     here_train, here_val = trainer.make_train.maker, trainer.make_val.maker   # the same makers, in-process
     batches = trainer.sampler.epoch(0)
     val = trainer._val_batches()[:2]
@@ -69,14 +73,14 @@ def test_train_with_loader_workers_saves_a_checkpoint_and_resumes_in_order(data_
     from uesf_policy_node.runtime import PolicyRuntime
     from uesf_policy_node.training.dataset import ExpertDataset
     delivered = []
-    real_next = train.BatchLoader.next
+    real_next = BatchLoader.next
 
     def recording_next(self, name, samples):
         out = real_next(self, name, samples)
         delivered.append((name, [tuple(s) for s in samples]))
         return out
 
-    monkeypatch.setattr(train.BatchLoader, "next", recording_next)
+    monkeypatch.setattr(BatchLoader, "next", recording_next)
     args = ["--head", "dual-td", "--data", str(data_dir), "--steps", "4", "--loader-workers", "2", *FAST]
     out = tmp_path / "split"
     assert train.main([*args, "--out", str(out), "--stop-after", "2"]) == 0
@@ -85,7 +89,7 @@ def test_train_with_loader_workers_saves_a_checkpoint_and_resumes_in_order(data_
     state = json.loads((out / "last" / "trainer_state.json").read_text())["state"]
     assert state["step"] == 4 and state["stopped"] == "steps"
     # The loader delivered the sampler's first 4 batches of epoch 0, in order, across the resume.
-    sampler = train.ds.ChunkBatchSampler(ExpertDataset([data_dir]).lengths, 8, 4, 1, seed=0)
+    sampler = ds.ChunkBatchSampler(ExpertDataset([data_dir]).lengths, 8, 4, 1, seed=0)
     assert delivered == [("train", [tuple(s) for s in b]) for b in sampler.epoch(0)[:4]]
     meta = json.loads((out / "training.json").read_text())
     assert meta["loader_workers"] == 2 and meta["state"]["step"] == 4

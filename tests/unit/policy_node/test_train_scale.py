@@ -9,6 +9,8 @@ import torch
 
 from helpers import make_expert_episode
 from uesf_policy_node.training import train
+from uesf_policy_node.training.optim import OptimConfig
+from uesf_policy_node.training.trainer import TrainConfig, Trainer
 
 
 @pytest.fixture(scope="module")
@@ -21,9 +23,9 @@ def _trainer(data_dir, out, batch, seed=0, **kw):
     """A tiny dual-td trainer without randomness in its forward: DINOv3's training-mode RoPE augmentation
     (a random rescale of the patch coordinates per forward call, transformers' default
     pos_embed_rescale=2.0) is switched off, the model has no dropout."""
-    hp = train.OptimConfig(lr=1e-3, batch=batch, chunk_len=4, warmup=0, weight_decay=0.01)
-    trainer = train.Trainer(train.TrainConfig(preset="tiny", head="dual-td", data=[str(data_dir)], out=str(out),
-                                              hp=hp, seed=seed, threads=1, progress=False, **kw))
+    hp = OptimConfig(lr=1e-3, batch=batch, chunk_len=4, warmup=0, weight_decay=0.01)
+    trainer = Trainer(TrainConfig(preset="tiny", head="dual-td", data=[str(data_dir)], out=str(out),
+                                  hp=hp, seed=seed, threads=1, progress=False, **kw))
     trainer.model.vision.dino.config.pos_embed_rescale = None
     return trainer
 
@@ -135,6 +137,7 @@ def _assert_same_weights(a_dir, b_dir, atol):
         np.testing.assert_allclose(b[k].numpy(), a[k].numpy(), rtol=0, atol=atol, err_msg=k)
 
 
+@pytest.mark.timeout(600)   # 4 torchrun launches of 2 ranks: ~260 s alone, more on a loaded machine
 def test_fsdp_two_ranks_matches_ddp_saves_one_checkpoint_and_resumes(data_dir, tmp_path):
     import shutil
 

@@ -252,6 +252,7 @@ def test_gen_data_stores_labels_that_match_the_scene(labelled):
 
 def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     from uesf_policy_node.training import feature_cache, perception, train
+    from uesf_policy_node.training.batches import FeatureBatchMaker
     from uesf_policy_node.training.dataset import ExpertDataset
 
     perc = tmp_path / "perc"
@@ -303,8 +304,8 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     model, tok, cfg = load_checkpoint(out, "cpu")
     data = ExpertDataset([labelled])
     samples = [(0, 3), (1, 5)]
-    plain = train.FeatureBatchMaker(data, tok, cfg, "cpu", report["encoder_hash"], 0.5, 0.2, training=False)
-    noisy = train.FeatureBatchMaker(data, tok, cfg, "cpu", report["encoder_hash"], 0.5, 0.2, training=True)
+    plain = FeatureBatchMaker(data, tok, cfg, "cpu", report["encoder_hash"], 0.5, 0.2, training=False)
+    noisy = FeatureBatchMaker(data, tok, cfg, "cpu", report["encoder_hash"], 0.5, 0.2, training=True)
     a, b = plain(samples)[0]["fine"], noisy(samples)[0]["fine"]
     np.testing.assert_allclose(a.numpy(), np.stack([plain.fine[e][t] for e, t in samples]).astype(np.float32))
     assert not np.allclose(a.numpy(), b.numpy()) and (b.abs().sum(-1) == 0).any()

@@ -44,8 +44,8 @@ def _group(stage: int, visible: bool) -> str:
 
 @torch.no_grad()
 def loss_split(checkpoint, train_dirs, val_dirs, stride: int = 4, batch: int = 64) -> dict:
+    from ..training.batches import BatchMaker, FeatureBatchMaker
     from ..training.feature_cache import encoder_hash
-    from ..training.train import BatchMaker, FeatureBatchMaker
     model, tok, config = load_checkpoint(checkpoint, "cpu")
     model.eval()
     train = ds.ExpertDataset(train_dirs, config.window, config.num_waypoints)

@@ -123,7 +123,7 @@ def build_meta_model(preset: str, head: str):
 
 
 def _group(name: str) -> str:
-    """Parameter name -> its FSDP unit in train.py (towers, embedding, each decoder layer, the rest)."""
+    """Parameter name -> its FSDP unit in trainer.py (towers, embedding, each decoder layer, the rest)."""
     m = re.match(r"backbone\.layers\.(\d+)\.", name)
     if m:
         return f"backbone.layers.{m.group(1)}"
