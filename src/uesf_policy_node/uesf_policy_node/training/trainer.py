@@ -2,6 +2,10 @@
 
 One process or one torchrun rank (DDP or FSDP); OUT/ as train.py's docstring describes it.
 ``routing_trace``: a dual-head checkpoint's router weights over one recorded episode.
+
+Over ~500 lines on purpose: nearly all of it is the one ``Trainer`` class, whose
+set-up, step, validation, save and resume share its state and read as one piece;
+the parts that stand alone (optimiser, batches, distributed start-up) are apart.
 """
 from __future__ import annotations
 
