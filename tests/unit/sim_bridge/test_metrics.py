@@ -233,6 +233,8 @@ def test_following_failure_cause_is_none_exactly_when_the_step_succeeds():
         torso = (rng.uniform(-5, 5), rng.uniform(-5, 5))
         los = rng.random() < 0.8
         cause = M.following_failure_cause(pose, torso, los)
+        d = math.hypot(torso[0] - pose[0], torso[1] - pose[1])   # the spec's rule, written out
+        assert (cause is None) == (1.0 <= d <= 3.0 and M.facing(pose, torso, los))
         assert (cause is None) == M.following_success(pose, torso, los)
         assert cause is None or cause in M.FAILURE_CAUSES
         seen.add(cause)

@@ -252,9 +252,10 @@ class _TraceHook(StepHook):
         self._csv = csv.writer(self._fh)
         self._csv.writerow(self.COLUMNS)
         self._scored: list[tuple[int, str | None]] = []    # (stage, cause) of states 1..K
+        self._next = None   # the evaluator's observation of the state the next row shows
 
     def before_step(self, episode: Episode, step: Step) -> None:
-        obs = observe(episode.world)
+        obs = self._next if self._next is not None else observe(episode.world)   # state 0: not scored
         pose, torso = obs.robot_pose, obs.target_torso
         cause = following_failure_cause(pose, torso, obs.line_of_sight)
         self._csv.writerow([
@@ -265,7 +266,7 @@ class _TraceHook(StepHook):
             f"{min(obs.person_distances):.4f}", int(obs.contact)])
 
     def after_step(self, episode: Episode, step: Step) -> None:
-        obs = observe(episode.world)
+        obs = self._next = episode.evaluator.last_observation
         self._scored.append((episode.evaluator.stage,
                              following_failure_cause(obs.robot_pose, obs.target_torso, obs.line_of_sight)))
 

@@ -75,13 +75,6 @@ def found(robot_pose: Sequence[float], torso_xy: Sequence[float], line_of_sight:
             and facing(robot_pose, torso_xy, line_of_sight))
 
 
-def following_success(robot_pose: Sequence[float], torso_xy: Sequence[float],
-                      line_of_sight: bool) -> bool:
-    """Following-step success: 1.0 m <= distance <= 3.0 m AND facing(t)."""
-    d = planar_distance(robot_pose, torso_xy)
-    return FOLLOW_MIN_M <= d <= FOLLOW_MAX_M and facing(robot_pose, torso_xy, line_of_sight)
-
-
 FAILURE_CAUSES = ("occluded", "off_cone", "too_near", "too_far")
 
 
@@ -89,7 +82,8 @@ def following_failure_cause(robot_pose: Sequence[float], torso_xy: Sequence[floa
                             line_of_sight: bool) -> str | None:
     """Why a following step fails, or None when it succeeds: the first that holds of
     occluded (no line of sight), off_cone (|bearing| > 30 deg), too_near (< 1.0 m),
-    too_far (> 3.0 m).  ``following_success`` is exactly ``cause is None``."""
+    too_far (> 3.0 m): not facing(t) is the first two, outside the band the last two.
+    ``following_success`` is this returning None, so the metric and its diagnosis are one rule."""
     if not line_of_sight:
         return "occluded"
     if abs(bearing(robot_pose, torso_xy)) > FACING_HALF_ANGLE_RAD:
@@ -100,6 +94,12 @@ def following_failure_cause(robot_pose: Sequence[float], torso_xy: Sequence[floa
     if d > FOLLOW_MAX_M:
         return "too_far"
     return None
+
+
+def following_success(robot_pose: Sequence[float], torso_xy: Sequence[float],
+                      line_of_sight: bool) -> bool:
+    """Following-step success: 1.0 m <= distance <= 3.0 m AND facing(t)."""
+    return following_failure_cause(robot_pose, torso_xy, line_of_sight) is None
 
 
 @dataclass(frozen=True)
@@ -384,6 +384,7 @@ class EpisodeEvaluator:
         self.evaluator = TrajectoryEvaluator(
             start_pose=tuple(world.robot_pose()), geodesic=self._geodesic,
             limits=limits or EpisodeLimitsConfig(), episode_id=getattr(spec, "episode_id", ""))
+        self.last_observation: StepObservation | None = None   # set by update()
 
     def _geodesic(self, a, b) -> float:
         if self._grid is None:
@@ -400,7 +401,8 @@ class EpisodeEvaluator:
         return self.evaluator.done
 
     def update(self) -> bool:
-        return self.evaluator.update(observe(self.world))
+        self.last_observation = observe(self.world)     # the state just scored (hooks read it)
+        return self.evaluator.update(self.last_observation)
 
     def result(self) -> dict:
         out = self.evaluator.result()
