@@ -90,7 +90,7 @@ def measure(data: Path, workers: list[int], n_batches: int, batch: int, chunk_le
     # which refuses data of another size than the model's); the towers' statistics are the presets'.
     config = make_config("tiny", "dual-td", image_size=size)
     tokenizer = train_tiny_tokenizer(config.qwen3_config["vocab_size"], seed=0)
-    dataset = ExpertDataset([data], config.window, config.num_waypoints)
+    dataset = ExpertDataset([data], config.window, config.num_waypoints, config.history_stride)
     batches = _batches(dataset.lengths, batch, chunk_len, n_batches + 1)
     windows = sum(len(b) for b in batches[1:])
     times: dict[int, list[float]] = {n: [] for n in workers}

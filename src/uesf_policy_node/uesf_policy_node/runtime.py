@@ -91,7 +91,9 @@ class PolicyRuntime:
         self.cache_frames = cache_frames
         self.preprocess = FramePreprocessor(config, self.device)
         # Each entry: (fine (1, 64, C), coarse (1, 4, C)) when caching, else (dino, siglip) pixels (1, 3, S, S).
-        self._window: collections.deque = collections.deque(maxlen=config.window)
+        # It keeps every frame the window spans, (window - 1) * history_stride + 1; the window takes
+        # every history_stride-th of them, newest first (model.md "History stride").
+        self._window: collections.deque = collections.deque(maxlen=config.memory_frames)
         self._input_ids: torch.Tensor | None = None  # (1, L)
         self.instruction: str | None = None
 
@@ -108,7 +110,8 @@ class PolicyRuntime:
     @property
     def frames_in_window(self) -> int:
         """Real frames in the window (0..window); padding is not counted."""
-        return len(self._window)
+        n = len(self._window)
+        return min(self.config.window, (n - 1) // self.config.history_stride + 1) if n else 0
 
     def reset(self, instruction: str) -> None:
         """Start a new episode: tokenise the instruction once, clear the window."""
@@ -191,9 +194,11 @@ class PolicyRuntime:
 
     # ------------------------------------------------------------------
     def _padded(self) -> list:
-        """Window entries oldest first, padded at the front by repeating the first frame."""
-        entries = list(self._window)
-        return [entries[0]] * (self.config.window - len(entries)) + entries
+        """Window entries oldest first: every history_stride-th kept frame back from the newest,
+        padded at the front by repeating the first frame (dataset.window_indices, the training side)."""
+        entries, s = self._window, self.config.history_stride
+        n = len(entries)
+        return [entries[max(n - 1 - k * s, 0)] for k in range(self.config.window - 1, -1, -1)]
 
     def _window_tokens(self) -> tuple[torch.Tensor, torch.Tensor]:
         entries = self._padded()

@@ -25,6 +25,9 @@ def test_window_indices_repeat_the_first_frame():
     assert ds.window_indices(5, 32).tolist() == [0] * 27 + [1, 2, 3, 4, 5]
     assert ds.window_indices(31, 32).tolist() == list(range(32))
     assert ds.window_indices(40, 32).tolist() == list(range(9, 41))
+    # history stride s: every s-th frame back from t, frame 0 before the start
+    assert ds.window_indices(5, 4, stride=3).tolist() == [0, 0, 2, 5]
+    assert ds.window_indices(130, 32, stride=4).tolist() == list(range(6, 131, 4))
     with pytest.raises(ValueError):
         ds.window_indices(-1)
 

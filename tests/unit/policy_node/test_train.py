@@ -162,3 +162,48 @@ def test_torchrun_ddp_two_ranks(data_dir, tmp_path):
     meta = json.loads((out / "training.json").read_text())
     assert meta["world_size"] == 2 and meta["state"]["step"] == 1
     assert meta["state"]["samples_seen"] == 2 * 8
+
+
+def test_history_stride_trains_and_the_runtime_sees_the_windows_training_saw(data_dir, tmp_path, capsys):
+    """model.md "History stride": --history-stride 2 is kept in the checkpoint; PolicyRuntime, fed
+    the episode's frames one step at a time, builds the same windows as training (every 2nd frame,
+    frame 0 repeated before the start) and so predicts the same waypoints."""
+    import torch
+
+    from uesf_policy_node.model.checkpoint import load_checkpoint
+    from uesf_policy_node.runtime import PolicyRuntime
+    from uesf_policy_node.training.batches import BatchMaker
+    from uesf_policy_node.training.dataset import ExpertDataset
+    out = tmp_path / "ckpt"
+    assert train.main(["--head", "dual-td", "--data", str(data_dir), "--out", str(out), "--steps", "2",
+                       "--history-stride", "2", *FAST]) == 0
+    assert json.loads((out / "training.json").read_text())["history_stride"] == 2
+    model, tok, cfg = load_checkpoint(out, "cpu")
+    assert cfg.history_stride == 2 and cfg.memory_frames == 63
+    data = ExpertDataset([data_dir], cfg.window, cfg.num_waypoints, cfg.history_stride)
+    e = data.episodes[0]
+    assert len(e) > cfg.memory_frames + 5, "the episode must outlast the window's span"
+    with pytest.raises(ValueError, match="stride"):
+        BatchMaker(ExpertDataset([data_dir]), tok, cfg, "cpu")   # a stride-1 dataset for a stride-2 model
+    steps = [0, 1, 5, 40, cfg.memory_frames - 1, cfg.memory_frames + 4, len(e) - 1]
+    model.eval()
+    with torch.inference_mode():
+        b, _ = BatchMaker(data, tok, cfg, "cpu")([(0, t) for t in steps])
+        fine, coarse = model.encode_frames(b["dino"], b["siglip"])
+        f, c = model.window_tokens(fine, coarse, b["frame_index"])
+        train_wp = model.metric_waypoints(model.forward_tokens(f, c, b["input_ids"], b["attention_mask"])
+                                          ["waypoints"]).numpy()
+    rt = PolicyRuntime.from_checkpoint(out, num_threads=1)
+    rt.reset(e.instruction)
+    seen = {}
+    for t in range(len(e)):
+        res = rt.step(e.frame(t))
+        seen[t] = (res.waypoints, rt.frames_in_window)
+    for k, t in enumerate(steps):
+        np.testing.assert_allclose(seen[t][0], train_wp[k], atol=2e-4, err_msg=f"step {t}")
+        assert seen[t][1] == min(cfg.window, t // 2 + 1)
+    assert data.window_indices(5).tolist() == [0] * 29 + [1, 3, 5]
+    # resuming with another stride is refused in one line
+    assert train.main(["--head", "dual-td", "--data", str(data_dir), "--out", str(out), "--steps", "3",
+                       "--resume", "--history-stride", "3", *FAST]) == 2
+    assert "history stride 2" in capsys.readouterr().err

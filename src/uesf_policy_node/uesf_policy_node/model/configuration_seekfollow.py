@@ -67,6 +67,9 @@ class SeekFollowConfig:
     siglip_mean: tuple[float, float, float] = SIGLIP_MEAN
     siglip_std: tuple[float, float, float] = SIGLIP_STD
     window: int = 32  # frames in the window: window - 1 history + the current one
+    # model.md "History stride": the history frames are every history_stride-th frame before the
+    # current one, (window - 1) * history_stride * dt seconds of memory; 1 = the paper's window.
+    history_stride: int = 1
     padding: str = "repeat_first"
     token_order: str = "visual_then_text"
     max_instruction_tokens: int = 64  # longer instructions are truncated
@@ -143,6 +146,10 @@ class SeekFollowConfig:
             raise ValueError(f"image_size={self.image_size} too small: use >= 16 px (one DINOv3 patch)")
         if self.window < 1:
             raise ValueError(f"window={self.window} must be >= 1 (32 = 31 history frames + the current one)")
+        if isinstance(self.history_stride, bool) or not isinstance(self.history_stride, int) \
+                or self.history_stride < 1:
+            raise ValueError(f"history_stride={self.history_stride!r} must be a whole number >= 1 "
+                             "(1 = the most recent frames, s = every s-th frame)")
         for name in ("fine_tokens", "coarse_tokens"):
             n = getattr(self, name)
             if n < 1 or not _is_square(n):
@@ -181,6 +188,11 @@ class SeekFollowConfig:
     def history(self) -> int:
         """Number of history frames (window - 1 = 31)."""
         return self.window - 1
+
+    @property
+    def memory_frames(self) -> int:
+        """Frames the window spans, the current one included: (window - 1) * history_stride + 1."""
+        return (self.window - 1) * self.history_stride + 1
 
     @property
     def num_visual_tokens(self) -> int:

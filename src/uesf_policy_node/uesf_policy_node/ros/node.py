@@ -259,6 +259,7 @@ class PolicyNode(Node):
         s, cfg, log = self.settings, self._rt.config, self.get_logger()
         log.info(f"checkpoint: {self._rt.checkpoint_dir}" + (" (shipped default)" if not s.checkpoint else ""))
         log.info(f"preset={cfg.preset} head={cfg.head} device={self._rt.device} window={cfg.window} "
+                 f"history_stride={cfg.history_stride} "
                  f"waypoints={cfg.num_waypoints} dt={cfg.dt}")
         log.info(f"control {s.control_rate_hz:g} Hz, image timeout {s.image_timeout_s:g} s, limits "
                  f"v in [{self._min_linear:g}, {self._max_linear:g}] m/s, |omega| <= {self._max_angular:g} "
@@ -463,6 +464,7 @@ class PolicyNode(Node):
             "step_ms_p50": f"{step_p50:.2f}",
             "frames_in_window": str(self._rt.frames_in_window),
             "window": str(cfg.window),
+            "history_stride": str(cfg.history_stride),
             "checkpoint": str(self._rt.checkpoint_dir),
             "preset": str(cfg.preset),
             "head": str(cfg.head),

@@ -48,8 +48,8 @@ def loss_split(checkpoint, train_dirs, val_dirs, stride: int = 4, batch: int = 6
     from ..training.feature_cache import encoder_hash
     model, tok, config = load_checkpoint(checkpoint, "cpu")
     model.eval()
-    train = ds.ExpertDataset(train_dirs, config.window, config.num_waypoints)
-    val = ds.ExpertDataset(val_dirs, config.window, config.num_waypoints)
+    train = ds.ExpertDataset(train_dirs, config.window, config.num_waypoints, config.history_stride)
+    val = ds.ExpertDataset(val_dirs, config.window, config.num_waypoints, config.history_stride)
     try:
         maker = FeatureBatchMaker(val, tok, config, "cpu", encoder_hash(model))
         source = "feature cache"

@@ -60,6 +60,10 @@ class BatchMaker:
     loader worker runs, --loader-workers) and `to_device`; `maker(samples)` runs both here."""
 
     def __init__(self, dataset: ds.ExpertDataset, tokenizer, config, device: str):
+        if (dataset.window, dataset.history_stride) != (config.window, config.history_stride):
+            raise ValueError(f"the dataset builds windows of {dataset.window} frames at stride "
+                             f"{dataset.history_stride}, the model takes {config.window} at stride "
+                             f"{config.history_stride}: pass the config's window and history_stride to ExpertDataset")
         self.dataset = dataset
         self.pre = FramePreprocessor(config, device)
         self.host_pre = FramePreprocessor(config, "cpu")   # never touches the GPU (a worker may run it)
@@ -158,9 +162,9 @@ class FeatureBatchMaker(BatchMaker):
             self.coarse.append(c)
 
     def __call__(self, samples) -> tuple[dict, int]:
-        w = self.dataset.window
+        window = self.dataset.window_indices
         fine = np.stack([self.fine[ep][t] for ep, t in samples])                              # (B, 64, C)
-        coarse = np.stack([self.coarse[ep][ds.window_indices(t, w)[:-1]] for ep, t in samples])  # (B, T-1, 4, C)
+        coarse = np.stack([self.coarse[ep][window(t)[:-1]] for ep, t in samples])             # (B, T-1, 4, C)
         dev = self.device
         fine_t = self.augment(torch.from_numpy(fine.astype(np.float32)).to(dev))
         coarse_t = self.augment(torch.from_numpy(coarse.astype(np.float32)).to(dev))

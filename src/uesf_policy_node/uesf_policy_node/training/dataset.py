@@ -101,16 +101,18 @@ def decode_frame(data: np.ndarray, offsets: np.ndarray, i: int) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- windows
-def window_indices(t: int, window: int = 32) -> np.ndarray:
+def window_indices(t: int, window: int = 32, stride: int = 1) -> np.ndarray:
     """Frame indices of the window ending at step t, oldest first: (window,) int64.
 
-    Padded at the episode start by repeating frame 0, as PolicyRuntime does: with
-    n = t + 1 < window frames seen, the window is (window - n) copies of frame 0
-    followed by frames 0..t.
+    The history is every ``stride``-th frame before t (model.md "History stride"):
+    t - (window - 1) * stride, ..., t - stride, t.  Padded at the episode start by
+    repeating frame 0, as PolicyRuntime does: an index before the first frame is frame 0.
+    With stride 1 and n = t + 1 < window frames seen, the window is (window - n) copies
+    of frame 0 followed by frames 0..t.
     """
-    if t < 0 or window < 1:
-        raise ValueError(f"need t >= 0 and window >= 1, got t={t}, window={window}")
-    return np.clip(np.arange(t - window + 1, t + 1, dtype=np.int64), 0, None)
+    if t < 0 or window < 1 or stride < 1:
+        raise ValueError(f"need t >= 0, window >= 1 and stride >= 1, got t={t}, window={window}, stride={stride}")
+    return np.clip(t - stride * np.arange(window - 1, -1, -1, dtype=np.int64), 0, None)
 
 
 # --------------------------------------------------------------------------- episodes
@@ -348,11 +350,15 @@ class EpisodeData:
 class ExpertDataset:
     """All complete episodes of one or more dataset directories; sample = (episode index, step t)."""
 
-    def __init__(self, directories: Sequence[str | Path], window: int = 32, num_waypoints: int | None = None):
+    def __init__(self, directories: Sequence[str | Path], window: int = 32, num_waypoints: int | None = None,
+                 history_stride: int = 1):
         if isinstance(directories, (str, Path)):
             directories = [directories]
         self.directories = [Path(d) for d in directories]
         self.window = int(window)
+        self.history_stride = int(history_stride)  # the checkpoint config's (model.md "History stride")
+        if self.window < 1 or self.history_stride < 1:
+            raise ValueError(f"window={window} and history_stride={history_stride} must be >= 1")
         self.episodes: list[EpisodeData] = []
         self.directory_index: list[int] = []   # per episode: which of ``directories`` holds it
         for k, d in enumerate(self.directories):
@@ -387,12 +393,16 @@ class ExpertDataset:
     def lengths(self) -> list[int]:
         return [len(e) for e in self.episodes]
 
+    def window_indices(self, t: int) -> np.ndarray:
+        """window_indices(t) with this dataset's window and history stride: (window,) int64."""
+        return window_indices(t, self.window, self.history_stride)
+
     def sample(self, ep: int, t: int) -> dict:
         """One sample as numpy: window frames (32, H, W, 3), instruction, waypoints (M, 3), mask (M,), stage."""
         e = self.episodes[ep]
         if not 0 <= t < len(e):
             raise IndexError(f"step {t} outside episode {e.episode_id} ({len(e)} steps)")
-        idx = window_indices(t, self.window)
+        idx = self.window_indices(t)
         return {"frames": e.frames(idx), "frame_index": idx, "instruction": e.instruction,
                 "waypoints": e.waypoints[t], "waypoint_mask": e.waypoint_mask[t], "stage": int(e.stages[t]),
                 "episode_id": e.episode_id, "t": int(t)}
@@ -480,7 +490,7 @@ def batch_frames(dataset: ExpertDataset, samples: Sequence[tuple[int, int]]):
     keys: dict[tuple[int, int], int] = {}
     index = np.zeros((len(samples), dataset.window), dtype=np.int64)
     for b, (ep, t) in enumerate(samples):
-        for j, f in enumerate(window_indices(t, dataset.window)):
+        for j, f in enumerate(dataset.window_indices(t)):
             index[b, j] = keys.setdefault((ep, int(f)), len(keys))
     frames = [None] * len(keys)
     for (ep, f), k in keys.items():

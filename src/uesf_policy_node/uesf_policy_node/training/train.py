@@ -101,6 +101,9 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--aux-weight", type=float, default=None, help="weight of the auxiliary loss (default 0.2)")
     p.add_argument("--grid-pos-embed", action="store_true",
                    help="learnt 2-D position embedding added to the projected visual tokens (docs/model.md)")
+    p.add_argument("--history-stride", type=int, default=None, metavar="S",
+                   help="history frames every S-th frame: 31 x S x 0.1 s of memory (default: the --init "
+                        "checkpoint's, else 1; docs/model.md)")
     p.add_argument("--token-noise", type=float, default=0.0,
                    help="--freeze-vision: Gaussian noise on the cached tokens, x each channel's std (training only)")
     p.add_argument("--token-dropout", type=float, default=0.0,
@@ -127,7 +130,8 @@ def parse_args(argv=None) -> TrainConfig:
                            val_batches=a.val_batches, log_every=a.log_every, save_every=a.save_every, seed=a.seed,
                            device=a.device, amp=a.amp, threads=a.threads, resume=a.resume, init=a.init,
                            freeze_vision=a.freeze_vision, aux_heads=a.aux_heads, aux_weight=a.aux_weight,
-                           grid_pos_embed=a.grid_pos_embed, token_noise=a.token_noise, token_dropout=a.token_dropout,
+                           grid_pos_embed=a.grid_pos_embed, history_stride=a.history_stride,
+                           token_noise=a.token_noise, token_dropout=a.token_dropout,
                            grad_accum=a.grad_accum, global_batch=a.global_batch,
                            grad_checkpointing=a.grad_checkpointing, strategy=a.strategy,
                            loader_workers=a.loader_workers,

@@ -120,6 +120,7 @@ class TrainConfig:
     aux_heads: bool = False  # add the auxiliary target heads on E_T (needs data with simulator labels)
     aux_weight: float | None = None  # None: the checkpoint config's (0.2)
     grid_pos_embed: bool = False  # add the learnt 2-D position embedding of the visual tokens
+    history_stride: int | None = None  # the window's history stride (None: the --init checkpoint's, else 1)
     token_noise: float = 0.0  # --freeze-vision: Gaussian noise on cached tokens (x channel std), training only
     token_dropout: float = 0.0  # --freeze-vision: share of cached tokens zeroed, training only
     dino_path: str | None = None
@@ -211,8 +212,10 @@ class Trainer:
         if cfg.grad_checkpointing:
             self._enable_grad_checkpointing()
 
-        self.train_set = ds.ExpertDataset(cfg.data, self.config.window, self.config.num_waypoints)
-        self.val_set = ds.ExpertDataset(cfg.val, self.config.window, self.config.num_waypoints) if cfg.val \
+        self.train_set = ds.ExpertDataset(cfg.data, self.config.window, self.config.num_waypoints,
+                                          self.config.history_stride)
+        self.val_set = ds.ExpertDataset(cfg.val, self.config.window, self.config.num_waypoints,
+                                        self.config.history_stride) if cfg.val \
             else None
         for d in filter(None, (self.train_set, self.val_set)):
             if tuple(d.image_size) != (self.config.image_size, self.config.image_size):
@@ -279,6 +282,10 @@ class Trainer:
             if config.head != cfg.head or config.preset != cfg.preset:
                 raise CheckpointError(f"{self.last} is {config.preset} {config.head}, not {cfg.preset} {cfg.head}: "
                                       "resume with the same --preset/--head or use a new --out")
+            if cfg.history_stride is not None and cfg.history_stride != config.history_stride:
+                raise CheckpointError(f"{self.last} was trained with history stride {config.history_stride}, not "
+                                      f"{cfg.history_stride}: resume with --history-stride {config.history_stride} "
+                                      "or use a new --out")
             return model, tok
         if cfg.resume:
             raise CheckpointError(f"--resume but {self.last} holds no state: drop --resume to start training")
@@ -346,6 +353,10 @@ class Trainer:
         return sd if self.dist.main else None
 
     def _with_aux(self, model, tok):
+        if self.cfg.history_stride is not None:
+            if self.cfg.history_stride < 1:
+                raise ValueError(f"--history-stride {self.cfg.history_stride} must be >= 1")
+            model.config.history_stride = int(self.cfg.history_stride)
         if self.cfg.grid_pos_embed:
             torch.manual_seed(self.cfg.seed + 1)
             model.enable_grid_pos_embed()
@@ -400,6 +411,7 @@ class Trainer:
                 "freeze_vision": self.cfg.freeze_vision, "encoder_hash": self.encoder,
                 "aux_heads": bool(self.config.aux_heads), "aux_weight": float(self.config.aux_weight),
                 "grid_pos_embed": bool(self.config.grid_pos_embed),
+                "history_stride": int(self.config.history_stride),
                 "token_noise": self.cfg.token_noise, "token_dropout": self.cfg.token_dropout,
                 "data": {"train": self.train_set.summary(), "val": self.val_set.summary() if self.val_set else None,
                          "train_repeat": self.cfg.data_repeat},
@@ -738,7 +750,7 @@ def routing_trace(checkpoint: str | Path, data: str | Path, episode_id: str | No
     rt = PolicyRuntime.from_checkpoint(checkpoint)
     if not rt.config.is_dual:
         raise ValueError(f"{checkpoint} has a single head: routing needs dual-pa or dual-td")
-    dset = ds.ExpertDataset([data], rt.config.window)
+    dset = ds.ExpertDataset([data], rt.config.window, history_stride=rt.config.history_stride)
     if episode_id is None:  # the first episode that reaches the following phase
         ep = next((e for e in dset.episodes if e.stages.any()), dset.episodes[0])
     else:
