@@ -147,6 +147,35 @@ def test_on_policy_round_labels_the_drivers_states_with_the_teacher(tmp_path):
     assert main(common + ["--out", str(tmp_path / "bad"), "--driver", str(tmp_path / "nowhere")]) == 2
 
 
+def test_noise_injection_drives_off_the_teachers_path_and_labels_its_clean_command(tmp_path, capsys):
+    """gen_data --noise (DART): the teacher's command plus held Gaussian noise drives, the clean
+    command is the label; the noise comes from the episode seed (a rerun is identical) and a
+    finished episode is skipped on resume."""
+    from uesf_policy_node.controller import waypoints_to_velocity
+    from uesf_policy_node.training.dataset import ExpertDataset
+    from uesf_sim_bridge.cli.gen_data import main
+    common = ["--split", "train", "--setting", "single", "--episodes", "1", "--mode", "follow",
+              "--teacher", "teacher-servo", "--follow-steps", "20", "--no-progress", "--no-labels"]
+    assert main(common + ["--out", str(tmp_path / "clean")]) == 0
+    noisy = common + ["--noise", "0.3", "0.8", "--noise-hold", "3"]
+    for name in ("a", "b"):
+        assert main(noisy + ["--out", str(tmp_path / name)]) == 0
+    clean, a, b = (ExpertDataset([tmp_path / n]).episodes[0] for n in ("clean", "a", "b"))
+    assert a.episode_id == "train-single-0000-follow-dart" and a.entry["noise"] == [0.3, 0.8]
+    assert a.entry["noise_hold"] == 3 and a.waypoint_mask.all()
+    np.testing.assert_allclose(a.poses, b.poses, atol=1e-9)                 # the episode seed fixes the noise
+    n = min(len(a), len(clean))
+    assert not np.allclose(a.poses[:n + 1], clean.poses[:n + 1], atol=1e-3)  # the noise moved the robot
+    for t in range(len(a)):   # the label is the teacher's own command at the visited state
+        np.testing.assert_allclose(waypoints_to_velocity(a.waypoints[t]), a.actions[t], atol=1e-5)
+    capsys.readouterr()
+    assert main(noisy + ["--out", str(tmp_path / "a")]) == 0
+    assert "0 generated, 1 skipped" in capsys.readouterr().out
+    assert main(common + ["--out", str(tmp_path / "bad"), "--noise", "-0.1", "0.5"]) == 2
+    both = ["--noise", "0.1", "0.5", "--driver", str(tmp_path / "a")]
+    assert main(common + ["--out", str(tmp_path / "bad"), *both]) == 2
+
+
 def test_follow_variant_starts_in_view_and_counts_from_step_zero():
     spec = ep.generate_episode("test", "multi", 1)
     fol = modes.follow_variant(spec)

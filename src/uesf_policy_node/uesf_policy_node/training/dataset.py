@@ -56,7 +56,7 @@ LABEL_PREFIX = "label_"
 # A dataset episode id: an episode id (split-setting-index) with an optional mode suffix; checked
 # before an id from an index entry becomes a file name (nothing outside episodes/ is ever read).
 # -follow: follow-only mode; -dN: on-policy round N (gen_data --driver), e.g. train-single-0007-follow-d1
-DATASET_ID_RE = re.compile(r"(train|val|test)-(single|multi)-[0-9]{4,}(-follow)?(-d[0-9]{1,3})?")
+DATASET_ID_RE = re.compile(r"(train|val|test)-(single|multi)-[0-9]{4,}(-follow)?(-d[0-9]{1,3}|-dart)?")
 STAGES = (0, 1)  # z_t: seek, follow
 # What np.load raises on a truncated, empty or bit-flipped .npz.
 _NPZ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
@@ -161,8 +161,8 @@ def episodes_dir(directory: str | Path) -> Path:
 def check_episode_id(episode_id) -> str:
     """The id if it is a dataset episode id (DATASET_ID_RE); DatasetError otherwise."""
     if not isinstance(episode_id, str) or DATASET_ID_RE.fullmatch(episode_id) is None:
-        raise DatasetError(f"episode id {episode_id!r} is not SPLIT-SETTING-NNNN[-follow][-dN]: the index entry is "
-                           "corrupt or was not written by gen_data; delete it and re-run gen_data")
+        raise DatasetError(f"episode id {episode_id!r} is not SPLIT-SETTING-NNNN[-follow][-dN|-dart]: the index "
+                           "entry is corrupt or was not written by gen_data; delete it and re-run gen_data")
     return episode_id
 
 

@@ -17,6 +17,12 @@ checkpoint drive (the teacher's command executed on a share B of the steps), the
 teacher acting on every visited state; its command, held for the horizon
 (expert.command_waypoints), is each step's label, and episode ids get "-dN".
 
+Noise injection (DART, Laskey et al. 2017): ``--noise SIGMA_V SIGMA_OMEGA
+[--noise-hold K]`` lets the teacher drive with Gaussian noise added to its command,
+each draw held for K steps (default 5, 0.5 s) so that the robot really drifts off
+the teacher's path; the label is the teacher's clean command held for the horizon,
+as in an on-policy round, so the data shows the recoveries.  Episode ids get "-dart".
+
 Stored per episode (uesf_policy_node.training.dataset): episodes/<id>.npz (PNG frames
 concatenated + arrays) and episodes/<id>.json (index entry, written last).
 Episodes already complete are skipped, so a killed run resumes where it
@@ -31,6 +37,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import multiprocessing as mp
 import os
 import platform
@@ -51,6 +58,7 @@ from ..task import modes
 from ..task.metrics import EpisodeLimitsConfig
 from ..task.rollout import Action, Episode, Step, StepHook, run
 from ..world.people import ATTRIBUTE_SPACE
+from ..world.robot import OMEGA_MAX, V_MAX, V_MIN
 
 DEFAULT_IMAGE_SIZE = 128  # px, square: the tiny preset's input size (render at the checkpoint's size)
 CARD_VERSION = 1
@@ -70,6 +78,7 @@ SIM_SOURCES = ("task/episodes.py", "expert/expert.py", "expert/teacher.py", "wor
 # privileged expert (the benchmark's ceiling; its seek uses the hidden target's position).
 TEACHERS = {"teacher": Teacher, "teacher-servo": ServoTeacher, "expert": Expert}
 DEFAULT_TEACHER = "teacher"
+NOISE_SEED = 6  # mixes the noise of --noise with the episode seed
 DAGGER_SEED = 5  # mixes the on-policy round's teacher/policy coin with the episode seed
 
 
@@ -115,6 +124,8 @@ class GenDataConfig:
     driver: str | None = None  # on-policy round: this checkpoint drives, the teacher labels (DAgger)
     beta: float = 0.0  # with a driver: the share of steps on which the teacher's command is executed
     round: int = 1  # with a driver: the round number, the episode id's -dN suffix
+    noise: tuple[float, float] | None = None  # DART: std of the noise on the teacher's (v [m/s], omega [rad/s])
+    noise_hold: int = 5  # steps each noise draw is held
 
     def __post_init__(self):
         if self.teacher not in TEACHERS:
@@ -132,6 +143,15 @@ class GenDataConfig:
             raise ValueError(f"--round {self.round} must be in 1..999")
         if self.driver is not None and not Path(self.driver).is_dir():
             raise ValueError(f"--driver {self.driver} is not a checkpoint directory")
+        if self.noise is not None:
+            if len(self.noise) != 2 or not all(math.isfinite(x) and x >= 0 for x in self.noise):
+                raise ValueError(f"--noise {self.noise} must be two finite numbers >= 0: SIGMA_V [m/s] SIGMA_OMEGA "
+                                 "[rad/s]")
+            if self.driver is not None:
+                raise ValueError("--noise perturbs the teacher's own driving; with --driver the policy drives: "
+                                 "use one or the other")
+            if self.noise_hold < 1:
+                raise ValueError(f"--noise-hold {self.noise_hold} must be >= 1 step")
 
     def limits(self) -> EpisodeLimitsConfig:
         kw = {k: v for k, v in (("seek_budget", self.seek_budget), ("follow_steps", self.follow_steps))
@@ -143,12 +163,17 @@ class GenDataConfig:
 GenOptions = GenDataConfig
 
 
-def dataset_episode_id(spec, mode: str, driver_round: int | None = None) -> str:
+def dataset_episode_id(spec, mode: str, driver_round: int | None = None, noise: bool = False) -> str:
     """The file name of an episode in a dataset: follow-only twins get a '-follow' suffix, so
-    both modes of one episode can share a directory; on-policy rounds a '-dN' suffix, so they
-    can be trained on beside the teacher's own episodes."""
-    base = spec.episode_id if mode == modes.DEFAULT_MODE else f"{spec.episode_id}-follow"
-    return base if driver_round is None else f"{base}-d{int(driver_round)}"
+    both modes of one episode can share a directory; on-policy rounds a '-dN' suffix and noisy
+    (DART) rollouts a '-dart' suffix, so they can be trained on beside the teacher's own episodes."""
+    return spec.episode_id + episode_suffix(mode, driver_round, noise)
+
+
+def episode_suffix(mode: str, driver_round: int | None = None, noise: bool = False) -> str:
+    """What dataset_episode_id appends to the spec's episode id."""
+    tail = "-dart" if noise else ("" if driver_round is None else f"-d{int(driver_round)}")
+    return ("" if mode == modes.DEFAULT_MODE else "-follow") + tail
 
 
 _DRIVERS: dict[str, object] = {}   # checkpoint dir -> PolicyRuntime, one per process
@@ -216,6 +241,8 @@ def rollout(spec, opts: GenDataConfig, hooks: tuple[StepHook, ...] = ()) -> ds.E
         driver = _driver(opts.driver, opts.image_size)
         driver.reset(spec.instruction)
         coin = np.random.default_rng([int(spec.seed), opts.round, DAGGER_SEED])
+    noise_rng = np.random.default_rng([int(spec.seed), NOISE_SEED]) if opts.noise is not None else None
+    held = [0.0, 0.0]
 
     def act(frame) -> Action:
         v, omega = expert.act()
@@ -225,17 +252,23 @@ def rollout(spec, opts: GenDataConfig, hooks: tuple[StepHook, ...] = ()) -> ds.E
             res = driver.step(frame)          # every frame enters the policy's window
             if coin.random() >= opts.beta:
                 v, omega = res.v, res.omega
+        elif noise_rng is not None:
+            if len(rec.actions) % opts.noise_hold == 0:   # a new draw every noise_hold steps
+                held[:] = noise_rng.normal(0.0, opts.noise)
+            v = min(max(v + held[0], V_MIN), V_MAX)
+            omega = min(max(omega + held[1], -OMEGA_MAX), OMEGA_MAX)
         return Action(v, omega, phase="follow" if stage else "seek", info=taught)
 
     run(episode, act)
     poses_arr = np.asarray(rec.poses, dtype=np.float64)  # (T + 1, 3)
-    if driver is None:
+    if driver is None and noise_rng is None:
         labels = [future_waypoints(poses_arr, t, NUM_WAYPOINTS) for t in range(len(rec.frames))]
     else:
         labels = [(command_waypoints(a[0], a[1], world.dt, NUM_WAYPOINTS), np.ones(NUM_WAYPOINTS, dtype=bool))
                   for a in rec.actions]
     result = episode.result()
-    meta = {"episode_id": dataset_episode_id(spec, opts.mode, opts.round if driver is not None else None),
+    meta = {"episode_id": dataset_episode_id(spec, opts.mode, opts.round if driver is not None else None,
+                                             noise=opts.noise is not None),
             "spec_episode_id": spec.episode_id,
             "mode": opts.mode, "teacher": opts.teacher, "split": spec.split, "setting": spec.setting,
             "index": spec.index,
@@ -244,6 +277,8 @@ def rollout(spec, opts: GenDataConfig, hooks: tuple[StepHook, ...] = ()) -> ds.E
             "n_distractors": spec.n_distractors, "outcome": result["outcome"], "success": result["success"],
             "found_step": result["found_step"], "dt": float(world.dt), "seconds": 0.0,
             "driver": opts.driver, "beta": opts.beta if driver is not None else None,
+            "noise": list(opts.noise) if opts.noise is not None else None,
+            "noise_hold": opts.noise_hold if opts.noise is not None else None,
             "code_digest": loaded_code_digest(),
             "spec": spec.to_dict()}
     if opts.labels:   # the label vocabularies, so a reader needs no simulator import
@@ -377,6 +412,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--beta", type=float, default=0.0,
                    help="with --driver: share of steps on which the teacher's command is executed instead")
     p.add_argument("--round", type=int, default=1, help="with --driver: round number (episode ids get -dN)")
+    p.add_argument("--noise", type=float, nargs=2, default=None, metavar=("SIGMA_V", "SIGMA_OMEGA"),
+                   help="DART: the teacher drives with Gaussian noise of these stds [m/s, rad/s] on its command; "
+                        "labels are its clean commands (episode ids get -dart)")
+    p.add_argument("--noise-hold", type=int, default=5, help="with --noise: steps each noise draw is held")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--allow-mixed-code", action="store_true",
                    help="resume into DIR even if its episodes were made by other simulator code")
@@ -408,7 +447,9 @@ def main(argv=None) -> int:
         opts = GenDataConfig(out=str(Path(args.out)), image_size=args.image_size, codec=args.codec,
                              quality=args.jpeg_quality, seek_budget=args.seek_budget,
                              follow_steps=args.follow_steps, teacher=args.teacher, mode=args.mode,
-                             labels=not args.no_labels, driver=args.driver, beta=args.beta, round=args.round)
+                             labels=not args.no_labels, driver=args.driver, beta=args.beta, round=args.round,
+                             noise=tuple(args.noise) if args.noise is not None else None,
+                             noise_hold=args.noise_hold)
     except ValueError as e:
         print(f"gen_data: {e}", file=sys.stderr)
         return 2
@@ -425,7 +466,7 @@ def main(argv=None) -> int:
               "use a new --out (or --allow-mixed-code to add to it anyway)", file=sys.stderr)
         return 2
     indices = range(args.start, args.start + args.episodes)
-    suffix = ("" if args.mode == modes.DEFAULT_MODE else "-follow") + (f"-d{args.round}" if args.driver else "")
+    suffix = episode_suffix(args.mode, args.round if args.driver else None, opts.noise is not None)
     todo = [i for i in indices
             if not ds.episode_complete(out, ep.episode_id(args.split, args.setting, i) + suffix)]
     skipped = args.episodes - len(todo)
