@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from uesf_sim_bridge.task import episodes as ep
-from uesf_sim_bridge.task import modes
+from uesf_sim_bridge.task import modes, sampling
 from uesf_sim_bridge.task.metrics import EpisodeEvaluator, EpisodeLimitsConfig, observe
 
 pytestmark = pytest.mark.sim
@@ -17,8 +17,8 @@ pytestmark = pytest.mark.sim
 
 def _hidden_elsewhere(spec, rng):
     """The same episode with the target starting (and walking) somewhere else out of view."""
-    scene = ep._load_scene(spec.scene_seed)
-    los = ep._grid_line_of_sight(scene)
+    scene = sampling.load_scene(spec.scene_seed)
+    los = sampling.grid_line_of_sight(scene)
     start = spec.people[0].route[0]
     for _ in range(500):
         xy = scene.grid.random_free_point(rng)

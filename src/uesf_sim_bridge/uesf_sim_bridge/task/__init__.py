@@ -1,7 +1,10 @@
 """The task: deterministic episodes and how they are scored.
 
-* ``episodes``     - ``EpisodeSpec``, ``generate_episode``, ``episode_list``,
-  ``build_world``, ``validate_episode``, ``publish_manifest``;
+* ``spec``         - ``EpisodeSpec``, ``PersonEntry``, episode ids, the JSON-lines files;
+* ``sampling``     - ``generate_episode``, ``episode_list``, ``spec_from_id``: episodes from seeds;
+* ``episodes``     - ``build_world``, ``check_episode``, ``validate_episode``, the published
+  manifest (``publish_manifest``), and the names of ``spec`` and ``sampling`` re-exported:
+  the episode API in one import;
 * ``instructions`` - ``make_instruction``, ``PhrasingSet``, ``load_phrasings``;
 * ``modes``        - ``MODES`` and ``follow_variant`` (the follow-only twin);
 * ``metrics``      - ``EpisodeEvaluator``, ``EpisodeLimitsConfig``, ``aggregate``, the
@@ -12,4 +15,4 @@
 Depends on ``world`` only.  No rclpy.
 """
 
-__all__ = ["episodes", "instructions", "metrics", "modes", "rollout"]
+__all__ = ["episodes", "instructions", "metrics", "modes", "rollout", "sampling", "spec"]

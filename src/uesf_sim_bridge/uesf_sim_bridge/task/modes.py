@@ -19,9 +19,9 @@ import random
 import numpy as np
 
 from ..world.layout import generate_apartment, walls_grid
-from . import episodes as ep
 from . import instructions as instr
 from .metrics import GRID_RESOLUTION_M, ROBOT_RADIUS_M, EpisodeLimitsConfig
+from .spec import ROUND_DIGITS, EpisodeError, EpisodeSpec
 
 MODES = ("seek-follow", "follow")
 DEFAULT_MODE = "seek-follow"
@@ -44,7 +44,7 @@ def limits_for(mode: str, limits: EpisodeLimitsConfig | None = None) -> EpisodeL
                                lost_steps=base.lost_steps, follow_only=mode == "follow")
 
 
-def follow_variant(spec: ep.EpisodeSpec) -> ep.EpisodeSpec:
+def follow_variant(spec: EpisodeSpec) -> EpisodeSpec:
     """The follow-only twin of ``spec``: robot 1.5-3 m from the target's start, free space,
     line of sight past the walls, facing the target; follow-only instruction."""
     apt = generate_apartment(spec.scene_seed)
@@ -64,12 +64,12 @@ def follow_variant(spec: ep.EpisodeSpec) -> ep.EpisodeSpec:
             continue
         yaw = math.atan2(target[1] - xy[1], target[0] - xy[0])
         d = spec.to_dict()
-        d["robot_start"] = [round(float(xy[0]), ep.ROUND_DIGITS), round(float(xy[1]), ep.ROUND_DIGITS),
-                            round(yaw, ep.ROUND_DIGITS)]
+        d["robot_start"] = [round(float(xy[0]), ROUND_DIGITS), round(float(xy[1]), ROUND_DIGITS),
+                            round(yaw, ROUND_DIGITS)]
         d["instruction"] = instr.make_follow_instruction(random.Random(spec.seed), spec.split, spec.description)
-        return ep.EpisodeSpec.from_dict(d)
-    raise ep.EpisodeError(f"{spec.episode_id}: no follow-only start within {lo}-{hi} m of the target "
-                          f"in {FOLLOW_START_TRIES} tries")
+        return EpisodeSpec.from_dict(d)
+    raise EpisodeError(f"{spec.episode_id}: no follow-only start within {lo}-{hi} m of the target "
+                       f"in {FOLLOW_START_TRIES} tries")
 
 
 def specs_for(mode: str, specs: list) -> list:

@@ -19,7 +19,7 @@ that answers it), so the three cannot drift apart.  ``StepHook`` is what a runne
 records per step: ``before_step`` sees state k with its frame and the command,
 ``after_step`` the scored state k + 1.
 
-Named rollout, not episode: ``episodes.py`` beside it holds the episode specs.
+Named rollout, not episode: ``spec.py`` and ``episodes.py`` beside it hold the episode specs.
 Plain Python; no rclpy.
 """
 from __future__ import annotations

@@ -5,7 +5,7 @@ The paper builds targets from SMPL-X avatars; we build them from primitives
 ``build_avatar(a)`` returns the spec with a mocap body ``root`` and the limbs
 the walker swings (``Limb``: pivot, offset, sign).  ``mujoco`` is imported by the
 builders, not at module level: this package is imported before world.py and
-robot.py (task/episodes.py imports it first), and they choose MUJOCO_GL, which
+robot.py (task/spec.py imports it first), and they choose MUJOCO_GL, which
 must be set before mujoco is first imported.
 """
 from __future__ import annotations
