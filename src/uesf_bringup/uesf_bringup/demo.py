@@ -3,10 +3,10 @@
     ros2 run uesf_bringup demo [--episode test-single-0000] [--out outputs/demo] [--checkpoint DIR]
 
 runs the episode through bringup (bridge, policy node with the shipped default
-checkpoint, recorder: ``uesf_bringup.sim.run_demo``), prints the outcome and
+checkpoint, recorder: ``run_episode_demo`` over ``uesf_bringup.sim``), prints the outcome and
 the metrics, and leaves in outputs/demo/ the bag, episode.mp4 (camera beside a
 top-down map) and router_weights.png (p_seek, p_follow over time with the true
-stage marked, the paper's Fig. 3).  See docs/bags.md.
+stage marked, the paper's Fig. 3), drawn by ``episode_trace`` from the bag.  See docs/bags.md.
 
 The first demo, the policy node on a synthetic camera clip, is still there:
 
@@ -30,6 +30,8 @@ reused by benchmarks/bench_node_rate.py.
 from __future__ import annotations
 
 import argparse
+import importlib.resources
+import json
 import os
 import shutil
 import signal
@@ -37,8 +39,12 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from uesf_sim_bridge.ros.procs import ChildProcess
+
+from .episode_trace import plot_router_weights, trace_from_bag, write_video
+from .sim import SimConfig, SimError, format_aggregate, run
 
 DEFAULT_SECONDS = 8.0
 DEFAULT_RATE_HZ = 30.0
@@ -47,7 +53,15 @@ POLICY_READY_TIMEOUT_S = 120.0    # the policy imports torch + transformers and 
 PRINT_PERIOD_S = 0.5              # one status line twice a second
 TIMEOUT_SHOW_S = 1.5              # after the clip: long enough to see the image-timeout stop
 
+# `make demo` = one test episode through bringup, then the bag turned into a
+# video (camera | top-down map) and the router-weight plot (paper Fig. 3).
+DEMO_EPISODE = "test-single-0000"
+DEMO_OUT = Path("outputs") / "demo"
+# Everything run_episode_demo writes into --out; a folder holding only these is a previous demo's.
+DEMO_OUTPUTS = ("bags", "logs", "episode.mp4", "router_weights.png")
 
+
+# --------------------------------------------------------------------- the clip demo (--clip)
 @dataclass
 class Snapshot:
     """What the monitor has heard so far (all times: time.monotonic())."""
@@ -133,7 +147,7 @@ def status_line(t: float, s: Snapshot) -> str:
             f"window={s.diag.get('frames_in_window', '-')}  step={s.diag.get('inference_ms_p50', '-')} ms")
 
 
-def run_demo(opts: argparse.Namespace) -> int:
+def run_clip_demo(opts: argparse.Namespace) -> int:
     import rclpy
 
     ros2 = ros2_exe()
@@ -208,14 +222,88 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+# --------------------------------------------------------------------- the episode demo (make demo)
+def describe_checkpoint(checkpoint: str) -> str:
+    """One line naming the checkpoint the policy node will load, read from its config.json
+    (no torch import), with a loud note when it is untrained."""
+    directory = Path(checkpoint) if checkpoint else Path(
+        str(importlib.resources.files("uesf_policy_node") / "default_checkpoint")).resolve()
+    try:
+        cfg = json.loads((directory / "config.json").read_text())
+    except (OSError, ValueError) as exc:
+        return f"{directory} (config.json unreadable: {exc}; the policy node will say more)"
+    text = f"{directory} (preset {cfg.get('preset')}, head {cfg.get('head')})"
+    if not cfg.get("trained", False):
+        text += " - UNTRAINED: random weights, so the robot wanders; this shows the plumbing, not the policy"
+    return text
+
+
+def _clear_demo_out(out_dir: Path) -> None:
+    """Make out_dir an empty demo folder; SimError if it holds anything demo did not write.
+
+    Only DEMO_OUTPUTS (what a previous demo left) are removed: a folder with
+    anything else in it (--out . or a home directory) is refused untouched.
+    """
+    if out_dir.exists() and not out_dir.is_dir():
+        raise SimError(f"--out {out_dir} is a file: give a folder for the demo's outputs")
+    if out_dir.is_dir():
+        foreign = sorted(p.name for p in out_dir.iterdir() if p.name not in DEMO_OUTPUTS)
+        if foreign:
+            raise SimError(f"--out {out_dir} is not empty and was not made by demo (it holds "
+                           f"{', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}): "
+                           "give a new or empty folder")
+        for name in DEMO_OUTPUTS:
+            p = out_dir / name
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            elif p.exists() or p.is_symlink():
+                p.unlink()
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+
+def run_episode_demo(argv: list[str] | None = None) -> int:
+    """`make demo`: one test episode through bringup -> bag, video, router plot, metrics."""
+    ap = argparse.ArgumentParser(prog="demo", description=run_episode_demo.__doc__)
+    ap.add_argument("--episode", default=DEMO_EPISODE)
+    ap.add_argument("--out", type=Path, default=DEMO_OUT)
+    ap.add_argument("--checkpoint", default="")
+    ap.add_argument("--seek-budget", type=int, default=None)
+    ap.add_argument("--follow-steps", type=int, default=None)
+    a = ap.parse_args(argv)
+    out_dir = Path(a.out)
+    try:
+        _clear_demo_out(out_dir)
+    except SimError as exc:
+        print(f"demo: error: {exc}", file=sys.stderr)
+        return 2
+    opts = SimConfig(episodes=[a.episode], record=out_dir / "bags", checkpoint=a.checkpoint,
+                     seek_budget=a.seek_budget, follow_steps=a.follow_steps,
+                     log_dir=out_dir / "logs")
+    print(f"[demo] running {a.episode} through bridge + policy node + recorder "
+          f"(logs in {out_dir / 'logs'})", flush=True)
+    print(f"[demo] checkpoint: {describe_checkpoint(a.checkpoint)}", flush=True)
+    try:
+        events = run(opts)
+    except SimError as exc:
+        print(f"demo: error: {exc}", file=sys.stderr)
+        return 1
+    print(format_aggregate([e["metrics"] for e in events]))
+    bag = out_dir / "bags" / a.episode
+    tr = trace_from_bag(bag)
+    video = write_video(tr, out_dir / "episode.mp4")
+    png = plot_router_weights(tr, out_dir / "router_weights.png")
+    print(f"[demo] bag {bag}\n[demo] video {video} ({len(tr.frames)} frames)\n"
+          f"[demo] router weights plot {png}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     try:
         if "--clip" in args:
             args.remove("--clip")
-            return run_demo(build_parser().parse_args(args))
-        from .sim import run_demo as run_episode_demo  # the full simulated episode
+            return run_clip_demo(build_parser().parse_args(args))
         return run_episode_demo(args)
     except KeyboardInterrupt:
         print("demo: interrupted", flush=True)

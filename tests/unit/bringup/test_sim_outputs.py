@@ -17,7 +17,7 @@ def test_demo_video_and_router_plot_from_a_shipped_bag(tmp_path):
     """What `make demo` leaves besides the bag, made from bags/single."""
     import cv2
 
-    from uesf_bringup.sim import found_time, plot_router_weights, trace_from_bag, write_video
+    from uesf_bringup.episode_trace import found_time, plot_router_weights, trace_from_bag, write_video
     bag = REPO / "bags" / "single"
     tr = trace_from_bag(bag)
     assert tr.start["episode_id"] == "test-single-0000" and tr.end["event"] == "end"
@@ -76,7 +76,7 @@ def test_sim_names_bags_only_with_ids_of_the_grammar(tmp_path, eid):
 
 
 def test_demo_refuses_a_folder_it_did_not_make(tmp_path):
-    from uesf_bringup.sim import _clear_demo_out
+    from uesf_bringup.demo import _clear_demo_out
     mine = tmp_path / "work"
     mine.mkdir()
     (mine / "thesis.tex").write_text("years of work")
