@@ -214,6 +214,31 @@ def test_shipped_bags_replay_check():
 
 
 
+def test_shipped_bags_carry_the_scan_and_the_transforms():
+    """An independent reader (rosbags, the message definitions from the bag itself) finds /scan,
+    /tf and /tf_static in every shipped bag, as ros-interfaces.md lists them, so RViz or Foxglove
+    can place the camera, the base and the scan when the bag is played."""
+    from rosbags.highlevel import AnyReader
+    for bag in SHIPPED:
+        with AnyReader([bag]) as reader:
+            by_topic = {c.topic: c for c in reader.connections}
+            assert {"/scan", "/tf", "/tf_static"} <= by_topic.keys(), f"{bag.name}: bash bags/regenerate.sh"
+            steps = by_topic["/odom"].msgcount
+            assert by_topic["/scan"].msgcount == steps and by_topic["/tf"].msgcount == steps, bag.name
+
+            def first(topic):
+                conn = by_topic[topic]
+                _, _, raw = next(reader.messages(connections=[conn]))
+                return reader.deserialize(raw, conn.msgtype)
+            scan = first("/scan")
+            assert scan.header.frame_id == "base_scan" and len(scan.ranges) == 720
+            assert scan.angle_increment == pytest.approx(np.deg2rad(0.5))
+            assert (scan.range_min, scan.range_max) == pytest.approx((0.05, 12.0))
+            assert [(t.header.frame_id, t.child_frame_id) for t in first("/tf").transforms] == [("odom", "base_link")]
+            static = {(t.header.frame_id, t.child_frame_id) for t in first("/tf_static").transforms}
+            assert static == {("base_link", "camera_optical"), ("base_link", "base_scan")}, bag.name
+
+
 def test_batched_check_equals_per_step_check(tmp_path):
     """replay_check's default (frames and windows in batches, DEFAULT_BATCH) gives the same
     verdict as --batch 1 (PolicyRuntime.step per frame, the node's own path) on every shipped
