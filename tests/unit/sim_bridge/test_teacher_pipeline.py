@@ -315,14 +315,14 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
         assert train.main(["--head", "dual-td", "--data", str(labelled), "--val", str(labelled), "--out", str(out),
                            "--init", str(perc),
                            "--freeze-vision", "--aux-heads", "--grid-pos-embed", "--data-repeat", "2",
-                           "--token-noise", "0.5", "--token-dropout", "0.2",
+                           "--token-noise", "0.5", "--token-dropout", "0.2", "--history-dropout", "0.5",
                            "--steps", "6", "--val-every", "3", "--val-batches", "1",
                            "--batch", "8", "--threads", "1", "--no-progress", "--log-every", "2"]) == 0
     finally:
         mod.VisionTowers.forward = orig
     meta = json.loads((out / "training.json").read_text())
     assert meta["freeze_vision"] and meta["encoder_hash"] == report["encoder_hash"] and meta["aux_heads"]
-    assert meta["token_noise"] == 0.5 and meta["token_dropout"] == 0.2
+    assert meta["token_noise"] == 0.5 and meta["token_dropout"] == 0.2 and meta["history_dropout"] == 0.5
     assert meta["data"]["train_repeat"] == [2]
     import csv
     with open(out / "metrics.csv", newline="") as fh:
@@ -338,6 +338,14 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     a, b = plain(samples)[0]["fine"], noisy(samples)[0]["fine"]
     np.testing.assert_allclose(a.numpy(), np.stack([plain.fine[e][t] for e, t in samples]).astype(np.float32))
     assert not np.allclose(a.numpy(), b.numpy()) and (b.abs().sum(-1) == 0).any()
+    # history dropout: a dropped window's history is the current frame repeated (an episode's first step)
+    still = FeatureBatchMaker(data, tok, cfg, "cpu", report["encoder_hash"], training=True, history_dropout=1.0)
+    h = still(samples)[0]["coarse"].numpy()
+    for k, (e, t) in enumerate(samples):
+        np.testing.assert_allclose(h[k], np.repeat(plain.coarse[e][t][None], cfg.window - 1, 0).astype(np.float32))
+    assert not np.allclose(h, plain(samples)[0]["coarse"].numpy())
+    assert FeatureBatchMaker(data, tok, cfg, "cpu", report["encoder_hash"], history_dropout=1.0).still_windows(4) \
+        == [False] * 4   # validation batches keep their history
     from safetensors.torch import load_file
     before, after = load_file(str(perc / "model.safetensors")), load_file(str(out / "model.safetensors"))
     towers = [k for k in before if k.startswith("vision.")]
@@ -361,6 +369,11 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
                        "--batch", "8", "--threads", "1", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "made by encoder" in err[0] and "feature_cache" in err[0]
+    # the token augmentations act on the cache: without --freeze-vision they are refused, not ignored
+    assert train.main(["--head", "dual-td", "--data", str(labelled), "--out", str(tmp_path / "px"),
+                       "--history-dropout", "0.3", "--steps", "1", "--batch", "8", "--threads", "1",
+                       "--no-progress"]) == 2
+    assert "--freeze-vision" in capsys.readouterr().err
 
 
 def test_command_agreement_scores_a_policy_that_does_not_turn_at_zero():

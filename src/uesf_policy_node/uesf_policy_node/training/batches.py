@@ -150,9 +150,13 @@ class FeatureBatchMaker(BatchMaker):
     never run.  Every episode's cache is loaded once (float16 in memory)."""
 
     def __init__(self, dataset: ds.ExpertDataset, tokenizer, config, device: str, encoder: str,
-                 token_noise: float = 0.0, token_dropout: float = 0.0, training: bool = False):
+                 token_noise: float = 0.0, token_dropout: float = 0.0, training: bool = False,
+                 history_dropout: float = 0.0):
         super().__init__(dataset, tokenizer, config, device)
         self.token_noise, self.token_dropout, self.training = float(token_noise), float(token_dropout), training
+        if not 0.0 <= history_dropout <= 1.0:
+            raise ValueError(f"history dropout {history_dropout} must be in [0, 1]")
+        self.history_dropout = float(history_dropout)
         from ..training.feature_cache import features_path, load_features
         self.fine, self.coarse = [], []
         for ep in dataset.episodes:
@@ -163,13 +167,24 @@ class FeatureBatchMaker(BatchMaker):
 
     def __call__(self, samples) -> tuple[dict, int]:
         window = self.dataset.window_indices
+        still = self.still_windows(len(samples))
         fine = np.stack([self.fine[ep][t] for ep, t in samples])                              # (B, 64, C)
-        coarse = np.stack([self.coarse[ep][window(t)[:-1]] for ep, t in samples])             # (B, T-1, 4, C)
+        coarse = np.stack([self.coarse[ep][np.full(self.dataset.window - 1, t) if s else window(t)[:-1]]
+                           for (ep, t), s in zip(samples, still)])                           # (B, T-1, 4, C)
         dev = self.device
         fine_t = self.augment(torch.from_numpy(fine.astype(np.float32)).to(dev))
         coarse_t = self.augment(torch.from_numpy(coarse.astype(np.float32)).to(dev))
         batch = {"fine": fine_t, "coarse": coarse_t, **self.targets(samples)}
         return batch, 0
+
+    def still_windows(self, n: int) -> list[bool]:
+        """History dropout (training batches only; ours, model.md's copycat trap): each window's
+        history is, with probability ``history_dropout``, the current frame repeated, i.e. what
+        the first step of an episode sees.  The model must then read the command from the current
+        frame instead of continuing the motion its history shows."""
+        if not self.training or self.history_dropout <= 0:
+            return [False] * n
+        return (torch.rand(n) < self.history_dropout).tolist()
 
     def augment(self, tokens: torch.Tensor) -> torch.Tensor:
         """Training-time token augmentation (ours; model.md is silent): Gaussian noise of

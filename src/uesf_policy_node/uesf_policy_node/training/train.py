@@ -108,6 +108,9 @@ def parse_args(argv=None) -> TrainConfig:
                    help="--freeze-vision: Gaussian noise on the cached tokens, x each channel's std (training only)")
     p.add_argument("--token-dropout", type=float, default=0.0,
                    help="--freeze-vision: share of cached tokens zeroed per window (training only)")
+    p.add_argument("--history-dropout", type=float, default=0.0, metavar="P",
+                   help="--freeze-vision: share of training windows whose history is the current frame repeated "
+                        "(against copying the past motion; docs/training.md)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu | cuda (one GPU per rank under torchrun)")
     p.add_argument("--amp", choices=("auto", "bf16", "none"), default="auto")
@@ -132,6 +135,7 @@ def parse_args(argv=None) -> TrainConfig:
                            freeze_vision=a.freeze_vision, aux_heads=a.aux_heads, aux_weight=a.aux_weight,
                            grid_pos_embed=a.grid_pos_embed, history_stride=a.history_stride,
                            token_noise=a.token_noise, token_dropout=a.token_dropout,
+                           history_dropout=a.history_dropout,
                            grad_accum=a.grad_accum, global_batch=a.global_batch,
                            grad_checkpointing=a.grad_checkpointing, strategy=a.strategy,
                            loader_workers=a.loader_workers,

@@ -123,6 +123,7 @@ class TrainConfig:
     history_stride: int | None = None  # the window's history stride (None: the --init checkpoint's, else 1)
     token_noise: float = 0.0  # --freeze-vision: Gaussian noise on cached tokens (x channel std), training only
     token_dropout: float = 0.0  # --freeze-vision: share of cached tokens zeroed, training only
+    history_dropout: float = 0.0  # --freeze-vision: share of windows whose history is the current frame repeated
     dino_path: str | None = None
     siglip_path: str | None = None
     qwen3_path: str | None = None
@@ -234,13 +235,17 @@ class Trainer:
             raise ds.DatasetError(f"{len(self.sampler)} batches per rank cannot fill one step of {self.grad_accum} "
                                   "accumulated batches: generate more episodes or lower --grad-accum")
         self.total_steps = cfg.steps or self.hp.max_epochs * self.steps_per_epoch
+        if (cfg.token_noise or cfg.token_dropout or cfg.history_dropout) and not cfg.freeze_vision:
+            raise ValueError("--token-noise, --token-dropout and --history-dropout act on the cached tokens: "
+                             "add --freeze-vision")
         if cfg.freeze_vision:
             from ..training.feature_cache import encoder_hash
             for p in self.model.vision.parameters():
                 p.requires_grad_(False)
             self.encoder = encoder_hash(self.model)
             maker = lambda d, train=False: FeatureBatchMaker(  # noqa: E731
-                d, self.tokenizer, self.config, self.device, self.encoder, cfg.token_noise, cfg.token_dropout, train)
+                d, self.tokenizer, self.config, self.device, self.encoder, cfg.token_noise, cfg.token_dropout, train,
+                cfg.history_dropout if train else 0.0)
         else:
             self.encoder = None
             maker = lambda d, train=False: BatchMaker(d, self.tokenizer, self.config, self.device)  # noqa: E731
@@ -413,6 +418,7 @@ class Trainer:
                 "grid_pos_embed": bool(self.config.grid_pos_embed),
                 "history_stride": int(self.config.history_stride),
                 "token_noise": self.cfg.token_noise, "token_dropout": self.cfg.token_dropout,
+                "history_dropout": self.cfg.history_dropout,
                 "data": {"train": self.train_set.summary(), "val": self.val_set.summary() if self.val_set else None,
                          "train_repeat": self.cfg.data_repeat},
                 # val L_wp of predictors that ignore the images: a model that has learnt nothing but
