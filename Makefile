@@ -23,12 +23,17 @@ setup:
 demo: setup
 	@$(RUN) ros2 run uesf_bringup demo
 
+# Two pytest-xdist workers, one test file each at a time (module fixtures are made once); every
+# worker runs in a DDS domain of its own (tests/conftest.py).  `make test JOBS=0`: one process.
+JOBS ?= 2
+PYTEST := python -m pytest -p no:cacheprovider -n $(JOBS) --dist loadfile
+
 test: setup
-	@$(RUN) python -m pytest -p no:cacheprovider tests
+	@$(RUN) $(PYTEST) tests
 
 # The fast part: tests/unit/<package>/ (tests/integration/ holds the nodes, DDS and bags).
 test-unit: setup
-	@$(RUN) python -m pytest -p no:cacheprovider tests/unit
+	@$(RUN) $(PYTEST) tests/unit
 
 # tests/unit/test_lint.py runs this same command, so `make test` (and CI) keeps the gate.
 lint: setup

@@ -1,9 +1,12 @@
 """Suite-wide set-up.
 
-Every test run gets its own ROS_DOMAIN_ID (claimed with a lock no other live run
-holds, claim_domain_id) and localhost-only discovery, so parallel runs (and
-other DDS traffic on the machine) never cross.  MuJoCo
-renders headless through EGL.
+Every test process gets its own ROS_DOMAIN_ID (claimed with a lock no other live
+process holds, claim_domain_id) and localhost-only discovery, so parallel runs (and
+other DDS traffic on the machine) never cross.  Under pytest-xdist (`make test` runs
+`-n 2`) every worker is such a process: a worker claims its own id even though it
+inherits the ROS_DOMAIN_ID that the controller process claimed (and set) before
+starting it, so two tests in different workers never share a DDS domain.  A plain run
+keeps a ROS_DOMAIN_ID set by the caller.  MuJoCo renders headless through EGL.
 """
 from __future__ import annotations
 
@@ -51,8 +54,10 @@ def claim_domain_id() -> int:
                        f"(locks in {DOMAIN_LOCK_DIR})")
 
 
-if "ROS_DOMAIN_ID" not in os.environ:
+# pytest-xdist names each worker process in PYTEST_XDIST_WORKER (gw0, gw1, ...).
+if "ROS_DOMAIN_ID" not in os.environ or "PYTEST_XDIST_WORKER" in os.environ:
     os.environ["ROS_DOMAIN_ID"] = str(claim_domain_id())
+    os.environ["UESF_ROS_DOMAIN_OWNER"] = str(os.getpid())   # who holds the id's lock
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
