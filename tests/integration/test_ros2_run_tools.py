@@ -55,9 +55,18 @@ def test_bad_checkpoint_is_one_line_and_exit_2_in_every_tool(copy, tmp_path, ros
         "replay_check": [ros2_cmd, "run", "uesf_bringup", "replay_check", str(bag),
                          "--checkpoint", str(copy)],
     }
-    for tool, args in runs.items():
-        res = subprocess.run(args, capture_output=True, text=True, timeout=180)
-        err = [ln for ln in res.stderr.splitlines() if ln.strip()]
-        assert res.returncode == 2, (tool, res.returncode, res.stderr[-2000:])
-        assert "Traceback" not in res.stderr + res.stdout, (tool, res.stderr[-2000:])
+    # All three at once: each pays for importing torch before it reads the checkpoint.
+    procs = {tool: subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for tool, args in runs.items()}
+    try:
+        results = {tool: (p.communicate(timeout=180), p.returncode) for tool, p in procs.items()}
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    for tool, ((stdout, stderr), rc) in results.items():
+        err = [ln for ln in stderr.splitlines() if ln.strip()]
+        assert rc == 2, (tool, rc, stderr[-2000:])
+        assert "Traceback" not in stderr + stdout, (tool, stderr[-2000:])
         assert any("'qwen3_config'" in ln and "config.json" in ln for ln in err), (tool, err)

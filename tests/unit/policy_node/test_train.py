@@ -63,14 +63,33 @@ def _weights(directory):
     return load_file(str(directory / "model.safetensors"))
 
 
-def test_resume_continues_exactly_where_it_stopped(data_dir, tmp_path):
-    args = ["--head", "single", "--data", str(data_dir), "--steps", "4", "--lr", "5e-4", "--warmup", "2", *FAST]
-    full, split = tmp_path / "full", tmp_path / "split"
-    assert train.main([*args, "--out", str(full)]) == 0
-    assert train.main([*args, "--out", str(split), "--stop-after", "2"]) == 0
+# The resume tests' runs: a single-head run of 4 steps, and the same run stopped after 2.
+RESUME_ARGS = ["--head", "single", "--steps", "4", "--lr", "5e-4", "--warmup", "2", *FAST]
+
+
+@pytest.fixture(scope="module")
+def resume_runs(data_dir, tmp_path_factory):
+    """(the uninterrupted 4-step run, the same run stopped after 2 steps): made once, read only;
+    each test resumes its own copy of the stopped one."""
+    root = tmp_path_factory.mktemp("resume")
+    full, stopped = root / "full", root / "stopped"
+    assert train.main([*RESUME_ARGS, "--data", str(data_dir), "--out", str(full)]) == 0
+    assert train.main([*RESUME_ARGS, "--data", str(data_dir), "--out", str(stopped), "--stop-after", "2"]) == 0
+    return full, stopped
+
+
+def _resume_copy(resume_runs, data_dir, dest):
+    import shutil
+    shutil.copytree(resume_runs[1], dest)
+    return [*RESUME_ARGS, "--data", str(data_dir), "--out", str(dest)]
+
+
+def test_resume_continues_exactly_where_it_stopped(data_dir, resume_runs, tmp_path):
+    full, split = resume_runs[0], tmp_path / "split"
+    args = _resume_copy(resume_runs, data_dir, split)
     state = json.loads((split / "last" / "trainer_state.json").read_text())["state"]
     assert state["step"] == 2 and state["stopped"] == "stop_after"
-    assert train.main([*args, "--out", str(split), "--resume"]) == 0
+    assert train.main([*args, "--resume"]) == 0
     state = json.loads((split / "last" / "trainer_state.json").read_text())["state"]
     assert state["step"] == 4 and state["stopped"] == "steps"
     steps = [int(r["step"]) for r in _rows(split)]
@@ -82,19 +101,17 @@ def test_resume_continues_exactly_where_it_stopped(data_dir, tmp_path):
 
 
 @pytest.mark.parametrize("left", ["tmp_and_old", "old_only"])
-def test_resume_after_a_kill_inside_the_state_swap(data_dir, tmp_path, left):
+def test_resume_after_a_kill_inside_the_state_swap(data_dir, resume_runs, tmp_path, left):
     """save_last writes last.tmp, moves last -> last.old, then last.tmp -> last: a kill between the
     two renames leaves no last/; --resume takes the newest complete state and goes on."""
-    args = ["--head", "single", "--data", str(data_dir), "--steps", "4", "--lr", "5e-4", "--warmup", "2", *FAST]
-    full, cut = tmp_path / "full", tmp_path / "cut"
-    assert train.main([*args, "--out", str(full)]) == 0
-    assert train.main([*args, "--out", str(cut), "--stop-after", "2"]) == 0
+    full, cut = resume_runs[0], tmp_path / "cut"
+    args = _resume_copy(resume_runs, data_dir, cut)
     import shutil
     if left == "tmp_and_old":      # killed after the first rename: the new state complete in last.tmp
         shutil.copytree(cut / "last", cut / "last.tmp")
     (cut / "last").rename(cut / "last.old")
     rows_before = _rows(cut)
-    assert train.main([*args, "--out", str(cut), "--resume"]) == 0
+    assert train.main([*args, "--resume"]) == 0
     state = json.loads((cut / "last" / "trainer_state.json").read_text())["state"]
     assert state["step"] == 4 and not (cut / "last.old").exists() and not (cut / "last.tmp").exists()
     assert _rows(cut)[:len(rows_before)] == rows_before          # metrics.csv kept, then appended

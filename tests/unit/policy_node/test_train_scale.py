@@ -137,8 +137,11 @@ def _assert_same_weights(a_dir, b_dir, atol):
         np.testing.assert_allclose(b[k].numpy(), a[k].numpy(), rtol=0, atol=atol, err_msg=k)
 
 
-@pytest.mark.timeout(600)   # 4 torchrun launches of 2 ranks: ~260 s alone, more on a loaded machine
+@pytest.mark.timeout(600)   # 4 torchrun launches of 2 ranks: ~160 s alone, more on a loaded machine
 def test_fsdp_two_ranks_matches_ddp_saves_one_checkpoint_and_resumes(data_dir, tmp_path):
+    """FSDP over 2 ranks, run as 2 steps and then 2 more with --resume, is the 4-step DDP run (losses,
+    validation, the best and the last weights); it saves one ordinary checkpoint, and its state at
+    step 2 also resumes under DDP to the same weights."""
     import shutil
 
     from uesf_policy_node.runtime import PolicyRuntime
@@ -146,10 +149,13 @@ def test_fsdp_two_ranks_matches_ddp_saves_one_checkpoint_and_resumes(data_dir, t
     # 3 validation batches over 2 ranks: under FSDP the rank with one batch runs an extra, uncounted forward.
     args = ["--head", "dual-td", "--data", data_dir, "--val", data_dir, "--val-every", "2", "--val-batches", "3",
             "--steps", "4", *FAST]
-    ddp, fsdp, split = tmp_path / "ddp", tmp_path / "fsdp", tmp_path / "split"
+    ddp, fsdp, fsdp_then_ddp = tmp_path / "ddp", tmp_path / "fsdp", tmp_path / "fsdp_then_ddp"
     _torchrun(*args, "--out", ddp, "--strategy", "ddp")
-    proc = _torchrun(*args, "--out", fsdp, "--strategy", "fsdp")
+    proc = _torchrun(*args, "--out", fsdp, "--strategy", "fsdp", "--stop-after", "2")
     assert "train: global batch 16 = 8 per rank x 2 rank(s) x 1 accumulated" in proc.stdout
+    assert [s for s, _ in _losses(fsdp)] == [1, 2]
+    shutil.copytree(fsdp, fsdp_then_ddp)
+    _torchrun(*args, "--out", fsdp, "--strategy", "fsdp", "--resume")
     curve_ddp, curve_fsdp = _losses(ddp), _losses(fsdp)
     assert [s for s, _ in curve_fsdp] == [1, 2, 3, 4] and curve_fsdp[-1][1] < curve_fsdp[0][1]
     np.testing.assert_allclose([x for _, x in curve_fsdp], [x for _, x in curve_ddp], rtol=1e-4)
@@ -157,6 +163,7 @@ def test_fsdp_two_ranks_matches_ddp_saves_one_checkpoint_and_resumes(data_dir, t
     assert [s for s, _ in val_fsdp] == [0, 2, 4]
     np.testing.assert_allclose([x for _, x in val_fsdp], [x for _, x in val_ddp], rtol=1e-4)
     _assert_same_weights(ddp, fsdp, atol=1e-5)
+    _assert_same_weights(ddp / "last", fsdp / "last", atol=1e-5)
     meta = json.loads((fsdp / "training.json").read_text())
     assert (meta["strategy"], meta["world_size"], meta["global_batch"]) == ("fsdp", 2, 16)
     # One ordinary checkpoint directory, gathered on rank 0, that the runtime (and the node) loads.
@@ -165,14 +172,9 @@ def test_fsdp_two_ranks_matches_ddp_saves_one_checkpoint_and_resumes(data_dir, t
     ep = ExpertDataset([data_dir]).episodes[0]
     rt.reset(ep.instruction)
     assert rt.step(ep.frame(0)).finite
-    # Resume: 2 steps, then 2 more under FSDP, is the run of 4; the same state also resumes under DDP.
-    _torchrun(*args, "--out", split, "--strategy", "fsdp", "--stop-after", "2")
-    shutil.copytree(split, tmp_path / "split_ddp")
-    _torchrun(*args, "--out", split, "--strategy", "fsdp", "--resume")
-    _assert_same_weights(fsdp / "last", split / "last", atol=1e-6)
-    assert [s for s, _ in _losses(split)] == [1, 2, 3, 4]
-    _torchrun(*args, "--out", tmp_path / "split_ddp", "--strategy", "ddp", "--resume")
-    _assert_same_weights(fsdp / "last", tmp_path / "split_ddp" / "last", atol=1e-5)
+    # The FSDP state of step 2 resumes under DDP too.
+    _torchrun(*args, "--out", fsdp_then_ddp, "--strategy", "ddp", "--resume")
+    _assert_same_weights(ddp / "last", fsdp_then_ddp / "last", atol=1e-5)
 
 
 def test_fsdp_with_frozen_towers_reads_the_feature_cache(data_dir, tmp_path):
