@@ -1,13 +1,18 @@
 """Soak run of the whole stack: bridge (realtime) + policy node + collision monitor + recorder.
 
     source ros2_ws/install/setup.bash
-    python benchmarks/soak.py [--minutes 30] [--json out.json] [--keep DIR]
+    python benchmarks/soak.py [--minutes 30] [--warmup 60] [--json out.json] [--keep DIR]
 
 The sim --safety graph (policy -> /cmd_vel_in -> collision_monitor -> /cmd_vel ->
 bridge) runs for --minutes of wall time with the recorder on camera, scan,
 commands, odometry and clock.  Printed (never asserted; the figures the issue
 names):
-- RSS of each process (its whole process group) at start and end, and growth;
+- RSS of each process (its whole process group) at start and end, and growth.  "Start" is
+  taken --warmup seconds after the first camera frame, not at launch: the bridge builds its
+  first world and GL context (about 110 MB at 640 x 480) only when the first episode starts,
+  and the first episodes' allocations settle; RSS is also sampled every minute
+  (rss_mb_series) and the growth over the second half reported, which tells a leak (it
+  keeps growing) from a plateau;
 - control tick jitter: intervals between the policy's commands (/cmd_vel_in),
   p50 / p99 / max (goal: no tick later than 150 ms);
 - camera, scan and command rates;
@@ -42,7 +47,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "src/uesf_bringup/config"
 READY_TIMEOUT_S = 180.0          # model load on a busy 2-core CPU
-SETTLE_S = 5.0                   # after start-up: RSS "at start" is taken here
+WARMUP_S = 60.0                  # after the first camera frame: RSS "at start" is taken here
+SAMPLE_S = 60.0                  # RSS sampling period
 STOP_TIMEOUT_S = 20.0
 # Recorded topics; the stamped ones are compared stamp by stamp.
 STAMPED_TOPICS = ("/camera/image_raw", "/scan")
@@ -135,7 +141,21 @@ def bag_stamps(bag_dir: Path) -> tuple[dict, dict]:
     return stamps, dict(reader.counts)
 
 
-def run(minutes: float, work: Path) -> dict:
+def _check_alive(children: dict[str, ChildProcess]) -> None:
+    dead = [n for n, c in children.items() if c.popen.poll() is not None]
+    if dead:
+        raise SystemExit(f"soak: {', '.join(dead)} exited early:\n"
+                         + "\n".join(children[n].output()[-2000:] for n in dead))
+
+
+def _second_half_growth(points: list[tuple[float, float]]) -> float:
+    """RSS at the end minus RSS at the sample nearest the middle of the window [MB]."""
+    mid = points[-1][0] / 2.0
+    at_mid = min(points, key=lambda p: abs(p[0] - mid))[1]
+    return points[-1][1] - at_mid
+
+
+def run(minutes: float, work: Path, warmup_s: float = WARMUP_S) -> dict:
     ros2 = shutil.which("ros2")
     if ros2 is None:
         raise SystemExit("soak: `ros2` is not on PATH: source ros2_ws/install/setup.bash first")
@@ -162,18 +182,29 @@ def run(minutes: float, work: Path) -> dict:
         children["bridge"] = child("bridge", [
             ros2, "run", "uesf_sim_bridge", "bridge", "--ros-args", "-p", "mode:=realtime",
             "-p", "exit_on_done:=false", "-p", f"num_episodes:={episodes}"], work / "bridge.log")
-        time.sleep(SETTLE_S)
+        first_frame_by = time.monotonic() + READY_TIMEOUT_S
+        while not listener.arrivals["/camera/image_raw"]:
+            if time.monotonic() > first_frame_by:
+                raise SystemExit(f"soak: no camera frame within {READY_TIMEOUT_S:.0f} s:\n"
+                                 f"{children['bridge'].output()[-2000:]}")
+            _check_alive(children)
+            time.sleep(0.5)
+        time.sleep(warmup_s)
         t_start = time.monotonic()
         rss_start = {n: group_rss_mb(c.popen.pid) for n, c in children.items()}
-        end = t_start + minutes * 60.0
+        series = {n: [(0.0, v)] for n, v in rss_start.items()}
+        end, next_sample = t_start + minutes * 60.0, t_start + SAMPLE_S
         while time.monotonic() < end:
-            dead = [n for n, c in children.items() if c.popen.poll() is not None]
-            if dead:
-                raise SystemExit(f"soak: {', '.join(dead)} exited early:\n"
-                                 + "\n".join(children[n].output()[-2000:] for n in dead))
+            _check_alive(children)
+            if time.monotonic() >= next_sample:
+                next_sample += SAMPLE_S
+                for n, c in children.items():
+                    series[n].append(((time.monotonic() - t_start) / 60.0, group_rss_mb(c.popen.pid)))
             time.sleep(1.0)
         t_end = time.monotonic()
         rss_end = {n: group_rss_mb(c.popen.pid) for n, c in children.items()}
+        for n, v in rss_end.items():
+            series[n].append(((t_end - t_start) / 60.0, v))
         codes = {}
         for name in ("bridge", "policy", "monitor"):       # publishers first, recorder last
             codes[name] = children[name].stop()
@@ -208,6 +239,8 @@ def run(minutes: float, work: Path) -> dict:
         "minutes": window / 60.0,
         "rss_mb_start": rss_start, "rss_mb_end": rss_end,
         "rss_mb_growth": {n: rss_end[n] - rss_start[n] for n in rss_start},
+        "rss_mb_growth_second_half": {n: _second_half_growth(series[n]) for n in series},
+        "rss_mb_series": series, "warmup_s": warmup_s,
         "tick_ms": {"p50": statistics.median(gaps_ms) if gaps_ms else float("nan"),
                     "p99": percentile(gaps_ms, 99),
                     "max": max(gaps_ms) if gaps_ms else float("nan"),
@@ -221,19 +254,22 @@ def run(minutes: float, work: Path) -> dict:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--minutes", type=float, default=30.0, help="wall minutes of the soak")
+    p.add_argument("--warmup", type=float, default=WARMUP_S,
+                   help="seconds after the first camera frame before RSS 'at start' is taken")
     p.add_argument("--json", help="write the figures here")
     p.add_argument("--keep", type=Path, help="keep logs and the bag in this folder")
     a = p.parse_args(argv)
     if a.keep:
         a.keep.mkdir(parents=True, exist_ok=True)
-        out = run(a.minutes, a.keep)
+        out = run(a.minutes, a.keep, a.warmup)
     else:
         with tempfile.TemporaryDirectory(prefix="uesf_soak_") as tmp:
-            out = run(a.minutes, Path(tmp))
-    print(f"soak {out['minutes']:.1f} min (load average {out['load_average']:.1f}, 2-core CPU)")
+            out = run(a.minutes, Path(tmp), a.warmup)
+    print(f"soak {out['minutes']:.1f} min after {out['warmup_s']:.0f} s of warm-up (load average "
+          f"{out['load_average']:.1f}, 2-core CPU)")
     for n in out["rss_mb_start"]:
         print(f"  RSS {n:8s} {out['rss_mb_start'][n]:7.1f} -> {out['rss_mb_end'][n]:7.1f} MB "
-              f"({out['rss_mb_growth'][n]:+.1f})")
+              f"({out['rss_mb_growth'][n]:+.1f}; second half {out['rss_mb_growth_second_half'][n]:+.1f})")
     t = out["tick_ms"]
     print(f"  control ticks (policy commands): p50 {t['p50']:.1f} ms  p99 {t['p99']:.1f} ms  "
           f"max {t['max']:.1f} ms  over 150 ms: {t['over_150ms']} of {t['n']}")

@@ -14,7 +14,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]
 def test_short_soak_records_everything_and_stops_cleanly(repo_root, tmp_path):
     out = tmp_path / "soak.json"
     proc = subprocess.run([sys.executable, str(repo_root / "benchmarks/soak.py"), "--minutes",
-                           "0.25", "--json", str(out), "--keep", str(tmp_path / "run")],
+                           "0.25", "--warmup", "2", "--json", str(out), "--keep", str(tmp_path / "run")],
                           capture_output=True, text=True, timeout=400)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     res = json.loads(out.read_text())
@@ -27,3 +27,4 @@ def test_short_soak_records_everything_and_stops_cleanly(repo_root, tmp_path):
         assert c["recorded"] >= c["published"], (topic, c)
     assert res["tick_ms"]["n"] > 0                       # the policy drove through the monitor
     assert res["rates_hz"]["/cmd_vel"] > 0
+    assert all(len(points) >= 2 for points in res["rss_mb_series"].values())   # start and end at least
