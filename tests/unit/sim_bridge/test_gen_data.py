@@ -175,6 +175,18 @@ def test_sim_sources_name_the_files_that_exist():
     for init in (s for s in gen_data.SIM_SOURCES if s.endswith("/__init__.py")):
         modules = {p.relative_to(root).as_posix() for p in (root / init).parent.glob("*.py")}
         assert modules - set(gen_data.SIM_SOURCES) == set(), init
+    # and every simulator module gen_data imports is listed (package __init__ files aside), so a
+    # module split out of a listed one cannot drop out of the digest
+    import subprocess
+    import sys
+    probe = ("import sys, pathlib; from uesf_sim_bridge.cli import gen_data as g; r = g.PACKAGE_DIR; "
+             "print('\\n'.join(sorted({pathlib.Path(m.__file__).resolve().relative_to(r).as_posix() "
+             "for m in list(sys.modules.values()) if getattr(m, '__file__', None) "
+             "and pathlib.Path(m.__file__).resolve().is_relative_to(r)})))")
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    loaded = {line for line in res.stdout.split() if not line.endswith("__init__.py")}
+    assert loaded and loaded - set(gen_data.SIM_SOURCES) == set()
 
 
 def test_rollout_is_deterministic(data_dir):
