@@ -75,11 +75,22 @@ def box_room(furniture=()) -> Apartment:
                      (0.9, 0.9, 0.9), hub=0)
 
 
+_EXPERT_EPISODE: Path | None = None   # the one generated per test process (make_expert_episode)
+
+
 def make_expert_episode(tmp_path_factory, name: str):
     """One short real expert episode (MuJoCo) in a fresh gen_data directory: the training
-    tests' data (each module makes its own, so nothing one writes beside it reaches another)."""
+    tests' data.  Generated once per test process (deterministic: the same episode every
+    time) and copied for each caller, so nothing one module writes beside it reaches another."""
+    import shutil
+
     from uesf_sim_bridge.cli.gen_data import main
+    global _EXPERT_EPISODE
+    if _EXPERT_EPISODE is None:
+        source = tmp_path_factory.mktemp("expert_episode") / "data"
+        assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--out", str(source),
+                     "--no-progress", "--seek-budget", "70", "--follow-steps", "15"]) == 0
+        _EXPERT_EPISODE = source
     out = tmp_path_factory.mktemp(name) / "data"
-    assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--out", str(out),
-                 "--no-progress", "--seek-budget", "70", "--follow-steps", "15"]) == 0
+    shutil.copytree(_EXPERT_EPISODE, out)
     return out
