@@ -22,6 +22,9 @@ pytestmark = [pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]
 
 READY_TIMEOUT_S = 180.0         # model load on a busy 2-core CPU
 WAIT_S = 20.0
+# After the restart: DDS discovery of the new node and its first forward pass, which take
+# longer while other tests (a second pytest-xdist worker) load the CPU.
+RESTART_WAIT_S = 60.0
 CONFIG = "src/uesf_bringup/config"
 
 
@@ -112,9 +115,9 @@ def test_policy_killed_then_restarted(rclpy_node, spawn, ros2_cmd, repo_root, tm
         policy2 = _policy(ros2_cmd, repo_root, tmp_path, "policy2")
         try:
             assert policy2.wait_for("uesf_policy ready", READY_TIMEOUT_S), policy2.output()
-            assert graph.wait("phase", lambda p: p in ("seek", "follow", "unknown"), WAIT_S,
+            assert graph.wait("phase", lambda p: p in ("seek", "follow", "unknown"), RESTART_WAIT_S,
                               t0=t_restart), policy2.output()
-            assert graph.wait("state", lambda s: s["polygon"] != "no_input", WAIT_S,
+            assert graph.wait("state", lambda s: s["polygon"] != "no_input", RESTART_WAIT_S,
                               t0=t_restart)
         finally:
             policy2.stop()

@@ -31,7 +31,9 @@ def _one_line_error(path) -> str:
     with pytest.raises(CheckpointError) as info:
         load_checkpoint(path)
     msg = str(info.value)
-    assert "\n" not in msg and len(msg) < 400
+    # One short line: its length counted without the checkpoint path it names (pytest's tmp path,
+    # longer under xdist), so the bound is on what the message itself says.
+    assert "\n" not in msg and len(msg.replace(str(path), "")) < 280, msg
     return msg
 
 
