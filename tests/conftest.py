@@ -59,6 +59,11 @@ if "ROS_DOMAIN_ID" not in os.environ or "PYTEST_XDIST_WORKER" in os.environ:
     os.environ["ROS_DOMAIN_ID"] = str(claim_domain_id())
     os.environ["UESF_ROS_DOMAIN_OWNER"] = str(os.getpid())   # who holds the id's lock
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+if "PYTEST_XDIST_WORKER" in os.environ:
+    # Two workers share the cores: one torch (OpenMP) thread per process, the children included.
+    # More threads oversubscribe the cores, and OpenMP threads spin-wait for a core (the runtime's
+    # CPU_THREADS note); set before any test module imports torch.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
