@@ -142,7 +142,11 @@ class Corpus:
         mcap = BAG / "episode_000.mcap"
         with open(mcap, "rb") as fh:
             chunk = make_reader(fh).get_summary().chunk_indexes[1]
-        inside_chunk = chunk.chunk_start_offset + chunk.chunk_length // 2    # zstd data of chunk 2
+        # The zstd frame's magic number at the start of chunk 2's data (after the chunk record's
+        # opcode, length, times, size, CRC, compression string and records length: 53 bytes).
+        # rosbags writes no chunk CRC (0), so only damage zstd itself notices is detectable;
+        # a flip in the middle of the compressed data may decode to wrong bytes unnoticed.
+        inside_chunk = chunk.chunk_start_offset + 53
 
         def bag(name, fault):
             d = self.root / f"bag-{name}"
