@@ -4,6 +4,11 @@ A thin adapter: parameters -> BridgeConfig, /cmd_vel -> SimEpisode.step,
 simulation state -> standard messages (conversions.py).  The logic (episode
 selection, watchdog, lockstep handshake, metrics) lives in bridge_core.py and
 is plain Python.  See docs/bridge.md for topics, QoS, frames and the modes.
+
+One module (~620 lines) on purpose: it is the one BridgeNode class, whose
+parameter declarations (each with its range and description), publishers and
+the realtime and lockstep callbacks share the node's state; split, one node's
+callbacks would be spread over files that import each other.
 """
 from __future__ import annotations
 
