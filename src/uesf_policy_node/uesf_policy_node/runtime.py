@@ -30,7 +30,7 @@ import torch
 
 from .controller import waypoints_to_velocity
 from .model.checkpoint import DEFAULT_CHECKPOINT_DIR, CheckpointError, load_checkpoint
-from .model.configuration_seekfollow import SeekFollowConfig
+from .model.configuration_seekfollow import SeekFollowConfig, window_indices
 from .model.modeling_seekfollow import FOLLOW, SEEK, SeekFollowVLA
 from .model.preprocessing import FramePreprocessor
 from .model.tokenization import encode_instruction
@@ -195,10 +195,11 @@ class PolicyRuntime:
     # ------------------------------------------------------------------
     def _padded(self) -> list:
         """Window entries oldest first: every history_stride-th kept frame back from the newest,
-        padded at the front by repeating the first frame (dataset.window_indices, the training side)."""
-        entries, s = self._window, self.config.history_stride
-        n = len(entries)
-        return [entries[max(n - 1 - k * s, 0)] for k in range(self.config.window - 1, -1, -1)]
+        padded at the front by repeating the first frame.  The kept frames are the episode's last
+        memory_frames, so window_indices of the newest is the training side's window."""
+        entries = self._window
+        return [entries[i] for i in window_indices(len(entries) - 1, self.config.window,
+                                                   self.config.history_stride)]
 
     def _window_tokens(self) -> tuple[torch.Tensor, torch.Tensor]:
         entries = self._padded()

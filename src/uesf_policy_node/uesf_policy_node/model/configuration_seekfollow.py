@@ -11,6 +11,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 # Checkpoint format tag and version written to config.json; a loader refuses others.
 CHECKPOINT_FORMAT = "seekfollow-vla"
 CHECKPOINT_FORMAT_VERSION = 1
@@ -218,3 +220,18 @@ class SeekFollowConfig:
             raise ValueError(f"unknown config keys {unknown}: the checkpoint was written by another version; "
                              "re-export it or remove those keys")
         return cls(**d)
+
+
+def window_indices(t: int, window: int = 32, stride: int = 1) -> np.ndarray:
+    """Frame indices of the window ending at step t, oldest first: (window,) int64.
+
+    The history is every ``stride``-th frame before t (model.md "History stride"):
+    t - (window - 1) * stride, ..., t - stride, t.  Padded at the episode start by
+    repeating frame 0: an index before the first frame is frame 0.  Training
+    (dataset.py) and PolicyRuntime's frame cache both build their windows with it.
+    With stride 1 and n = t + 1 < window frames seen, the window is (window - n) copies
+    of frame 0 followed by frames 0..t.
+    """
+    if t < 0 or window < 1 or stride < 1:
+        raise ValueError(f"need t >= 0, window >= 1 and stride >= 1, got t={t}, window={window}, stride={stride}")
+    return np.clip(t - stride * np.arange(window - 1, -1, -1, dtype=np.int64), 0, None)

@@ -34,6 +34,8 @@ from typing import Iterable, Sequence
 import cv2
 import numpy as np
 
+from ..model.configuration_seekfollow import window_indices  # the runtime's window rule, shared
+
 # Format tag and version of the on-disk episode files; a reader refuses others.
 DATASET_FORMAT = "uesf-expert-episodes"
 DATASET_FORMAT_VERSION = 1
@@ -101,20 +103,6 @@ def decode_frame(data: np.ndarray, offsets: np.ndarray, i: int) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- windows
-def window_indices(t: int, window: int = 32, stride: int = 1) -> np.ndarray:
-    """Frame indices of the window ending at step t, oldest first: (window,) int64.
-
-    The history is every ``stride``-th frame before t (model.md "History stride"):
-    t - (window - 1) * stride, ..., t - stride, t.  Padded at the episode start by
-    repeating frame 0, as PolicyRuntime does: an index before the first frame is frame 0.
-    With stride 1 and n = t + 1 < window frames seen, the window is (window - n) copies
-    of frame 0 followed by frames 0..t.
-    """
-    if t < 0 or window < 1 or stride < 1:
-        raise ValueError(f"need t >= 0, window >= 1 and stride >= 1, got t={t}, window={window}, stride={stride}")
-    return np.clip(t - stride * np.arange(window - 1, -1, -1, dtype=np.int64), 0, None)
-
-
 # --------------------------------------------------------------------------- episodes
 @dataclass
 class EpisodeRecord:
