@@ -58,7 +58,6 @@ from ..task import modes
 from ..task.metrics import EpisodeLimitsConfig
 from ..task.rollout import Action, Episode, Step, StepHook, run
 from ..world.people import ATTRIBUTE_SPACE
-from ..world.robot import OMEGA_MAX, V_MAX, V_MIN
 
 DEFAULT_IMAGE_SIZE = 128  # px, square: the tiny preset's input size (render at the checkpoint's size)
 CARD_VERSION = 1
@@ -256,8 +255,7 @@ def rollout(spec, opts: GenDataConfig, hooks: tuple[StepHook, ...] = ()) -> ds.E
         elif noise_rng is not None:
             if len(rec.actions) % opts.noise_hold == 0:   # a new draw every noise_hold steps
                 held[:] = noise_rng.normal(0.0, opts.noise)
-            v = min(max(v + held[0], V_MIN), V_MAX)
-            omega = min(max(omega + held[1], -OMEGA_MAX), OMEGA_MAX)
+            v, omega = v + held[0], omega + held[1]   # World.step clamps to the spec's limits
         return Action(v, omega, phase="follow" if stage else "seek", info=taught)
 
     run(episode, act)
