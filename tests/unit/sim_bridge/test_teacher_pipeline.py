@@ -89,6 +89,30 @@ def test_servo_teacher_follows_without_the_planner(monkeypatch):
     assert res["found_step"] == 0 and res["outcome"] == "success", res
 
 
+def test_distance_servo_teacher_speed_follows_the_distance_alone():
+    """teacher-servo-d: in view, v = gain * (d - distance) whatever the target's speed (what one
+    frame shows); the feed-forward servo's v moves with that speed.  It still follows a person."""
+    from uesf_sim_bridge.cli.bench import BenchConfig, DistanceServoTeacherPolicy, run_episode
+    from uesf_sim_bridge.expert import teacher as tm
+    from uesf_sim_bridge.expert.expert import ExpertConfig
+
+    with pytest.raises(ValueError, match="speed_feedforward"):
+        ExpertConfig(speed_feedforward=1.5)
+    spec = modes.follow_variant(ep.generate_episode("test", "single", 0))
+    world = ep.build_world(spec, image_size=(32, 32))
+    pose = tuple(float(x) for x in world.robot_pose())
+    ahead = np.array([pose[0] + 2.2 * math.cos(pose[2]), pose[1] + 2.2 * math.sin(pose[2]), 0.0])
+    dist = tm.DistanceServoTeacher(world, spec, found_at=0)
+    servo = tm.ServoTeacher(world, spec, found_at=0)
+    v_d = [dist._follow(pose, ahead, True, s)[0] for s in (-0.5, 0.0, 0.3)]
+    v_s = [servo._follow(pose, ahead, True, s)[0] for s in (-0.5, 0.0, 0.3)]
+    assert v_d == pytest.approx([tm.DISTANCE_SERVO_GAIN * (2.2 - tm.DISTANCE_SERVO_DISTANCE_M)] * 3)
+    assert v_s[2] - v_s[0] == pytest.approx(0.8)
+    res = run_episode(spec, DistanceServoTeacherPolicy(), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
+        "follow", EpisodeLimitsConfig(follow_steps=60))))
+    assert res["found_step"] == 0 and res["outcome"] == "success", res
+
+
 def test_servo_teacher_regains_an_occluded_target_from_where_the_camera_last_showed_it(monkeypatch):
     """regain "last-seen": with no line of sight and the last seen point still ahead, the command
     comes from the path to that point alone; the Expert's regain (which reads the target's current

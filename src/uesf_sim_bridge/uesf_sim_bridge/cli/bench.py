@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..expert.expert import Expert
-from ..expert.teacher import ServoTeacher, Teacher
+from ..expert.teacher import DistanceServoTeacher, ServoTeacher, Teacher
 from ..ros import ros_runner
 from ..task import episodes as ep
 from ..task import modes
@@ -92,6 +92,16 @@ class ServoTeacherPolicy(ExpertPolicy):
     def _make(self, world, spec, limits: EpisodeLimitsConfig):
         return ServoTeacher(world, spec, follow_steps=limits.follow_steps,
                             found_at=0 if limits.follow_only else None)
+
+
+class DistanceServoTeacherPolicy(ExpertPolicy):
+    """The servo teacher whose speed follows the distance alone (teacher.DistanceServoTeacher)."""
+
+    name = "teacher-servo-d"
+
+    def _make(self, world, spec, limits: EpisodeLimitsConfig):
+        return DistanceServoTeacher(world, spec, follow_steps=limits.follow_steps,
+                                    found_at=0 if limits.follow_only else None)
 
 
 class RandomPolicy:
@@ -175,10 +185,12 @@ def make_policy(name: str, device: str = "cpu", seed: int = BENCH_SEED):
         return TeacherPolicy()
     if name == "teacher-servo":
         return ServoTeacherPolicy()
+    if name == "teacher-servo-d":
+        return DistanceServoTeacherPolicy()
     if name == "random":
         return RandomPolicy(seed)
     if name != "default" and not Path(name).is_dir():
-        _exit_bad_input(f"--policy {name!r} is not expert, teacher, teacher-servo, random, default or a "
+        _exit_bad_input(f"--policy {name!r} is not expert, teacher, teacher-servo, teacher-servo-d, random, default or a "
                         "checkpoint directory")
     from uesf_policy_node.model.checkpoint import CheckpointError
     try:
@@ -384,7 +396,7 @@ class PartialResults:
 
 def run_ros(specs, policy_name: str, opts: BenchConfig, device: str = "cpu",
             safety: bool = False) -> list[dict]:
-    if policy_name in ("expert", "teacher", "teacher-servo", "random"):
+    if policy_name in ("expert", "teacher", "teacher-servo", "teacher-servo-d", "random"):
         raise SystemExit("bench --ros runs checkpoint policies only (default or a directory)")
     cfg = ros_runner.RosRunConfig(checkpoint=None if policy_name == "default" else policy_name,
                                   image_size=tuple(opts.image_size), device=device,
@@ -420,7 +432,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--episodes", type=int, default=10, help="number of episodes")
     p.add_argument("--start", type=int, default=0, help="first episode index")
     p.add_argument("--policy", default="default",
-                   help="expert | teacher | teacher-servo | random | default | CHECKPOINT_DIR")
+                   help="expert | teacher | teacher-servo | teacher-servo-d | random | default | CHECKPOINT_DIR")
     p.add_argument("--mode", choices=modes.MODES, default=modes.DEFAULT_MODE,
                    help="seek-follow (the task) or follow (target in view at 1.5-3 m, found at step 0)")
     p.add_argument("--instructions", help="file of phrasings (one per line, {description} {room} {pronoun})")
@@ -496,7 +508,7 @@ def main(argv=None) -> int:
         results = run_in_process(specs, policy, opts, progress=not args.no_progress,
                                  done=partial.done if partial else None,
                                  on_result=partial.add if partial else None)
-        named = ("expert", "teacher", "teacher-servo", "random", "default")
+        named = ("expert", "teacher", "teacher-servo", "teacher-servo-d", "random", "default")
         policy_name = args.policy if args.policy in named else policy.name
         checkpoint = str(getattr(getattr(policy, "rt", None), "checkpoint_dir", None) or "") or None
     out = summary(results, args, policy_name, checkpoint)

@@ -65,6 +65,9 @@ class ExpertConfig:
     regain_distance: float = 1.6     # follow, target out of view: close in to this path length
     regain_lookahead: float = 1.2    # follow, target out of view: pursuit lookahead (cuts corners)
     follow_gain: float = 1.0         # follow: v = target speed + gain * (d - follow_distance)
+    # weight of the target's speed (away from the robot) in the follow law; 0 makes v a function of
+    # the distance alone, which one camera frame shows (DistanceServoTeacher)
+    speed_feedforward: float = 1.0
     # People: the nominal command is checked by rolling every candidate (v, omega) out
     # for `horizon` seconds against people predicted at constant velocity; the one with
     # the least cost (deviation from the nominal + proximity penalties) is applied.
@@ -89,6 +92,10 @@ class ExpertConfig:
             raise ValueError(f"lookahead must be in (0, 3] m, got {self.lookahead}")
         if self.follow_distance < 1.0 or self.follow_distance > 3.0:
             raise ValueError("follow_distance must lie in the success band [1, 3] m")
+        if not 0.0 <= self.speed_feedforward <= 1.0:
+            raise ValueError(f"speed_feedforward must be in [0, 1], got {self.speed_feedforward}")
+        if self.follow_gain <= 0:
+            raise ValueError(f"follow_gain must be > 0, got {self.follow_gain}")
 
 
 def _lookahead_point(path: np.ndarray, xy, distance: float) -> np.ndarray:
@@ -373,7 +380,7 @@ class Expert:
         if visible:
             alpha = bearing(pose, target_xy)
             d = math.dist(pose[:2], target_xy)
-            v = speed + cfg.follow_gain * (d - cfg.follow_distance)
+            v = cfg.speed_feedforward * speed + cfg.follow_gain * (d - cfg.follow_distance)
             v = min(v, V_MAX * max(0.0, 1.0 - abs(alpha) / cfg.turn_in_place))
             return v, cfg.k_omega * alpha
         view = self._viewpoint(pose, target_xy)
@@ -386,7 +393,7 @@ class Expert:
         path = self._path(pose, target_xy)
         d = max(_path_length(path), math.dist(pose[:2], target_xy))
         alpha = bearing(pose, _lookahead_point(path, pose[:2], cfg.regain_lookahead))
-        v = max(speed, 0.0) + cfg.follow_gain * (d - cfg.regain_distance)
+        v = cfg.speed_feedforward * max(speed, 0.0) + cfg.follow_gain * (d - cfg.regain_distance)
         v = min(v, V_MAX * max(0.0, 1.0 - abs(alpha) / cfg.turn_in_place), V_MAX * self._wall_scale(pose[:2]))
         return v, cfg.k_omega * alpha
 

@@ -265,3 +265,32 @@ class ServoTeacher(Teacher):
         v, omega = float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
         v, omega = self._safe_command(pose, v, omega, False)   # no target-tracking candidates
         return float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
+
+
+# The distance servo's follow law: v = gain * (d - distance), no feed-forward of the target's speed.
+# A target walking at 1.1 m/s (the fastest) is followed at 1.6 + 1.1 / 1.5 = 2.33 m, a still one at
+# 1.6 m: inside the success band [1, 3] m.
+DISTANCE_SERVO_GAIN = 1.5
+DISTANCE_SERVO_DISTANCE_M = 1.6
+
+
+def distance_servo_config() -> ExpertConfig:
+    return ExpertConfig(speed_feedforward=0.0, follow_gain=DISTANCE_SERVO_GAIN,
+                        follow_distance=DISTANCE_SERVO_DISTANCE_M, regain_distance=DISTANCE_SERVO_DISTANCE_M)
+
+
+class DistanceServoTeacher(ServoTeacher):
+    """ServoTeacher whose speed is a function of the target's distance alone.
+
+    The servo's feed-forward of the target's speed away from the robot is what its speed
+    mostly is (on the g11 follow-only data, R^2 of the label v against that speed 0.59,
+    against the distance 0.07), and one camera frame does not show it: a student reads
+    it off its own past speed in the history (the copycat trap of model.md), which in
+    closed loop repeats its own error.  Here v = DISTANCE_SERVO_GAIN * (d -
+    DISTANCE_SERVO_DISTANCE_M), what the current frame shows (the towers' distance
+    estimate), and a higher gain keeps a walking target inside the band."""
+
+    def __init__(self, world, spec=None, config: ExpertConfig | None = None, follow_steps: int = FOLLOW_STEPS,
+                 found_at: int | None = None, teacher_config: TeacherConfig | None = None):
+        super().__init__(world, spec, config or distance_servo_config(), follow_steps=follow_steps,
+                         found_at=found_at, teacher_config=teacher_config)
