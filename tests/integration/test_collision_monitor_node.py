@@ -98,8 +98,9 @@ class LidarAndPolicy:
             elif self.lidar_on:
                 self.scan_pub.publish(self.scan_msg())
 
-    def answer(self, v: float, omega: float, timeout: float = WAIT_S):
-        """Send one command; (the /cmd_vel that answers it, the state with it)."""
+    def answer(self, v: float, omega: float, timeout: float = WAIT_S, fail: bool = True):
+        """Send one command; (the /cmd_vel that answers it, the state with it).  No answer within
+        timeout: the test fails, or with fail=False None is returned (the caller asks again)."""
         t0 = time.monotonic()
         with self._lock:
             n_cmd, n_state = len(self.cmds), len(self.states)
@@ -117,6 +118,8 @@ class LidarAndPolicy:
                     if self.states[i][1]["polygon"] != "no_input":
                         return self.cmds[n_cmd + i - n_state][1], self.states[i][1]
             time.sleep(0.01)
+        if not fail:
+            return None
         pytest.fail(f"no /cmd_vel answered ({v}, {omega}) within {timeout} s")
 
     def states_since(self, t0: float) -> list[dict]:
@@ -262,14 +265,18 @@ def test_stamped_commands_keep_their_stamp(rclpy_node, ros2_cmd, repo_root, tmp_
         deadline = time.monotonic() + WAIT_S
         while rclpy_node.count_subscribers("/cmd_vel_in") == 0 and time.monotonic() < deadline:
             time.sleep(0.05)
-        # Until the monitor has a fresh scan it holds zero (stale source = stop): ask again until the
+        # Until the monitor has a fresh scan it holds zero (stale source = stop), and until our
+        # /cmd_vel subscription has matched its publisher an answer can be lost: ask again until the
         # command passes (event-driven, so a loaded machine only makes it wait longer).
         deadline = time.monotonic() + WAIT_S
-        while True:
-            out, state = side.answer(0.3, 0.1)            # stamped 42.000000500 s
-            if out.twist.linear.x != 0.0 or time.monotonic() > deadline:
+        got = None
+        while time.monotonic() < deadline:
+            got = side.answer(0.3, 0.1, timeout=1.0, fail=False)   # stamped 42.000000500 s
+            if got is not None and got[0].twist.linear.x != 0.0:
                 break
             time.sleep(0.1)
+        assert got is not None, f"no /cmd_vel answered within {WAIT_S} s\n" + proc.output()
+        out, state = got
         assert (out.header.stamp.sec, out.header.stamp.nanosec) == (42, 500)
         assert out.header.frame_id == "base_link"
         assert (out.twist.linear.x, out.twist.angular.z) == pytest.approx((0.3, 0.1))
