@@ -303,6 +303,24 @@ def test_gen_data_stores_labels_that_match_the_scene(labelled):
     assert (depth > 0).all() and depth[:, -1].mean() < depth[:, 3].mean()        # the floor is nearer
 
 
+def test_speed_probe_fits_the_teachers_speed(tmp_path, capsys):
+    """probes speed: the least-squares fits of the speed on the labels; the teacher's executed speed
+    follows its previous one (a smooth command), and a missing directory is refused in one line."""
+    from uesf_policy_node.training import probes
+    from uesf_sim_bridge.cli.gen_data import main
+    out = tmp_path / "data"
+    assert main(["--split", "train", "--setting", "single", "--episodes", "1", "--out", str(out), "--mode", "follow",
+                 "--teacher", "teacher-servo-d", "--no-progress", "--follow-steps", "40", "--image-size", "32"]) == 0
+    r = probes.speed_sources([out])
+    assert r["steps"] >= 10 and 1.0 <= r["distance_mean"] <= 3.2
+    assert set(r["label_v"]) == set(r["executed_v"]) == {"distance", "target speed", "distance + target speed",
+                                                       "previous command"}
+    assert r["executed_v"]["previous command"] > 0.5
+    assert r["label_v"]["distance + target speed"] >= max(r["label_v"]["distance"], r["label_v"]["target speed"]) - 1e-9
+    assert probes.main(["speed", "--data", str(tmp_path / "nothing")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
 def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     from uesf_policy_node.training import feature_cache, perception, train
     from uesf_policy_node.training.batches import FeatureBatchMaker
@@ -384,6 +402,13 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     assert all(r["entries"] > 0 and r["l_wp"] >= 0 and r["ratio"] > 0 for r in split["groups"].values())
     assert "| all |" in format_table(split)
     assert split["commands"]["all"]["windows"] >= 2 and "R^2 omega" in format_table(split)
+    # the copycat probe: a still history changes the command only where the history was not still already
+    from uesf_policy_node.training.probes import copycat
+    first = copycat(out, [labelled], stride=100, min_step=0)          # the first step of each episode
+    later = copycat(out, [labelled], stride=1, min_step=6)
+    assert first["windows"] == 2 and first["mean_abs_change"] == pytest.approx([0.0, 0.0], abs=1e-6)
+    assert later["windows"] > 2 and max(later["mean_abs_change"]) > 1e-4
+    assert [set(v) for k, v in later.items() if k.endswith("_r2")][0] == {"recorded", "still"}
 
 
     # a cache of another encoder is refused with one line
