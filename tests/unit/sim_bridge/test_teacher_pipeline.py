@@ -409,6 +409,11 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     assert first["windows"] == 2 and first["mean_abs_change"] == pytest.approx([0.0, 0.0], abs=1e-6)
     assert later["windows"] > 2 and max(later["mean_abs_change"]) > 1e-4
     assert [set(v) for k, v in later.items() if k.endswith("_r2")][0] == {"recorded", "still"}
+    # the current-frame probe reads the same cache; scores after each epoch
+    from uesf_policy_node.training.probes import frame_probe
+    fr = frame_probe([labelled], [labelled], epochs=2, batch=8)
+    assert [c["epoch"] for c in fr["epochs"]] == [1, 2] and fr["train_frames"] == fr["val_frames"] >= 2
+    assert 0.0 <= fr["epochs"][-1]["in_view_acc"] <= 1.0 and "in_view" in fr["epochs"][-1]
 
 
     # a cache of another encoder is refused with one line

@@ -2,6 +2,7 @@
 
     python -m uesf_policy_node.training.probes speed --data data/g11val
     python -m uesf_policy_node.training.probes copycat --checkpoint runs/q10 --data data/g11val
+    python -m uesf_policy_node.training.probes frame --data data/g12 --val data/g12val
 
 ``speed``: where the teacher's speed comes from.  On the follow-phase steps
 with the target in view in this frame and the one before, the speed of the
@@ -19,6 +20,15 @@ window with a full history and a valid look-ahead waypoint, once as recorded
 and once with the history's coarse tokens replaced by the current frame's (a
 robot that stood still); R^2 of the predicted command against the label's,
 target in view and hidden.  Needs the frozen towers' feature cache.
+
+``frame``: what one frame's frozen tokens say.  A small MLP (per-patch
+LayerNorm + linear 320 -> 32, a learnt position per grid cell, 2048 -> 256 -> 4)
+from the current frame's cached fine tokens alone to the label's (v, omega),
+whether the target is in view, and its distance, trained ``--epochs`` on
+``--data`` and scored on ``--val`` after each: R^2 of v and omega with the
+target in view and hidden, the in-view accuracy, the distance MAE.  A bound on
+what a policy without history reads from the frame (the towers' cache of the
+data must exist: ``training.feature_cache``).
 
 Plain numpy and torch; no rclpy.
 """
@@ -131,6 +141,81 @@ def copycat(checkpoint, data_dirs, stride: int = 2, batch: int = 128, min_step: 
     return result
 
 
+def _frame_samples(data_dirs):
+    from ..training.feature_cache import features_path
+    data = ds.ExpertDataset(data_dirs)
+    fine, y, vis, dist = [], [], [], []
+    for k, e in enumerate(data.episodes):
+        _need_labels(e, ("target_visible", "target_distance"))
+        path = features_path(data.directories[data.directory_index[k]], e.episode_id)
+        if not path.is_file():
+            raise ds.DatasetError(f"{path} missing: run `python -m uesf_policy_node.training.feature_cache "
+                                  f"--checkpoint TOWERS --data {data.directories[data.directory_index[k]]}` first")
+        tokens = np.load(path)["fine"]
+        for t in range(len(e.actions)):
+            if e.waypoint_mask[t][LOOKAHEAD_INDEX]:
+                fine.append(tokens[t])
+                y.append(waypoints_to_velocity(e.waypoints[t].astype(np.float64)))
+                vis.append(bool(e.labels["target_visible"][t]))
+                dist.append(float(e.labels["target_distance"][t]))
+    if len(fine) < 2:
+        raise ds.DatasetError("fewer than 2 frames with a valid look-ahead waypoint")
+    return (np.stack(fine), np.asarray(y, np.float32), np.asarray(vis), np.asarray(dist, np.float32))
+
+
+def frame_probe(train_dirs, val_dirs, epochs: int = 4, batch: int = 256, seed: int = 0) -> dict:
+    """Train the current-frame MLP (module doc) and score it on val after every epoch."""
+    import torch
+    from torch import nn
+    torch.manual_seed(seed)
+    tr = [torch.from_numpy(a) for a in _frame_samples(train_dirs)]
+    va = [torch.from_numpy(a) for a in _frame_samples(val_dirs)]
+    cells, width = tr[0].shape[1:]
+    scale = tr[1].std(0).clamp(min=1e-3)
+
+    class Probe(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.patch = nn.Sequential(nn.LayerNorm(width), nn.Linear(width, 32), nn.GELU())
+            self.pos = nn.Parameter(torch.zeros(cells, 32))
+            self.mlp = nn.Sequential(nn.Linear(cells * 32, 256), nn.GELU(), nn.Dropout(0.1), nn.Linear(256, 4))
+
+        def forward(self, x):
+            return self.mlp((self.patch(x.float()) + self.pos).flatten(1))
+
+    model = Probe()
+    opt = torch.optim.AdamW(model.parameters(), 1e-3, weight_decay=0.05)
+
+    def score() -> dict:
+        model.eval()
+        with torch.no_grad():
+            o = torch.cat([model(va[0][i:i + 1024]) for i in range(0, len(va[0]), 1024)])
+        model.train()
+        pred, (y, vis, dist) = (o[:, :2] * scale).numpy(), (a.numpy() for a in va[1:])
+        r = {"in_view_acc": float(((o[:, 2] > 0).numpy() == vis).mean())}
+        if vis.any():
+            r["distance_mae_m"] = float(np.abs(o[:, 3].numpy()[vis] - dist[vis]).mean())
+        for group, m in (("in_view", vis), ("hidden", ~vis)):
+            if m.sum() >= 2:
+                r[group] = {"v": _r2(pred[m, 0], y[m, 0]), "omega": _r2(pred[m, 1], y[m, 1]), "n": int(m.sum())}
+        return r
+
+    curve = []
+    n = len(tr[0])
+    for epoch in range(epochs):
+        for idx in torch.randperm(n).split(batch):
+            o = model(tr[0][idx])
+            y, vis, dist = tr[1][idx], tr[2][idx].float(), tr[3][idx]
+            loss = ((o[:, :2] - y / scale) ** 2).mean() \
+                + 0.2 * nn.functional.binary_cross_entropy_with_logits(o[:, 2], vis) \
+                + 0.2 * (((o[:, 3] - dist) ** 2) * vis).sum() / vis.sum().clamp(min=1)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        curve.append({"epoch": epoch + 1, **score()})
+    return {"train_frames": n, "val_frames": len(va[0]), "epochs": curve}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="probes", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="probe", required=True)
@@ -140,7 +225,11 @@ def main(argv=None) -> int:
     cp.add_argument("--checkpoint", required=True)
     cp.add_argument("--data", nargs="+", required=True, help="data with the checkpoint's feature cache")
     cp.add_argument("--stride", type=int, default=2, help="every N-th window")
-    for q in (sp, cp):
+    fp = sub.add_parser("frame", help="what one frame's frozen tokens say (an MLP on the cached tokens)")
+    fp.add_argument("--data", nargs="+", required=True, help="training data with its feature cache")
+    fp.add_argument("--val", nargs="+", required=True)
+    fp.add_argument("--epochs", type=int, default=4)
+    for q in (sp, cp, fp):
         q.add_argument("--json", help="write the result here")
     args = p.parse_args(argv)
     from ..model.checkpoint import CheckpointError
@@ -150,7 +239,10 @@ def main(argv=None) -> int:
         else:
             import torch
             torch.set_num_threads(1)
-            result = copycat(args.checkpoint, args.data, args.stride)
+            if args.probe == "copycat":
+                result = copycat(args.checkpoint, args.data, args.stride)
+            else:
+                result = frame_probe(args.data, args.val, max(1, args.epochs))
     except (CheckpointError, ds.DatasetError) as e:
         print(f"probes: {e}", file=sys.stderr)
         return 2
