@@ -90,7 +90,8 @@ def run_variant(variant: str, episodes: int, start: int = 0) -> dict:
     results = []
     for i in tqdm(range(start, start + episodes), desc=variant, unit="ep", file=sys.stderr):
         spec = modes.follow_variant(ep.generate_episode("test", "single", i))
-        results.append(run_episode(spec, LimitedTeacherPolicy(variant), BenchConfig(image_size=(32, 32), limits=limits)))
+        opts = BenchConfig(image_size=(32, 32), limits=limits)
+        results.append(run_episode(spec, LimitedTeacherPolicy(variant), opts))
     k = sum(r["outcome"] == "success" for r in results)
     outcomes = {o: sum(r["outcome"] == o for r in results) for o in sorted({r["outcome"] for r in results})}
     return {"variant": variant, "episodes": episodes, "start": start, "tsr": k / episodes,

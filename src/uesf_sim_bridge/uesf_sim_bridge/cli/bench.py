@@ -190,8 +190,8 @@ def make_policy(name: str, device: str = "cpu", seed: int = BENCH_SEED):
     if name == "random":
         return RandomPolicy(seed)
     if name != "default" and not Path(name).is_dir():
-        _exit_bad_input(f"--policy {name!r} is not expert, teacher, teacher-servo, teacher-servo-d, random, default or a "
-                        "checkpoint directory")
+        _exit_bad_input(f"--policy {name!r} is not expert, teacher, teacher-servo, teacher-servo-d, random, default "
+                        "or a checkpoint directory")
     from uesf_policy_node.model.checkpoint import CheckpointError
     try:
         return RuntimePolicy(None if name == "default" else name, device)
