@@ -32,6 +32,13 @@ def clamp_command(v: float, omega: float, max_linear: float = SPEC_MAX_LINEAR,
     return min(max(v, min_linear), max_linear), min(max(omega, -max_angular), max_angular)
 
 
+def conversion_kwargs(config) -> dict:
+    """The controller settings a checkpoint config (SeekFollowConfig) carries, as keyword arguments
+    of waypoints_to_velocity: what the node's runtime converts the policy's waypoints with."""
+    return {"dt": config.dt, "lookahead": config.ctrl_lookahead, "max_linear": config.max_linear,
+            "max_angular": config.max_angular, "min_linear": config.min_linear}
+
+
 def waypoints_to_velocity(waypoints: np.ndarray, dt: float = 0.1, lookahead: int = 5,
                           max_linear: float = SPEC_MAX_LINEAR, max_angular: float = SPEC_MAX_ANGULAR,
                           min_linear: float = SPEC_MIN_LINEAR) -> tuple[float, float]:

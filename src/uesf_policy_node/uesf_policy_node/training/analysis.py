@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..controller import waypoints_to_velocity
+from ..controller import conversion_kwargs, waypoints_to_velocity
 from ..model.checkpoint import CheckpointError, load_checkpoint
 from ..model.modeling_seekfollow import masked_waypoint_mse
 from ..training import dataset as ds
@@ -63,8 +63,7 @@ def loss_split(checkpoint, train_dirs, val_dirs, stride: int = 4, batch: int = 6
     sums = {g: [0.0, 0.0, 0] for g in GROUPS}       # model sq. error, baseline sq. error, valid entries
     commands = {g: [] for g in GROUPS}               # (v, omega) of the model, then of the label
     look = config.ctrl_lookahead
-    kw = {"dt": config.dt, "lookahead": look, "max_linear": config.max_linear,
-          "max_angular": config.max_angular, "min_linear": config.min_linear}   # the controller's conversion
+    kw = conversion_kwargs(config)   # the controller's conversion
     for i in range(0, len(samples), batch):
         chunk = samples[i:i + batch]
         b, _ = maker(chunk)

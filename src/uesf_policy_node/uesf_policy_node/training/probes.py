@@ -41,10 +41,19 @@ from pathlib import Path
 
 import numpy as np
 
-from ..controller import waypoints_to_velocity
+from ..controller import conversion_kwargs, waypoints_to_velocity
+from ..model.configuration_seekfollow import SeekFollowConfig
 from ..training import dataset as ds
 
-LOOKAHEAD_INDEX = 4   # waypoints_to_velocity's default look-ahead of 5 waypoints
+
+def _default_conversion() -> dict:
+    """conversion_kwargs of a checkpoint config with the default controller fields (the probes
+    that read no checkpoint; SeekFollowConfig itself needs a backbone to be built)."""
+    import dataclasses
+    import types
+    defaults = {f.name: f.default for f in dataclasses.fields(SeekFollowConfig)
+                if f.default is not dataclasses.MISSING}
+    return conversion_kwargs(types.SimpleNamespace(**defaults))
 
 
 def _r2(pred: np.ndarray, y: np.ndarray) -> float:
@@ -68,6 +77,8 @@ def _need_labels(episode, names=("target_visible", "target_distance", "target_be
 def speed_sources(data_dirs, dt: float = 0.1) -> dict:
     """R^2 of the label's and the executed speed against d, s, d + s and the previous command."""
     data = ds.ExpertDataset(data_dirs)
+    kw = _default_conversion()
+    look = kw["lookahead"] - 1
     rows = []   # d, s, previous v, label v, executed v
     for e in data.episodes:
         _need_labels(e)
@@ -75,11 +86,11 @@ def speed_sources(data_dirs, dt: float = 0.1) -> dict:
         p = e.poses[:-1]
         xy = p[:, :2] + dist[:, None] * np.column_stack([np.cos(p[:, 2] + bear), np.sin(p[:, 2] + bear)])
         for t in range(1, len(e.actions)):
-            if not (e.stages[t] == 1 and vis[t] and vis[t - 1] and e.waypoint_mask[t][LOOKAHEAD_INDEX]):
+            if not (e.stages[t] == 1 and vis[t] and vis[t - 1] and e.waypoint_mask[t][look]):
                 continue
             away = xy[t] - p[t, :2]
             s = float((xy[t] - xy[t - 1]) @ away / max(float(np.linalg.norm(away)), 1e-6)) / dt
-            label_v = waypoints_to_velocity(e.waypoints[t].astype(np.float64))[0]
+            label_v = waypoints_to_velocity(e.waypoints[t].astype(np.float64), **kw)[0]
             rows.append((dist[t], s, e.actions[t - 1][0], label_v, e.actions[t][0]))
     if len(rows) < 10:
         raise ds.DatasetError(f"only {len(rows)} follow steps with the target in view in two frames: too few")
@@ -106,16 +117,18 @@ def copycat(checkpoint, data_dirs, stride: int = 2, batch: int = 128, min_step: 
     model.eval()
     data = ds.ExpertDataset(data_dirs, cfg.window, cfg.num_waypoints, cfg.history_stride)
     maker = FeatureBatchMaker(data, tok, cfg, "cpu", encoder_hash(model))   # DatasetError without a cache
+    kw = conversion_kwargs(cfg)
     first = (cfg.window - 1) * cfg.history_stride if min_step is None else int(min_step)
     samples = [(k, t) for k, e in enumerate(data.episodes) for t in range(first, len(e.actions), max(1, stride))
-               if e.waypoint_mask[t][LOOKAHEAD_INDEX]]
+               if e.waypoint_mask[t][cfg.ctrl_lookahead - 1]]
     if not samples:
         raise ds.DatasetError(f"no window from step {first} on with a valid look-ahead waypoint (episodes of "
                               f"{max(len(e.actions) for e in data.episodes)} steps)")
-    for k, _ in samples[:1]:
+    for k in sorted({k for k, _ in samples}):
         _need_labels(data.episodes[k], ("target_visible",))
     vis = np.array([bool(data.episodes[k].labels["target_visible"][t]) for k, t in samples])
-    label = np.array([waypoints_to_velocity(data.episodes[k].waypoints[t].astype(np.float64)) for k, t in samples])
+    label = np.array([waypoints_to_velocity(data.episodes[k].waypoints[t].astype(np.float64), **kw)
+                      for k, t in samples])
     pred = {}
     with torch.inference_mode():
         for name in ("recorded", "still"):
@@ -128,7 +141,7 @@ def copycat(checkpoint, data_dirs, stride: int = 2, batch: int = 128, min_step: 
                     now = np.stack([maker.coarse[k][t] for k, t in chunk]).astype(np.float32)
                     coarse = torch.from_numpy(now)[:, None].expand_as(coarse).contiguous()
                 o = model.forward_tokens(b["fine"], coarse, b["input_ids"], b["attention_mask"])
-                out += [waypoints_to_velocity(model.metric_waypoints(w).numpy().astype(np.float64))
+                out += [waypoints_to_velocity(model.metric_waypoints(w).numpy().astype(np.float64), **kw)
                         for w in o["waypoints"]]
             pred[name] = np.asarray(out)
     result = {"windows": len(samples), "in_view": int(vis.sum()), "first_step": first,
@@ -144,6 +157,7 @@ def copycat(checkpoint, data_dirs, stride: int = 2, batch: int = 128, min_step: 
 def _frame_samples(data_dirs):
     from ..training.feature_cache import features_path
     data = ds.ExpertDataset(data_dirs)
+    kw = _default_conversion()
     fine, y, vis, dist = [], [], [], []
     for k, e in enumerate(data.episodes):
         _need_labels(e, ("target_visible", "target_distance"))
@@ -153,9 +167,9 @@ def _frame_samples(data_dirs):
                                   f"--checkpoint TOWERS --data {data.directories[data.directory_index[k]]}` first")
         tokens = np.load(path)["fine"]
         for t in range(len(e.actions)):
-            if e.waypoint_mask[t][LOOKAHEAD_INDEX]:
+            if e.waypoint_mask[t][kw["lookahead"] - 1]:
                 fine.append(tokens[t])
-                y.append(waypoints_to_velocity(e.waypoints[t].astype(np.float64)))
+                y.append(waypoints_to_velocity(e.waypoints[t].astype(np.float64), **kw))
                 vis.append(bool(e.labels["target_visible"][t]))
                 dist.append(float(e.labels["target_distance"][t]))
     if len(fine) < 2:
