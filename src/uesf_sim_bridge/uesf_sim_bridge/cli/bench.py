@@ -178,6 +178,10 @@ class SafePolicy:
         return state.v, state.omega, phase
 
 
+# Policies that read the simulator, not a checkpoint (run in-process only).
+SIM_POLICIES = ("expert", "teacher", "teacher-servo", "teacher-servo-d", "random")
+
+
 def make_policy(name: str, device: str = "cpu", seed: int = BENCH_SEED):
     if name == "expert":
         return ExpertPolicy()
@@ -190,8 +194,7 @@ def make_policy(name: str, device: str = "cpu", seed: int = BENCH_SEED):
     if name == "random":
         return RandomPolicy(seed)
     if name != "default" and not Path(name).is_dir():
-        _exit_bad_input(f"--policy {name!r} is not expert, teacher, teacher-servo, teacher-servo-d, random, default "
-                        "or a checkpoint directory")
+        _exit_bad_input(f"--policy {name!r} is not {', '.join(SIM_POLICIES)}, default or a checkpoint directory")
     from uesf_policy_node.model.checkpoint import CheckpointError
     try:
         return RuntimePolicy(None if name == "default" else name, device)
@@ -396,7 +399,7 @@ class PartialResults:
 
 def run_ros(specs, policy_name: str, opts: BenchConfig, device: str = "cpu",
             safety: bool = False) -> list[dict]:
-    if policy_name in ("expert", "teacher", "teacher-servo", "teacher-servo-d", "random"):
+    if policy_name in SIM_POLICIES:
         raise SystemExit("bench --ros runs checkpoint policies only (default or a directory)")
     cfg = ros_runner.RosRunConfig(checkpoint=None if policy_name == "default" else policy_name,
                                   image_size=tuple(opts.image_size), device=device,
@@ -432,7 +435,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--episodes", type=int, default=10, help="number of episodes")
     p.add_argument("--start", type=int, default=0, help="first episode index")
     p.add_argument("--policy", default="default",
-                   help="expert | teacher | teacher-servo | teacher-servo-d | random | default | CHECKPOINT_DIR")
+                   help=" | ".join((*SIM_POLICIES, "default", "CHECKPOINT_DIR")))
     p.add_argument("--mode", choices=modes.MODES, default=modes.DEFAULT_MODE,
                    help="seek-follow (the task) or follow (target in view at 1.5-3 m, found at step 0)")
     p.add_argument("--instructions", help="file of phrasings (one per line, {description} {room} {pronoun})")
@@ -508,7 +511,7 @@ def main(argv=None) -> int:
         results = run_in_process(specs, policy, opts, progress=not args.no_progress,
                                  done=partial.done if partial else None,
                                  on_result=partial.add if partial else None)
-        named = ("expert", "teacher", "teacher-servo", "teacher-servo-d", "random", "default")
+        named = (*SIM_POLICIES, "default")
         policy_name = args.policy if args.policy in named else policy.name
         checkpoint = str(getattr(getattr(policy, "rt", None), "checkpoint_dir", None) or "") or None
     out = summary(results, args, policy_name, checkpoint)
