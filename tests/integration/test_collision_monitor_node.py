@@ -156,13 +156,19 @@ def test_monitor_over_dds(rclpy_node, ros2_cmd, repo_root, tmp_path):
         assert (cmd.linear.x, cmd.angular.z) == (0.0, 0.0)
         assert (state["action"], state["polygon"]) == ("stop", "stale_scan")
 
-        # a clear scan: the command passes unchanged
+        def answer_fresh(v, omega):
+            """The answer on a fresh scan: a loaded machine can delay the lidar thread past
+            source_timeout, and a stale scan rightly stops the base; ask again then."""
+            deadline = time.monotonic() + WAIT_S
+            cmd, state = side.answer(v, omega)
+            while state["polygon"] == "stale_scan" and time.monotonic() < deadline:
+                time.sleep(0.1)
+                cmd, state = side.answer(v, omega)
+            return cmd, state
+
+        # a clear scan (until the first one has reached the monitor): the command passes unchanged
         side.lidar_on = True
-        deadline = time.monotonic() + WAIT_S   # until the first scan has reached the monitor
-        cmd, state = side.answer(0.5, 0.2)
-        while state["polygon"] == "stale_scan" and time.monotonic() < deadline:
-            time.sleep(0.1)
-            cmd, state = side.answer(0.5, 0.2)
+        cmd, state = answer_fresh(0.5, 0.2)
         assert (cmd.linear.x, cmd.angular.z) == pytest.approx((0.5, 0.2))
         assert state["action"] == "do_nothing"
 
@@ -170,10 +176,10 @@ def test_monitor_over_dds(rclpy_node, ros2_cmd, repo_root, tmp_path):
         # disc base), backing away is not stopped
         side.wall_at = 0.3
         time.sleep(0.5)
-        cmd, state = side.answer(0.5, 0.2)
+        cmd, state = answer_fresh(0.5, 0.2)
         assert (cmd.linear.x, cmd.angular.z) == pytest.approx((0.0, 0.2))
         assert (state["action"], state["polygon"]) == ("stop", "PolygonStop")
-        cmd, state = side.answer(-0.2, 0.0)
+        cmd, state = answer_fresh(-0.2, 0.0)
         assert cmd.linear.x == pytest.approx(-0.2)
 
         # a wall 0.45 m ahead (in PolygonSlow only): v scaled by its ratio
@@ -181,7 +187,7 @@ def test_monitor_over_dds(rclpy_node, ros2_cmd, repo_root, tmp_path):
         ratio = {p.name: p for p in load_params_file(PARAMS).polygons}["PolygonSlow"].slowdown_ratio
         side.wall_at = 0.45
         time.sleep(0.5)
-        cmd, state = side.answer(0.2, 0.4)
+        cmd, state = answer_fresh(0.2, 0.4)
         assert (state["action"], state["polygon"]) == ("slowdown", "PolygonSlow")
         assert (cmd.linear.x, cmd.angular.z) == pytest.approx((0.2 * ratio, 0.4))
 
