@@ -386,8 +386,8 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     for k, (e, t) in enumerate(samples):
         np.testing.assert_allclose(h[k], np.repeat(plain.coarse[e][t][None], cfg.window - 1, 0).astype(np.float32))
     assert not np.allclose(h, plain(samples)[0]["coarse"].numpy())
-    assert FeatureBatchMaker(data, tok, cfg, "cpu", report["encoder_hash"], history_dropout=1.0).still_windows(4) \
-        == [False] * 4   # validation batches keep their history
+    val_maker = FeatureBatchMaker(data, tok, cfg, "cpu", report["encoder_hash"], history_dropout=1.0)
+    assert val_maker.still_windows(samples * 2) == [False] * 4   # validation batches keep their history
     from safetensors.torch import load_file
     before, after = load_file(str(perc / "model.safetensors")), load_file(str(out / "model.safetensors"))
     towers = [k for k in before if k.startswith("vision.")]

@@ -97,6 +97,12 @@ class SeekFollowConfig:
     aux_weight: float = 0.2
     aux_bearing_bins: int = 5  # equal bins over the camera's +-45 deg field of view
     aux_distance_edges: tuple[float, ...] = (1.0, 2.0, 3.0, 4.5)  # m: bins below, between and above
+    # Memory head on E_T (ours): where the camera last showed the target, in the robot frame now, as a
+    # sector of memory_bins equal sectors over 360 deg (sector 0 centred straight ahead, counted
+    # counter-clockwise) and a distance bin (aux_distance_edges), each with an "invalid" class when the
+    # target has not been in view within the window's span.  0 = no memory head.  Training only.
+    memory_bins: int = 0
+    memory_weight: float = 0.5
     # A learnt 2-D position embedding added to the projected visual tokens: one vector per cell of the
     # current frame's fine grid and one per cell of the coarse grid (shared by the history frames).  The
     # spec is silent on positions beyond the backbone's RoPE over the flattened sequence; without this,
@@ -165,6 +171,10 @@ class SeekFollowConfig:
         if self.aux_bearing_bins < 1 or not self.aux_weight >= 0 or \
                 list(self.aux_distance_edges) != sorted(self.aux_distance_edges):
             raise ValueError("aux_bearing_bins must be >= 1, aux_weight >= 0 and aux_distance_edges increasing")
+        if isinstance(self.memory_bins, bool) or not isinstance(self.memory_bins, int) or self.memory_bins < 0 \
+                or not self.memory_weight >= 0:
+            raise ValueError(f"memory_bins={self.memory_bins!r} must be a whole number >= 0 (0 = no memory head) "
+                             f"and memory_weight={self.memory_weight!r} >= 0")
         if any(s <= 0 for s in self.waypoint_scale):
             raise ValueError(f"waypoint_scale {self.waypoint_scale} must be positive")
         if not (self.dt > 0):

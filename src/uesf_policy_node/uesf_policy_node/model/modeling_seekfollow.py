@@ -196,6 +196,8 @@ class SeekFollowVLA(nn.Module):
                              persistent=False)
         if config.aux_heads:
             self.enable_aux_heads()
+        if config.memory_bins:
+            self.enable_memory_head(config.memory_bins)
         if config.grid_pos_embed:
             self.enable_grid_pos_embed()
 
@@ -219,6 +221,19 @@ class SeekFollowVLA(nn.Module):
         self.config.aux_heads = True
         if not hasattr(self, "aux_head"):
             self.aux_head = nn.Linear(self.hidden_size, sum(self.aux_sizes()))
+
+    def memory_sizes(self) -> list[int]:
+        """Logit counts of the memory head: last-seen sector (memory_bins + invalid), distance (bins + invalid)."""
+        c = self.config
+        return [c.memory_bins + 1, len(c.aux_distance_edges) + 2]
+
+    def enable_memory_head(self, bins: int) -> None:
+        """Add the memory head (a linear map from E_T to the target's last-seen sector and distance)."""
+        if hasattr(self, "memory_head") and bins != self.config.memory_bins:
+            raise ValueError(f"the model has a memory head of {self.config.memory_bins} sectors, not {bins}")
+        self.config.memory_bins = int(bins)
+        if not hasattr(self, "memory_head"):
+            self.memory_head = nn.Linear(self.hidden_size, sum(self.memory_sizes()))
 
     # ------------------------------------------------------------------ vision
     def encode_frames(self, dino_pixels: torch.Tensor,
@@ -395,10 +410,16 @@ class SeekFollowVLA(nn.Module):
             loss = loss + self.config.aux_weight * aux
             loss_dict["aux"] = float(aux.detach())
             loss_dict.update(accs)
+        if self.config.memory_bins and "memory_bearing_bin" in batch:
+            mem, accs = self.memory_loss(out["e_t"], batch)
+            loss = loss + self.config.memory_weight * mem
+            loss_dict["mem"] = float(mem.detach())
+            loss_dict.update(accs)
         loss_dict["loss"] = float(loss.detach())
         return loss, loss_dict
 
     AUX_NAMES = ("visible", "bearing", "distance")
+    MEMORY_NAMES = ("memory_bearing", "memory_distance")
 
     def aux_loss(self, e_t: torch.Tensor, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
         """Mean CE of the three auxiliary heads, and each head's accuracy ("aux_visible_acc", ...);
@@ -409,6 +430,15 @@ class SeekFollowVLA(nn.Module):
                   batch["target_distance_bin"].long())
         accs = {f"aux_{n}_acc": float((p.argmax(-1) == y).float().mean())
                 for n, p, y in zip(self.AUX_NAMES, parts, labels)}
+        return sum(F.cross_entropy(p, y) for p, y in zip(parts, labels)) / len(parts), accs
+
+    def memory_loss(self, e_t: torch.Tensor, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+        """Mean CE of the memory head's two parts and their accuracies ("aux_memory_bearing_acc", ...);
+        labels "memory_bearing_bin" and "memory_distance_bin" (B,) long, invalid = the last class."""
+        parts = self.memory_head(e_t).split(self.memory_sizes(), dim=-1)
+        labels = (batch["memory_bearing_bin"].long(), batch["memory_distance_bin"].long())
+        accs = {f"aux_{n}_acc": float((p.argmax(-1) == y).float().mean())
+                for n, p, y in zip(self.MEMORY_NAMES, parts, labels)}
         return sum(F.cross_entropy(p, y) for p, y in zip(parts, labels)) / len(parts), accs
 
     def materialize(self, device: str | torch.device = "cpu") -> "SeekFollowVLA":

@@ -18,6 +18,7 @@ from ..model.preprocessing import FramePreprocessor
 from ..model.tokenization import encode_instruction
 from ..training import dataset as ds
 
+HISTORY_DROPOUT_SCOPES = ("all", "in-view")   # FeatureBatchMaker.still_windows
 LOADER_PREFETCH = 2  # batches in flight per loader worker (--loader-workers; DataLoader's prefetch_factor)
 
 
@@ -115,9 +116,10 @@ class BatchMaker:
         dev = device or self.device
         return {"input_ids": input_ids.to(dev), "attention_mask": attn.to(dev)}
 
-    def targets(self, samples, device: str | None = None) -> dict[str, torch.Tensor]:
+    def targets(self, samples, device: str | None = None, still=None) -> dict[str, torch.Tensor]:
         """The instruction tokens, waypoints (B, M, 3) metric, mask (B, M), stage (B,) and, where the
-        episodes hold simulator labels and the model has auxiliary heads, the target labels."""
+        episodes hold simulator labels and the model has auxiliary or memory heads, the target labels
+        (``still``: per sample, whether its history was replaced by the current frame)."""
         eps = self.dataset.episodes
         wp = np.stack([eps[ep].waypoints[t] for ep, t in samples])  # (B, M, 3) metric
         mask = np.stack([eps[ep].waypoint_mask[t] for ep, t in samples])  # (B, M)
@@ -127,6 +129,11 @@ class BatchMaker:
                "waypoint_mask": torch.from_numpy(mask).to(dev), "stage": torch.from_numpy(stage).to(dev)}
         if self.config.aux_heads and all("target_visible" in eps[ep].labels for ep, _ in samples):
             out.update({k: torch.from_numpy(v).to(dev) for k, v in aux_targets(eps, samples, self.config).items()})
+        if self.config.memory_bins and all("target_visible" in eps[ep].labels for ep, _ in samples):
+            span = (self.config.window - 1) * self.config.history_stride
+            spans = [0 if s else span for s in (still or [False] * len(samples))]
+            out.update({k: torch.from_numpy(v).to(dev)
+                        for k, v in memory_targets(eps, samples, self.config, spans).items()})
         return out
 
 
@@ -145,18 +152,70 @@ def aux_targets(episodes, samples, config) -> dict[str, np.ndarray]:
             "target_distance_bin": np.where(vis, d_bin, invalid_d)}
 
 
+NEVER_SEEN = np.iinfo(np.int64).max   # last_seen's age before the target's first sighting
+
+
+def last_seen(episode) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the camera last showed the target, per step, in the robot frame of that step: bearing
+    (T,) [rad, left positive, in (-pi, pi]], distance (T,) [m] and age (T,) int64, the steps since
+    that sighting (0: in view now; NEVER_SEEN before the first).  From the stored robot poses and the
+    target's bearing and distance labels at the last step it was visible; the camera's small offset
+    from the base is ignored.  Computed once per episode and kept on it."""
+    cached = getattr(episode, "_last_seen", None)
+    if cached is not None:
+        return cached
+    labels = episode.labels
+    vis = np.asarray(labels["target_visible"], dtype=bool)
+    steps = np.arange(len(vis))
+    seen = np.maximum.accumulate(np.where(vis, steps, -1))       # (T,) last visible step <= t, -1 = none
+    src = np.maximum(seen, 0)
+    pose_s, pose_t = episode.poses[src], episode.poses[steps]     # (T, 3) robot x, y, yaw
+    heading = pose_s[:, 2] + np.asarray(labels["target_bearing"], dtype=np.float64)[src]
+    dist_s = np.asarray(labels["target_distance"], dtype=np.float64)[src]
+    wx, wy = pose_s[:, 0] + dist_s * np.cos(heading), pose_s[:, 1] + dist_s * np.sin(heading)
+    dx, dy = wx - pose_t[:, 0], wy - pose_t[:, 1]
+    bear = np.arctan2(dy, dx) - pose_t[:, 2]
+    bear = np.arctan2(np.sin(bear), np.cos(bear))
+    age = np.where(seen >= 0, steps - seen, NEVER_SEEN)
+    episode._last_seen = (bear, np.hypot(dx, dy), age)
+    return episode._last_seen
+
+
+def memory_targets(episodes, samples, config, spans) -> dict[str, np.ndarray]:
+    """Labels of the memory head (B,) int64: the last-seen sector (config.memory_bins over 360 deg,
+    sector 0 centred ahead, counter-clockwise) and distance bin; the last ("invalid") class when the
+    target was not seen within the sample's span of steps (the window's history, 0 for a still one)."""
+    nb = config.memory_bins
+    rows = [tuple(a[t] for a in last_seen(episodes[e])) for e, t in samples]
+    bear, dist, age = (np.array(c) for c in zip(*rows))
+    valid = age <= np.asarray(spans)
+    width = 2 * math.pi / nb
+    sector = (np.floor((bear + width / 2) / width).astype(np.int64)) % nb
+    d_bin = np.digitize(dist, config.aux_distance_edges).astype(np.int64)
+    return {"memory_bearing_bin": np.where(valid, sector, nb),
+            "memory_distance_bin": np.where(valid, d_bin, len(config.aux_distance_edges) + 1)}
+
+
 class FeatureBatchMaker(BatchMaker):
     """Samples -> model inputs from the frozen towers' cached tokens (feature_cache.py): the towers
     never run.  Every episode's cache is loaded once (float16 in memory)."""
 
     def __init__(self, dataset: ds.ExpertDataset, tokenizer, config, device: str, encoder: str,
                  token_noise: float = 0.0, token_dropout: float = 0.0, training: bool = False,
-                 history_dropout: float = 0.0):
+                 history_dropout: float = 0.0, history_dropout_scope: str = "all"):
         super().__init__(dataset, tokenizer, config, device)
         self.token_noise, self.token_dropout, self.training = float(token_noise), float(token_dropout), training
         if not 0.0 <= history_dropout <= 1.0:
             raise ValueError(f"history dropout {history_dropout} must be in [0, 1]")
         self.history_dropout = float(history_dropout)
+        if history_dropout_scope not in HISTORY_DROPOUT_SCOPES:
+            raise ValueError(f"history dropout scope {history_dropout_scope!r} unknown: use one of "
+                             f"{HISTORY_DROPOUT_SCOPES}")
+        if history_dropout_scope == "in-view" and history_dropout > 0 and \
+                not all("target_visible" in ep.labels for ep in dataset.episodes):
+            raise ValueError("history dropout scope 'in-view' needs data with simulator labels (target_visible): "
+                             "regenerate it with gen_data's labels")
+        self.history_dropout_scope = history_dropout_scope
         from ..training.feature_cache import features_path, load_features
         self.fine, self.coarse = [], []
         for ep in dataset.episodes:
@@ -167,24 +226,30 @@ class FeatureBatchMaker(BatchMaker):
 
     def __call__(self, samples) -> tuple[dict, int]:
         window = self.dataset.window_indices
-        still = self.still_windows(len(samples))
+        still = self.still_windows(samples)
         fine = np.stack([self.fine[ep][t] for ep, t in samples])                              # (B, 64, C)
         coarse = np.stack([self.coarse[ep][np.full(self.dataset.window - 1, t) if s else window(t)[:-1]]
                            for (ep, t), s in zip(samples, still)])                           # (B, T-1, 4, C)
         dev = self.device
         fine_t = self.augment(torch.from_numpy(fine.astype(np.float32)).to(dev))
         coarse_t = self.augment(torch.from_numpy(coarse.astype(np.float32)).to(dev))
-        batch = {"fine": fine_t, "coarse": coarse_t, **self.targets(samples)}
+        batch = {"fine": fine_t, "coarse": coarse_t, **self.targets(samples, still=still)}
         return batch, 0
 
-    def still_windows(self, n: int) -> list[bool]:
+    def still_windows(self, samples) -> list[bool]:
         """History dropout (training batches only; ours, model.md's copycat trap): each window's
         history is, with probability ``history_dropout``, the current frame repeated, i.e. what
         the first step of an episode sees.  The model must then read the command from the current
-        frame instead of continuing the motion its history shows."""
+        frame instead of continuing the motion its history shows.  Scope "in-view": only windows whose
+        current frame shows the target (a hidden target's turn needs the history: where it went)."""
+        n = len(samples)
         if not self.training or self.history_dropout <= 0:
             return [False] * n
-        return (torch.rand(n) < self.history_dropout).tolist()
+        drop = (torch.rand(n) < self.history_dropout).tolist()
+        if self.history_dropout_scope == "in-view":
+            eps = self.dataset.episodes
+            drop = [d and bool(eps[e].labels["target_visible"][t]) for d, (e, t) in zip(drop, samples)]
+        return drop
 
     def augment(self, tokens: torch.Tensor) -> torch.Tensor:
         """Training-time token augmentation (ours; model.md is silent): Gaussian noise of

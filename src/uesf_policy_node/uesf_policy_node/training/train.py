@@ -111,6 +111,13 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--history-dropout", type=float, default=0.0, metavar="P",
                    help="--freeze-vision: share of training windows whose history is the current frame repeated "
                         "(against copying the past motion; docs/training.md)")
+    p.add_argument("--history-dropout-scope", choices=("all", "in-view"), default="all",
+                   help="which windows --history-dropout may still: all, or only those whose current frame shows "
+                        "the target (a hidden target's turn needs the history)")
+    p.add_argument("--memory-bins", type=int, default=None, metavar="N",
+                   help="memory head on E_T: the target's last-seen sector (N over 360 deg) and distance, "
+                        "needs labelled data (default: the --init checkpoint's, else none; docs/training.md)")
+    p.add_argument("--memory-weight", type=float, default=None, help="weight of the memory loss (default 0.5)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu | cuda (one GPU per rank under torchrun)")
     p.add_argument("--amp", choices=("auto", "bf16", "none"), default="auto")
@@ -135,7 +142,8 @@ def parse_args(argv=None) -> TrainConfig:
                            freeze_vision=a.freeze_vision, aux_heads=a.aux_heads, aux_weight=a.aux_weight,
                            grid_pos_embed=a.grid_pos_embed, history_stride=a.history_stride,
                            token_noise=a.token_noise, token_dropout=a.token_dropout,
-                           history_dropout=a.history_dropout,
+                           history_dropout=a.history_dropout, history_dropout_scope=a.history_dropout_scope,
+                           memory_bins=a.memory_bins, memory_weight=a.memory_weight,
                            grad_accum=a.grad_accum, global_batch=a.global_batch,
                            grad_checkpointing=a.grad_checkpointing, strategy=a.strategy,
                            loader_workers=a.loader_workers,

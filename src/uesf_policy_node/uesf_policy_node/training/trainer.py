@@ -67,7 +67,8 @@ OPTIMIZER_FILE = "optimizer.safetensors"
 STATE_FILE = "trainer_state.json"
 BEST_TMP_DIR = ".best.tmp"
 # aux_*_acc: validation accuracy of the auxiliary heads (--aux-heads), blank otherwise
-AUX_ACC_FIELDS = tuple(f"aux_{n}_acc" for n in SeekFollowVLA.AUX_NAMES)  # the names aux_loss reports
+# the names aux_loss and memory_loss report
+AUX_ACC_FIELDS = tuple(f"aux_{n}_acc" for n in SeekFollowVLA.AUX_NAMES + SeekFollowVLA.MEMORY_NAMES)
 METRIC_FIELDS = ("step", "epoch", "phase", "loss", "l_wp", "ce", "router_acc", "lr", "val_loss",
                  "samples_per_s", "unique_frames", "wall_s") + AUX_ACC_FIELDS
 TRAINER_STATE_VERSION = 1
@@ -124,6 +125,9 @@ class TrainConfig:
     token_noise: float = 0.0  # --freeze-vision: Gaussian noise on cached tokens (x channel std), training only
     token_dropout: float = 0.0  # --freeze-vision: share of cached tokens zeroed, training only
     history_dropout: float = 0.0  # --freeze-vision: share of windows whose history is the current frame repeated
+    history_dropout_scope: str = "all"  # all | in-view: only windows whose current frame shows the target
+    memory_bins: int | None = None  # add the memory head with this many sectors (None: the --init checkpoint's)
+    memory_weight: float | None = None  # None: the checkpoint config's (0.5)
     dino_path: str | None = None
     siglip_path: str | None = None
     qwen3_path: str | None = None
@@ -223,6 +227,12 @@ class Trainer:
                 raise ds.DatasetError(f"data in {d.directories[0]} is {d.image_size[0]} px but the model takes "
                                       f"{self.config.image_size}: regenerate with gen_data --image-size "
                                       f"{self.config.image_size}")
+            unlabelled = [e.path for e in d.episodes if "target_visible" not in e.labels]
+            if (self.config.aux_heads or self.config.memory_bins) and unlabelled:
+                raise ds.DatasetError(f"the auxiliary and memory heads learn from simulator labels, and "
+                                      f"{len(unlabelled)} episodes in {d.directories[0]} have none (first: "
+                                      f"{unlabelled[0]}): regenerate them with gen_data, or drop --aux-heads "
+                                      "and --memory-bins")
         repeats = None if cfg.data_repeat is None else \
             [cfg.data_repeat[k] for k in self.train_set.directory_index]
         self.sampler = ds.ChunkBatchSampler(self.train_set.lengths, self.hp.batch, self.hp.chunk_len,
@@ -245,7 +255,7 @@ class Trainer:
             self.encoder = encoder_hash(self.model)
             maker = lambda d, train=False: FeatureBatchMaker(  # noqa: E731
                 d, self.tokenizer, self.config, self.device, self.encoder, cfg.token_noise, cfg.token_dropout, train,
-                cfg.history_dropout if train else 0.0)
+                cfg.history_dropout if train else 0.0, cfg.history_dropout_scope)
         else:
             self.encoder = None
             maker = lambda d, train=False: BatchMaker(d, self.tokenizer, self.config, self.device)  # noqa: E731
@@ -370,6 +380,11 @@ class Trainer:
             model.enable_aux_heads()
             if self.cfg.aux_weight is not None:
                 model.config.aux_weight = float(self.cfg.aux_weight)
+        if self.cfg.memory_bins:
+            torch.manual_seed(self.cfg.seed + 2)
+            model.enable_memory_head(int(self.cfg.memory_bins))
+        if self.cfg.memory_weight is not None:
+            model.config.memory_weight = float(self.cfg.memory_weight)
         return model, tok
 
     def _load_last(self) -> None:
@@ -418,7 +433,8 @@ class Trainer:
                 "grid_pos_embed": bool(self.config.grid_pos_embed),
                 "history_stride": int(self.config.history_stride),
                 "token_noise": self.cfg.token_noise, "token_dropout": self.cfg.token_dropout,
-                "history_dropout": self.cfg.history_dropout,
+                "history_dropout": self.cfg.history_dropout, "history_dropout_scope": self.cfg.history_dropout_scope,
+                "memory_bins": int(self.config.memory_bins), "memory_weight": float(self.config.memory_weight),
                 "data": {"train": self.train_set.summary(), "val": self.val_set.summary() if self.val_set else None,
                          "train_repeat": self.cfg.data_repeat},
                 # val L_wp of predictors that ignore the images: a model that has learnt nothing but
