@@ -252,3 +252,38 @@ def test_every_bad_episode_file_is_one_dataset_error_at_load(tmp_path, episode_d
         ds.ExpertDataset([copy])
     msg = str(err.value)
     assert "\n" not in msg and (npz.name in msg or meta.name in msg or "episode id" in msg), msg
+
+
+def test_memory_labels_are_the_last_seen_target_in_the_robot_frame_now():
+    """The memory head's labels: where the camera last showed the target, carried through the robot's
+    motion (a pure turn and a drive), invalid before the first sighting and beyond the window's span."""
+    import math
+    from types import SimpleNamespace
+
+    from uesf_policy_node.model.presets import make_config
+    from uesf_policy_node.training.batches import NEVER_SEEN, last_seen, memory_targets
+
+    # steps: 0 hidden (never seen), 1 seen 2 m ahead, 2 hidden after a 90 deg left turn,
+    # 3 hidden after driving 1 m along the new heading (the point is now behind-right)
+    poses = np.array([[0, 0, 0], [0, 0, 0], [0, 0, math.pi / 2], [0, 1, math.pi / 2], [0, 1, math.pi / 2]], float)
+    labels = {"target_visible": np.array([False, True, False, False]),
+              "target_bearing": np.array([1.0, 0.0, 2.0, 2.0], np.float32),   # hidden rows: ignored
+              "target_distance": np.array([9.0, 2.0, 9.0, 9.0], np.float32)}
+    episode = SimpleNamespace(poses=poses, labels=labels)
+    bear, dist, age = last_seen(episode)
+    assert age.tolist() == [NEVER_SEEN, 0, 1, 2]
+    np.testing.assert_allclose(bear[1:], [0.0, -math.pi / 2, math.atan2(-2, -1)], atol=1e-9)
+    np.testing.assert_allclose(dist[1:], [2.0, 2.0, math.sqrt(5)], atol=1e-9)
+    assert last_seen(episode) is last_seen(episode)          # computed once per episode
+
+    cfg = make_config("tiny", memory_bins=8)   # 45 deg sectors, sector 0 centred ahead, counter-clockwise
+    m = memory_targets([episode], [(0, t) for t in range(4)], cfg, [31, 31, 31, 31])
+    # ahead -> 0; -90 deg -> 6; -117 deg -> 5 (225 +- 22.5 deg); never seen -> invalid (8)
+    assert m["memory_bearing_bin"].tolist() == [8, 0, 6, 5]
+    invalid_d = len(cfg.aux_distance_edges) + 1
+    assert m["memory_distance_bin"].tolist() == [invalid_d, 2, 2, 2]
+    # a still window (span 0) sees only the current frame; a span of 1 step forgets step 3's sighting
+    m0 = memory_targets([episode], [(0, 1), (0, 2), (0, 3)], cfg, [0, 0, 1])
+    assert m0["memory_bearing_bin"].tolist() == [0, 8, 8]
+    with pytest.raises(ValueError, match="memory_bins"):
+        make_config("tiny", memory_bins=-1)

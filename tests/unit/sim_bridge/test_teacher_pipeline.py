@@ -358,6 +358,7 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
                            "--init", str(perc),
                            "--freeze-vision", "--aux-heads", "--grid-pos-embed", "--data-repeat", "2",
                            "--token-noise", "0.5", "--token-dropout", "0.2", "--history-dropout", "0.5",
+                           "--history-dropout-scope", "in-view", "--memory-bins", "8",
                            "--steps", "6", "--val-every", "3", "--val-batches", "1",
                            "--batch", "8", "--threads", "1", "--no-progress", "--log-every", "2"]) == 0
     finally:
@@ -366,10 +367,12 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     assert meta["freeze_vision"] and meta["encoder_hash"] == report["encoder_hash"] and meta["aux_heads"]
     assert meta["token_noise"] == 0.5 and meta["token_dropout"] == 0.2 and meta["history_dropout"] == 0.5
     assert meta["data"]["train_repeat"] == [2]
+    assert meta["memory_bins"] == 8 and meta["history_dropout_scope"] == "in-view"
     import csv
     with open(out / "metrics.csv", newline="") as fh:
         val_rows = [r for r in csv.DictReader(fh) if r["phase"] == "val"]
-    assert val_rows and all(0.0 <= float(r["aux_bearing_acc"]) <= 1.0 for r in val_rows)
+    assert val_rows and all(0.0 <= float(r[f]) <= 1.0 for r in val_rows
+                            for f in ("aux_bearing_acc", "aux_memory_bearing_acc", "aux_memory_distance_acc"))
     # the augmentation changes training batches only; validation batches are the cached tokens
     from uesf_policy_node.model.checkpoint import load_checkpoint
     model, tok, cfg = load_checkpoint(out, "cpu")
@@ -388,6 +391,19 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     assert not np.allclose(h, plain(samples)[0]["coarse"].numpy())
     val_maker = FeatureBatchMaker(data, tok, cfg, "cpu", report["encoder_hash"], history_dropout=1.0)
     assert val_maker.still_windows(samples * 2) == [False] * 4   # validation batches keep their history
+    # scope in-view: only windows whose current frame shows the target are stilled; a still window's
+    # memory label is what its current frame shows (invalid when hidden)
+    every = [(e, t) for e, ep_ in enumerate(data.episodes) for t in range(len(ep_))]
+    seen = [bool(data.episodes[e].labels["target_visible"][t]) for e, t in every]
+    assert any(seen) and not all(seen)
+    in_view = FeatureBatchMaker(data, tok, cfg, "cpu", report["encoder_hash"], training=True, history_dropout=1.0,
+                                history_dropout_scope="in-view")
+    assert in_view.still_windows(every) == seen
+    assert cfg.memory_bins == 8 and "memory_head.weight" in dict(model.named_parameters())
+    mem = still(every)[0]["memory_bearing_bin"].numpy()
+    assert ((mem == cfg.memory_bins) == ~np.array(seen)).all()
+    with pytest.raises(ValueError, match="scope"):
+        FeatureBatchMaker(data, tok, cfg, "cpu", report["encoder_hash"], history_dropout_scope="hidden")
     from safetensors.torch import load_file
     before, after = load_file(str(perc / "model.safetensors")), load_file(str(out / "model.safetensors"))
     towers = [k for k in before if k.startswith("vision.")]
