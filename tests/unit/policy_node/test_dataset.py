@@ -99,6 +99,23 @@ def test_sampler_repeats_weight_episodes_per_epoch():
         ds.ChunkBatchSampler(lengths, 4, repeats=[1, 0, 1])
 
 
+def test_sampler_step_repeats_weight_single_windows():
+    """--hidden-repeat's weights: a lone window (chunk_len 1) with factor k appears k times per epoch,
+    a chunk as often as its most repeated step, and every other window once."""
+    lengths = [10, 8]
+    steps = [[1] * 10, [1] * 8]
+    steps[0][4] = steps[1][7] = 3
+    lone = ds.ChunkBatchSampler(lengths, batch_size=1, chunk_len=1, stride=1, seed=0, step_repeats=steps)
+    flat = [x for b in lone.epoch(0) for x in b]
+    assert len(flat) == 18 + 2 + 2 and flat.count((0, 4)) == 3 and flat.count((1, 7)) == 3
+    assert all(flat.count(x) == 1 for x in flat if x not in ((0, 4), (1, 7)))
+    chunked = ds.ChunkBatchSampler(lengths, batch_size=1, chunk_len=5, stride=1, seed=0, step_repeats=steps)
+    flat = [x for b in chunked.epoch(0) for x in b]
+    assert flat.count((0, 0)) == 3 and flat.count((0, 5)) == 1 and flat.count((1, 5)) == 3
+    with pytest.raises(ValueError, match="one whole number per step"):
+        ds.ChunkBatchSampler(lengths, 1, step_repeats=[[1] * 10, [1] * 7])
+
+
 def test_batch_frames_encodes_each_frame_once(episode_dir):
     dset = ds.ExpertDataset([episode_dir])
     samples = [(0, t) for t in range(10, 21)]  # 11 consecutive windows

@@ -425,6 +425,7 @@ class ChunkBatchSampler:
     rank: int = 0
     world_size: int = 1
     repeats: Sequence[int] | None = None   # per episode: times its windows appear per epoch (None: once)
+    step_repeats: Sequence[Sequence[int]] | None = None   # per episode, per step: a further factor (None: 1)
 
     def __post_init__(self):
         if self.batch_size < 1 or self.chunk_len < 1 or self.stride < 1:
@@ -434,6 +435,11 @@ class ChunkBatchSampler:
                 raise ValueError(f"{len(self.repeats)} repeats for {len(self.lengths)} episodes: give one each")
             if any(int(r) != r or r < 1 for r in self.repeats):
                 raise ValueError(f"repeats must be whole numbers >= 1, got {sorted(set(self.repeats))}")
+        if self.step_repeats is not None:
+            if [len(r) for r in self.step_repeats] != list(self.lengths):
+                raise ValueError("step_repeats must hold one whole number per step of every episode")
+            if any(int(r) != r or r < 1 for rs in self.step_repeats for r in rs):
+                raise ValueError("step_repeats must be whole numbers >= 1")
         if not 0 <= self.rank < self.world_size:
             raise ValueError(f"rank {self.rank} outside world_size {self.world_size}")
         if self._samples() < self.batch_size * self.world_size:
@@ -444,7 +450,7 @@ class ChunkBatchSampler:
         return 1 if self.repeats is None else int(self.repeats[ep])
 
     def _samples(self) -> int:
-        return sum(n * self._repeat(ep) for ep, n in enumerate(self.lengths))
+        return sum(len(c) for c in self.chunks())
 
     def chunks(self) -> list[list[tuple[int, int]]]:
         out = []
@@ -452,7 +458,10 @@ class ChunkBatchSampler:
             for r in range(min(self.stride, n)):
                 steps = list(range(r, n, self.stride))
                 for i in range(0, len(steps), self.chunk_len):
-                    out.extend([(ep, t) for t in steps[i:i + self.chunk_len]] for _ in range(self._repeat(ep)))
+                    chunk = steps[i:i + self.chunk_len]
+                    times = self._repeat(ep) * (1 if self.step_repeats is None else
+                                                max(int(self.step_repeats[ep][t]) for t in chunk))
+                    out.extend([(ep, t) for t in chunk] for _ in range(times))
         return out
 
     def epoch(self, epoch: int) -> list[list[tuple[int, int]]]:

@@ -118,6 +118,9 @@ def parse_args(argv=None) -> TrainConfig:
                    help="memory head on E_T: the target's last-seen sector (N over 360 deg) and distance, "
                         "needs labelled data (default: the --init checkpoint's, else none; docs/training.md)")
     p.add_argument("--memory-weight", type=float, default=None, help="weight of the memory loss (default 0.5)")
+    p.add_argument("--hidden-repeat", type=int, default=1, metavar="K",
+                   help="training windows whose current frame does not show the target appear K times per epoch "
+                        "(the regain is rare in the data and decides the episode; needs labelled data)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu | cuda (one GPU per rank under torchrun)")
     p.add_argument("--amp", choices=("auto", "bf16", "none"), default="auto")
@@ -143,7 +146,7 @@ def parse_args(argv=None) -> TrainConfig:
                            grid_pos_embed=a.grid_pos_embed, history_stride=a.history_stride,
                            token_noise=a.token_noise, token_dropout=a.token_dropout,
                            history_dropout=a.history_dropout, history_dropout_scope=a.history_dropout_scope,
-                           memory_bins=a.memory_bins, memory_weight=a.memory_weight,
+                           memory_bins=a.memory_bins, memory_weight=a.memory_weight, hidden_repeat=a.hidden_repeat,
                            grad_accum=a.grad_accum, global_batch=a.global_batch,
                            grad_checkpointing=a.grad_checkpointing, strategy=a.strategy,
                            loader_workers=a.loader_workers,

@@ -128,6 +128,7 @@ class TrainConfig:
     history_dropout_scope: str = "all"  # all | in-view: only windows whose current frame shows the target
     memory_bins: int | None = None  # add the memory head with this many sectors (None: the --init checkpoint's)
     memory_weight: float | None = None  # None: the checkpoint config's (0.5)
+    hidden_repeat: int = 1  # windows whose current frame does not show the target appear this many times per epoch
     dino_path: str | None = None
     siglip_path: str | None = None
     qwen3_path: str | None = None
@@ -235,9 +236,18 @@ class Trainer:
                                       "and --memory-bins")
         repeats = None if cfg.data_repeat is None else \
             [cfg.data_repeat[k] for k in self.train_set.directory_index]
+        step_repeats = None
+        if cfg.hidden_repeat != 1:
+            if cfg.hidden_repeat < 1 or int(cfg.hidden_repeat) != cfg.hidden_repeat:
+                raise ValueError(f"--hidden-repeat {cfg.hidden_repeat} must be a whole number >= 1")
+            if any("target_visible" not in e.labels for e in self.train_set.episodes):
+                raise ds.DatasetError("--hidden-repeat needs data with simulator labels (target_visible): "
+                                      "regenerate it with gen_data")
+            step_repeats = [np.where(np.asarray(e.labels["target_visible"], dtype=bool), 1, int(cfg.hidden_repeat))
+                            for e in self.train_set.episodes]
         self.sampler = ds.ChunkBatchSampler(self.train_set.lengths, self.hp.batch, self.hp.chunk_len,
                                             self.hp.stride, cfg.seed, self.dist.rank, self.dist.world_size,
-                                            repeats=repeats)
+                                            repeats=repeats, step_repeats=step_repeats)
         self.grad_accum = resolve_grad_accum(self.hp.batch, self.dist.world_size, cfg.grad_accum, cfg.global_batch)
         self.global_batch = self.hp.batch * self.dist.world_size * self.grad_accum
         self.steps_per_epoch = len(self.sampler) // self.grad_accum
@@ -435,6 +445,7 @@ class Trainer:
                 "token_noise": self.cfg.token_noise, "token_dropout": self.cfg.token_dropout,
                 "history_dropout": self.cfg.history_dropout, "history_dropout_scope": self.cfg.history_dropout_scope,
                 "memory_bins": int(self.config.memory_bins), "memory_weight": float(self.config.memory_weight),
+                "hidden_repeat": int(self.cfg.hidden_repeat),
                 "data": {"train": self.train_set.summary(), "val": self.val_set.summary() if self.val_set else None,
                          "train_repeat": self.cfg.data_repeat},
                 # val L_wp of predictors that ignore the images: a model that has learnt nothing but
