@@ -15,7 +15,11 @@ a trained policy (docs/reports/2026-12-20-distance-servo-teacher.md):
   1 rad/s towards the side it was last seen on (what a policy that has learnt
   nothing from its history can do);
 - ``momentum``: out of view, repeat the last command given in view (what a
-  policy that copies the motion its history shows does).
+  policy that copies the motion its history shows does);
+- ``camera``: ``TeacherConfig(regain="camera")``, a regain that never reads the
+  target's position out of view (the last sighting carried on at its last seen
+  velocity, then a turn towards where it was walking): what a policy with a
+  perfect memory of its frames could do.
 
 Rendering is off (the teacher reads the simulator, not the frames), so the
 figures do not depend on the machine's load; results are deterministic.
@@ -38,7 +42,7 @@ from uesf_sim_bridge.task import episodes as ep  # noqa: E402
 from uesf_sim_bridge.task import modes  # noqa: E402
 from uesf_sim_bridge.task.metrics import EpisodeLimitsConfig, bearing, wilson_interval  # noqa: E402
 
-VARIANTS = ("none", "gain", "slow", "blind", "momentum")
+VARIANTS = ("none", "gain", "slow", "blind", "momentum", "camera")
 LOW_TURN_GAIN = 2.0       # rad/s per rad (the teacher's k_omega is 3.0)
 SLOW_FACTOR = 0.7
 BLIND_TURN_RAD_S = 1.0
@@ -51,6 +55,8 @@ class LimitedTeacher(tm.DistanceServoTeacher):
         config = tm.distance_servo_config()
         if variant == "gain":
             config.k_omega = LOW_TURN_GAIN
+        if variant == "camera":
+            kwargs["teacher_config"] = tm.TeacherConfig(regain="camera")
         super().__init__(world, spec, config=config, **kwargs)
         self.variant = variant
         self._side = 1.0                  # the side the target was last seen on

@@ -144,6 +144,38 @@ def test_servo_teacher_regains_an_occluded_target_from_where_the_camera_last_sho
     assert not [c for c in calls if not c[0] and c[1]]
 
 
+def test_camera_teacher_never_reads_the_target_out_of_view(monkeypatch):
+    """regain "camera" (teacher-servo-c): out of the camera's view every command comes from the last
+    sighting (the path to it carried on at its last seen velocity, then a turn on the spot); the
+    follow law, which reads the target's pose, and the Expert's viewpoint search are asked only
+    while the target is in view."""
+    from uesf_sim_bridge.cli.bench import BenchConfig, CameraServoTeacherPolicy, run_episode
+    from uesf_sim_bridge.expert.teacher import CameraServoTeacher
+
+    follows, regains = [], []
+    follow, regain = CameraServoTeacher._follow, CameraServoTeacher._camera_regain
+
+    def spy_follow(self, pose, target_pose, visible, speed):
+        follows.append(self.visible)
+        return follow(self, pose, target_pose, visible, speed)
+
+    def spy_regain(self, pose):
+        regains.append((self.visible, self._unseen_steps))
+        return regain(self, pose)
+
+    def no_viewpoint(self, pose, target_xy):
+        raise AssertionError("the camera teacher searched for a place that sees the hidden target")
+    monkeypatch.setattr(CameraServoTeacher, "_follow", spy_follow)
+    monkeypatch.setattr(CameraServoTeacher, "_camera_regain", spy_regain)
+    monkeypatch.setattr(CameraServoTeacher, "_viewpoint", no_viewpoint)
+    spec = modes.follow_variant(ep.generate_episode("test", "single", 6))   # occluded by a wall at step ~19
+    r = run_episode(spec, CameraServoTeacherPolicy(), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
+        "follow", EpisodeLimitsConfig(follow_steps=60))))
+    assert regains, "the target never left the view: pick an episode where it does"
+    assert all(follows) and not any(v for v, _ in regains) and all(n >= 1 for _, n in regains)
+    assert r["outcome"] in ("success", "lost", "final_step_fail")
+
+
 def test_on_policy_round_labels_the_drivers_states_with_the_teacher(tmp_path):
     """gen_data --driver: the checkpoint drives (beta 0) or the teacher does (beta 1); either way
     the teacher's command at each visited state is the label, as waypoints the controller inverts."""

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..expert.expert import Expert
-from ..expert.teacher import DistanceServoTeacher, ServoTeacher, Teacher
+from ..expert.teacher import CameraServoTeacher, DistanceServoTeacher, ServoTeacher, Teacher
 from ..ros import ros_runner
 from ..task import episodes as ep
 from ..task import modes
@@ -63,9 +63,11 @@ class ExpertPolicy:
 
     name = "expert"
     needs_frames = False
+    driver_class = Expert   # what drives; the teachers below share the constructor's signature
 
     def _make(self, world, spec, limits: EpisodeLimitsConfig):
-        return Expert(world, spec, follow_steps=limits.follow_steps, found_at=0 if limits.follow_only else None)
+        return self.driver_class(world, spec, follow_steps=limits.follow_steps,
+                                 found_at=0 if limits.follow_only else None)
 
     def reset(self, spec, world, limits: EpisodeLimitsConfig) -> None:
         self.expert = self._make(world, spec, limits)
@@ -79,29 +81,28 @@ class TeacherPolicy(ExpertPolicy):
     """The data teacher (teacher.py): seeks without the hidden target's position."""
 
     name = "teacher"
-
-    def _make(self, world, spec, limits: EpisodeLimitsConfig):
-        return Teacher(world, spec, follow_steps=limits.follow_steps, found_at=0 if limits.follow_only else None)
+    driver_class = Teacher
 
 
-class ServoTeacherPolicy(ExpertPolicy):
+class ServoTeacherPolicy(TeacherPolicy):
     """The teacher with the visual-servo follower (teacher.ServoTeacher)."""
 
     name = "teacher-servo"
-
-    def _make(self, world, spec, limits: EpisodeLimitsConfig):
-        return ServoTeacher(world, spec, follow_steps=limits.follow_steps,
-                            found_at=0 if limits.follow_only else None)
+    driver_class = ServoTeacher
 
 
-class DistanceServoTeacherPolicy(ExpertPolicy):
+class DistanceServoTeacherPolicy(TeacherPolicy):
     """The servo teacher whose speed follows the distance alone (teacher.DistanceServoTeacher)."""
 
     name = "teacher-servo-d"
+    driver_class = DistanceServoTeacher
 
-    def _make(self, world, spec, limits: EpisodeLimitsConfig):
-        return DistanceServoTeacher(world, spec, follow_steps=limits.follow_steps,
-                                    found_at=0 if limits.follow_only else None)
+
+class CameraServoTeacherPolicy(TeacherPolicy):
+    """The distance servo whose regain reads no target position out of view (teacher.CameraServoTeacher)."""
+
+    name = "teacher-servo-c"
+    driver_class = CameraServoTeacher
 
 
 class RandomPolicy:
@@ -179,18 +180,14 @@ class SafePolicy:
 
 
 # Policies that read the simulator, not a checkpoint (run in-process only).
-SIM_POLICIES = ("expert", "teacher", "teacher-servo", "teacher-servo-d", "random")
+SIM_POLICY_CLASSES = {p.name: p for p in (ExpertPolicy, TeacherPolicy, ServoTeacherPolicy,
+                                          DistanceServoTeacherPolicy, CameraServoTeacherPolicy)}
+SIM_POLICIES = (*SIM_POLICY_CLASSES, "random")
 
 
 def make_policy(name: str, device: str = "cpu", seed: int = BENCH_SEED):
-    if name == "expert":
-        return ExpertPolicy()
-    if name == "teacher":
-        return TeacherPolicy()
-    if name == "teacher-servo":
-        return ServoTeacherPolicy()
-    if name == "teacher-servo-d":
-        return DistanceServoTeacherPolicy()
+    if name in SIM_POLICY_CLASSES:
+        return SIM_POLICY_CLASSES[name]()
     if name == "random":
         return RandomPolicy(seed)
     if name != "default" and not Path(name).is_dir():

@@ -42,7 +42,10 @@ from .expert import OMEGA_MAX, V_MAX, V_MIN, Expert, ExpertConfig
 
 HALF_HFOV_RAD = math.radians(robot_mod.HFOV_DEG / 2.0)
 UNSEEN_FAR_M = 1e6   # where the safety filter places a target that has not been seen yet
-REGAIN_MODES = ("last-seen", "viewpoint")
+REGAIN_MODES = ("last-seen", "viewpoint", "camera")
+# regain "camera": the last sighting is carried on at the target's last seen walking velocity for at
+# most this long (a person keeps walking for a second or two where they were going)
+CAMERA_EXTRAPOLATE_S = 1.5
 
 
 @dataclass
@@ -57,7 +60,9 @@ class TeacherConfig:
     stuck_steps: int = 60             # steps without 0.3 m progress towards a goal: skip the goal
     # ServoTeacher, target out of view while following: "last-seen" drives the path to where the
     # camera last showed it (what the frames explain), "viewpoint" the Expert's way (the nearest
-    # place that sees its current position past the walls)
+    # place that sees its current position past the walls), "camera" never reads the target's position
+    # out of view: the path to the last sighting carried on at its last seen velocity, then a turn on
+    # the spot towards where it was walking (ServoTeacher's docstring)
     regain: str = "last-seen"
     regain_arrive: float = 0.4        # m: "last-seen" hands over to "viewpoint" this close to the point
 
@@ -94,6 +99,8 @@ class Teacher(Expert):
         self.tcfg = teacher_config or TeacherConfig()
         self.seen = found_at is not None       # the target has been in the camera's view
         self.last_seen: tuple[float, float] | None = None
+        self._seen_velocity = (0.0, 0.0)       # the target's velocity between its last two sightings
+        self._unseen_steps = 0                 # steps since the last sighting
         self.visible = False                   # in view at the last act()
         self._tour: list[tuple[float, float]] = []
         self._tour_built = False
@@ -256,8 +263,16 @@ class ServoTeacher(Teacher):
         target_pose = np.asarray(self.world.people_poses(), dtype=float)[0]
         speed = self._target_speed(target_pose, pose)
         if self.visible:
-            self.last_seen = (float(obs.target_torso[0]), float(obs.target_torso[1]))
-        if (not obs.line_of_sight and self.tcfg.regain == "last-seen" and self.last_seen is not None
+            seen_now = (float(obs.target_torso[0]), float(obs.target_torso[1]))
+            if self.last_seen is not None and self._unseen_steps == 0:   # two sightings in a row
+                self._seen_velocity = ((seen_now[0] - self.last_seen[0]) / self.world.dt,
+                                       (seen_now[1] - self.last_seen[1]) / self.world.dt)
+            self.last_seen, self._unseen_steps = seen_now, 0
+        else:
+            self._unseen_steps += 1
+        if self.tcfg.regain == "camera" and not self.visible and self.last_seen is not None:
+            v, omega = self._camera_regain(pose)
+        elif (not obs.line_of_sight and self.tcfg.regain == "last-seen" and self.last_seen is not None
                 and math.dist(pose[:2], self.last_seen) >= self.tcfg.regain_arrive):
             v, omega = self._pursuit(pose, self._path(pose, self.last_seen))
         else:
@@ -265,6 +280,22 @@ class ServoTeacher(Teacher):
         v, omega = float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
         v, omega = self._safe_command(pose, v, omega, False)   # no target-tracking candidates
         return float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
+
+
+    def _camera_regain(self, pose) -> tuple[float, float]:
+        """regain "camera": out of view, what the frames so far explain (no target position): the
+        map path to the last sighting carried on at the last seen velocity (at most
+        CAMERA_EXTRAPOLATE_S), and once there a turn on the spot towards the side it was walking to."""
+        vx, vy = self._seen_velocity
+        ahead = min(self._unseen_steps * self.world.dt, CAMERA_EXTRAPOLATE_S)
+        goal = (self.last_seen[0] + vx * ahead, self.last_seen[1] + vy * ahead)
+        if not self.grid.is_free(*goal):
+            goal = self.last_seen
+        if math.dist(pose[:2], goal) >= self.tcfg.regain_arrive:
+            return self._pursuit(pose, self._path(pose, goal))
+        heading = bearing(pose, (goal[0] + vx, goal[1] + vy)) if math.hypot(vx, vy) > 0.1 else \
+            bearing(pose, self.last_seen)
+        return 0.0, math.copysign(self.tcfg.sweep_omega, heading)
 
 
 # The distance servo's follow law: v = gain * (d - distance), no feed-forward of the target's speed.
@@ -294,3 +325,20 @@ class DistanceServoTeacher(ServoTeacher):
                  found_at: int | None = None, teacher_config: TeacherConfig | None = None):
         super().__init__(world, spec, config or distance_servo_config(), follow_steps=follow_steps,
                          found_at=found_at, teacher_config=teacher_config)
+
+
+class CameraServoTeacher(DistanceServoTeacher):
+    """DistanceServoTeacher whose regain never reads the target's position out of view
+    (``TeacherConfig(regain="camera")``).
+
+    Its parent regains as the Expert does once it reaches the last sighting: the nearest place
+    that sees the target's current position.  In a student's states most out-of-view labels come
+    from that (round 2 on data/g12d2-q14: label |omega| 1.35 rad/s out of view, against 0.31
+    driven, same sign in 0.39 of the steps), and no frame explains them.  Here every command out
+    of view follows from the frames so far: the map path to the last sighting carried on at the
+    target's last seen velocity, then a turn on the spot towards where it was walking."""
+
+    def __init__(self, world, spec=None, config: ExpertConfig | None = None, follow_steps: int = FOLLOW_STEPS,
+                 found_at: int | None = None, teacher_config: TeacherConfig | None = None):
+        super().__init__(world, spec, config, follow_steps=follow_steps, found_at=found_at,
+                         teacher_config=teacher_config or TeacherConfig(regain="camera"))
