@@ -19,7 +19,10 @@ a trained policy (docs/reports/2026-12-20-distance-servo-teacher.md):
 - ``camera``: ``TeacherConfig(regain="camera")``, a regain that never reads the
   target's position out of view (the last sighting carried on at its last seen
   velocity, then a turn towards where it was walking): what a policy with a
-  perfect memory of its frames could do.
+  perfect memory of its frames could do;
+- ``direct``: ``camera`` with a straight line to the carried-on last sighting
+  instead of the map path around the walls (a turn that the sighting's bearing
+  alone explains).
 
 Rendering is off (the teacher reads the simulator, not the frames), so the
 figures do not depend on the machine's load; results are deterministic.
@@ -42,7 +45,7 @@ from uesf_sim_bridge.task import episodes as ep  # noqa: E402
 from uesf_sim_bridge.task import modes  # noqa: E402
 from uesf_sim_bridge.task.metrics import EpisodeLimitsConfig, bearing, wilson_interval  # noqa: E402
 
-VARIANTS = ("none", "gain", "slow", "blind", "momentum", "camera")
+VARIANTS = ("none", "gain", "slow", "blind", "momentum", "camera", "direct")
 LOW_TURN_GAIN = 2.0       # rad/s per rad (the teacher's k_omega is 3.0)
 SLOW_FACTOR = 0.7
 BLIND_TURN_RAD_S = 1.0
@@ -55,10 +58,12 @@ class LimitedTeacher(tm.DistanceServoTeacher):
         config = tm.distance_servo_config()
         if variant == "gain":
             config.k_omega = LOW_TURN_GAIN
-        if variant == "camera":
+        if variant in ("camera", "direct"):
             kwargs["teacher_config"] = tm.TeacherConfig(regain="camera")
         super().__init__(world, spec, config=config, **kwargs)
         self.variant = variant
+        if variant == "direct":      # the straight line to the goal, not the map path around the walls
+            self._path = lambda pose, goal: np.array([pose[:2], goal], dtype=float)
         self._side = 1.0                  # the side the target was last seen on
         self._last_in_view = (0.0, 0.0)   # the last command given with the target in view
 
