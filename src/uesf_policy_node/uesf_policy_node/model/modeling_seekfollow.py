@@ -157,6 +157,15 @@ class Router(nn.Module):
         return self.net(e)  # (B, 2)
 
 
+def _grouped_ce(logits: torch.Tensor, sizes, labels, names) -> tuple[torch.Tensor, dict[str, float]]:
+    """One linear head's logits split into groups of ``sizes``: the mean cross-entropy of the groups
+    against ``labels`` (each (B,)) and each group's accuracy, as "aux_<name>_acc"."""
+    parts = logits.split(list(sizes), dim=-1)
+    labels = [y.long() for y in labels]
+    accs = {f"aux_{n}_acc": float((p.argmax(-1) == y).float().mean()) for n, p, y in zip(names, parts, labels)}
+    return sum(F.cross_entropy(p, y) for p, y in zip(parts, labels)) / len(parts), accs
+
+
 def masked_waypoint_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean squared error over the valid entries; exactly 0 (not NaN) when none is valid.
 
@@ -425,21 +434,14 @@ class SeekFollowVLA(nn.Module):
         """Mean CE of the three auxiliary heads, and each head's accuracy ("aux_visible_acc", ...);
         labels "target_visible" (B,) and the bins "target_bearing_bin", "target_distance_bin" (B,) long,
         invalid = the last class."""
-        parts = self.aux_head(e_t).split(self.aux_sizes(), dim=-1)
-        labels = (batch["target_visible"].long(), batch["target_bearing_bin"].long(),
-                  batch["target_distance_bin"].long())
-        accs = {f"aux_{n}_acc": float((p.argmax(-1) == y).float().mean())
-                for n, p, y in zip(self.AUX_NAMES, parts, labels)}
-        return sum(F.cross_entropy(p, y) for p, y in zip(parts, labels)) / len(parts), accs
+        labels = (batch["target_visible"], batch["target_bearing_bin"], batch["target_distance_bin"])
+        return _grouped_ce(self.aux_head(e_t), self.aux_sizes(), labels, self.AUX_NAMES)
 
     def memory_loss(self, e_t: torch.Tensor, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
         """Mean CE of the memory head's two parts and their accuracies ("aux_memory_bearing_acc", ...);
         labels "memory_bearing_bin" and "memory_distance_bin" (B,) long, invalid = the last class."""
-        parts = self.memory_head(e_t).split(self.memory_sizes(), dim=-1)
-        labels = (batch["memory_bearing_bin"].long(), batch["memory_distance_bin"].long())
-        accs = {f"aux_{n}_acc": float((p.argmax(-1) == y).float().mean())
-                for n, p, y in zip(self.MEMORY_NAMES, parts, labels)}
-        return sum(F.cross_entropy(p, y) for p, y in zip(parts, labels)) / len(parts), accs
+        labels = (batch["memory_bearing_bin"], batch["memory_distance_bin"])
+        return _grouped_ce(self.memory_head(e_t), self.memory_sizes(), labels, self.MEMORY_NAMES)
 
     def materialize(self, device: str | torch.device = "cpu") -> "SeekFollowVLA":
         """A model built on the meta device -> uninitialised storage on `device` (no random init, no copy).

@@ -127,9 +127,10 @@ class BatchMaker:
         dev = device or self.device
         out = {**self.text(samples, dev), "waypoints": torch.from_numpy(wp).to(dev),
                "waypoint_mask": torch.from_numpy(mask).to(dev), "stage": torch.from_numpy(stage).to(dev)}
-        if self.config.aux_heads and all("target_visible" in eps[ep].labels for ep, _ in samples):
+        labelled = all("target_visible" in eps[ep].labels for ep, _ in samples)
+        if self.config.aux_heads and labelled:
             out.update({k: torch.from_numpy(v).to(dev) for k, v in aux_targets(eps, samples, self.config).items()})
-        if self.config.memory_bins and all("target_visible" in eps[ep].labels for ep, _ in samples):
+        if self.config.memory_bins and labelled:
             span = (self.config.window - 1) * self.config.history_stride
             spans = [0 if s else span for s in (still or [False] * len(samples))]
             out.update({k: torch.from_numpy(v).to(dev)

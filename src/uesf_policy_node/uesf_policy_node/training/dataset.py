@@ -450,10 +450,10 @@ class ChunkBatchSampler:
         return 1 if self.repeats is None else int(self.repeats[ep])
 
     def _samples(self) -> int:
-        return sum(len(c) for c in self.chunks())
+        return sum(len(chunk) * times for chunk, times in self._chunk_times())
 
-    def chunks(self) -> list[list[tuple[int, int]]]:
-        out = []
+    def _chunk_times(self):
+        """(chunk of steps of one episode, times it appears per epoch), in episode order."""
         for ep, n in enumerate(self.lengths):
             for r in range(min(self.stride, n)):
                 steps = list(range(r, n, self.stride))
@@ -461,8 +461,10 @@ class ChunkBatchSampler:
                     chunk = steps[i:i + self.chunk_len]
                     times = self._repeat(ep) * (1 if self.step_repeats is None else
                                                 max(int(self.step_repeats[ep][t]) for t in chunk))
-                    out.extend([(ep, t) for t in chunk] for _ in range(times))
-        return out
+                    yield [(ep, t) for t in chunk], times
+
+    def chunks(self) -> list[list[tuple[int, int]]]:
+        return [list(chunk) for chunk, times in self._chunk_times() for _ in range(times)]
 
     def epoch(self, epoch: int) -> list[list[tuple[int, int]]]:
         """This rank's batches of epoch `epoch`, each a list of (episode, step)."""

@@ -223,28 +223,27 @@ class Trainer:
         self.val_set = ds.ExpertDataset(cfg.val, self.config.window, self.config.num_waypoints,
                                         self.config.history_stride) if cfg.val \
             else None
+        if cfg.hidden_repeat < 1 or int(cfg.hidden_repeat) != cfg.hidden_repeat:
+            raise ValueError(f"--hidden-repeat {cfg.hidden_repeat} must be a whole number >= 1")
         for d in filter(None, (self.train_set, self.val_set)):
             if tuple(d.image_size) != (self.config.image_size, self.config.image_size):
                 raise ds.DatasetError(f"data in {d.directories[0]} is {d.image_size[0]} px but the model takes "
                                       f"{self.config.image_size}: regenerate with gen_data --image-size "
                                       f"{self.config.image_size}")
+            # the options that learn from (or sample by) the simulator's labels
+            needs = [flag for flag, on in (("--aux-heads", self.config.aux_heads),
+                                           ("--memory-bins", self.config.memory_bins),
+                                           ("--hidden-repeat", d is self.train_set and cfg.hidden_repeat != 1)) if on]
             unlabelled = [e.path for e in d.episodes if "target_visible" not in e.labels]
-            if (self.config.aux_heads or self.config.memory_bins) and unlabelled:
-                raise ds.DatasetError(f"the auxiliary and memory heads learn from simulator labels, and "
-                                      f"{len(unlabelled)} episodes in {d.directories[0]} have none (first: "
-                                      f"{unlabelled[0]}): regenerate them with gen_data, or drop --aux-heads "
-                                      "and --memory-bins")
+            if needs and unlabelled:
+                raise ds.DatasetError(f"{', '.join(needs)} need the simulator's labels, and {len(unlabelled)} "
+                                      f"episodes in {d.directories[0]} have none (first: {unlabelled[0]}): "
+                                      f"regenerate them with gen_data, or drop {' and '.join(needs)}")
         repeats = None if cfg.data_repeat is None else \
             [cfg.data_repeat[k] for k in self.train_set.directory_index]
-        step_repeats = None
-        if cfg.hidden_repeat != 1:
-            if cfg.hidden_repeat < 1 or int(cfg.hidden_repeat) != cfg.hidden_repeat:
-                raise ValueError(f"--hidden-repeat {cfg.hidden_repeat} must be a whole number >= 1")
-            if any("target_visible" not in e.labels for e in self.train_set.episodes):
-                raise ds.DatasetError("--hidden-repeat needs data with simulator labels (target_visible): "
-                                      "regenerate it with gen_data")
-            step_repeats = [np.where(np.asarray(e.labels["target_visible"], dtype=bool), 1, int(cfg.hidden_repeat))
-                            for e in self.train_set.episodes]
+        step_repeats = None if cfg.hidden_repeat == 1 else \
+            [np.where(np.asarray(e.labels["target_visible"], dtype=bool), 1, int(cfg.hidden_repeat))
+             for e in self.train_set.episodes]
         self.sampler = ds.ChunkBatchSampler(self.train_set.lengths, self.hp.batch, self.hp.chunk_len,
                                             self.hp.stride, cfg.seed, self.dist.rank, self.dist.world_size,
                                             repeats=repeats, step_repeats=step_repeats)
