@@ -62,9 +62,10 @@ class TeacherConfig:
     # camera last showed it (what the frames explain), "viewpoint" the Expert's way (the nearest
     # place that sees its current position past the walls), "camera" never reads the target's position
     # out of view: the path to the last sighting carried on at its last seen velocity, then a turn on
-    # the spot towards where it was walking (ServoTeacher's docstring)
+    # the spot towards where it was walking (CameraServoTeacher's docstring)
     regain: str = "last-seen"
-    regain_arrive: float = 0.4        # m: "last-seen" hands over to "viewpoint" this close to the point
+    # m: this close to the point "last-seen" hands over to "viewpoint", and "camera" turns on the spot
+    regain_arrive: float = 0.4
 
     def __post_init__(self):
         if not 0.5 <= self.see_range <= 12.0:
@@ -281,7 +282,6 @@ class ServoTeacher(Teacher):
         v, omega = self._safe_command(pose, v, omega, False)   # no target-tracking candidates
         return float(np.clip(v, V_MIN, V_MAX)), float(np.clip(omega, -OMEGA_MAX, OMEGA_MAX))
 
-
     def _camera_regain(self, pose) -> tuple[float, float]:
         """regain "camera": out of view, what the frames so far explain (no target position): the
         map path to the last sighting carried on at the last seen velocity (at most
@@ -332,11 +332,13 @@ class CameraServoTeacher(DistanceServoTeacher):
     (``TeacherConfig(regain="camera")``).
 
     Its parent regains as the Expert does once it reaches the last sighting: the nearest place
-    that sees the target's current position.  In a student's states most out-of-view labels come
-    from that (round 2 on data/g12d2-q14: label |omega| 1.35 rad/s out of view, against 0.31
-    driven, same sign in 0.39 of the steps), and no frame explains them.  Here every command out
-    of view follows from the frames so far: the map path to the last sighting carried on at the
-    target's last seen velocity, then a turn on the spot towards where it was walking."""
+    that sees the target's current position, which no frame explains.  Here every command out of
+    view follows from the frames so far: the map path to the last sighting carried on at the
+    target's last seen velocity, then a turn on the spot towards where it was walking.  First 100
+    follow-only test episodes: TSR 0.55 (the parent 0.66).  In a student's states its out-of-view
+    labels still turn hard (round 1 on data/g13d1-q19: label |omega| 1.24 rad/s against 0.33
+    driven; the parent's 1.35 against 0.31), so the privileged regain was not what made those
+    labels hard (docs/reports/2026-12-21-memory-head-camera-regain.md)."""
 
     def __init__(self, world, spec=None, config: ExpertConfig | None = None, follow_steps: int = FOLLOW_STEPS,
                  found_at: int | None = None, teacher_config: TeacherConfig | None = None):
