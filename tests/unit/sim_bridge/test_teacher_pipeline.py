@@ -405,6 +405,20 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
         val_rows = [r for r in csv.DictReader(fh) if r["phase"] == "val"]
     assert val_rows and all(0.0 <= float(r[f]) <= 1.0 for r in val_rows
                             for f in ("aux_bearing_acc", "aux_memory_bearing_acc", "aux_memory_distance_acc"))
+    # the best checkpoint is picked on the paper's loss (10 L_wp + CE), below the total with the aux terms
+    assert meta["select_on"] == "paper" and meta["state"]["select_on"] == "paper"
+    paper = [float(r["paper_loss"]) for r in val_rows]
+    assert all(p < float(r["loss"]) for p, r in zip(paper, val_rows))
+    assert all(abs(p - (10 * float(r["l_wp"]) + float(r["ce"]))) < 1e-4 for p, r in zip(paper, val_rows))
+    picked = min((p, int(r["step"])) for p, r in zip(paper, val_rows) if int(r["step"]) > 0)
+    assert meta["state"]["best_val"] == pytest.approx(min(paper), rel=1e-4) and \
+        (meta["state"]["best_step"] == picked[1] or picked[0] > paper[0])
+    # a resume that would pick on the other figure is refused in one line
+    capsys.readouterr()
+    assert train.main(["--head", "dual-td", "--data", str(labelled), "--out", str(out), "--resume",
+                       "--select-on", "total", "--freeze-vision", "--steps", "8", "--threads", "1",
+                       "--no-progress"]) == 2
+    assert "resume with --select-on paper" in capsys.readouterr().err
     # the augmentation changes training batches only; validation batches are the cached tokens
     from uesf_policy_node.model.checkpoint import load_checkpoint
     model, tok, cfg = load_checkpoint(out, "cpu")

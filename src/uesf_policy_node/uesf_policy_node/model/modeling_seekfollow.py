@@ -414,6 +414,7 @@ class SeekFollowVLA(nn.Module):
             loss_dict["ce"] = float(ce.detach())
         else:
             loss = l_wp
+        loss_dict["paper_loss"] = float(loss.detach())  # model.md "Losses", before our auxiliary terms
         if self.config.aux_heads and "target_visible" in batch:
             aux, accs = self.aux_loss(out["e_t"], batch)
             loss = loss + self.config.aux_weight * aux

@@ -44,7 +44,7 @@ from ..model.configuration_seekfollow import HEADS
 from ..model.presets import preset_names
 from ..training import dataset as ds
 from .optim import DEFAULT_HPARAMS_FOR, HPARAM_PRESETS, OptimConfig
-from .trainer import STRATEGIES, TrainConfig, Trainer
+from .trainer import SELECT_ON, STRATEGIES, TrainConfig, Trainer
 
 # The CLI's surface: what parse_args returns and main runs.
 __all__ = ["TrainConfig", "Trainer", "main", "parse_args"]
@@ -121,6 +121,10 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--hidden-repeat", type=int, default=1, metavar="K",
                    help="training windows whose current frame does not show the target appear K times per epoch "
                         "(the regain is rare in the data and decides the episode; needs labelled data)")
+    p.add_argument("--select-on", choices=SELECT_ON, default="paper",
+                   help="the validation figure that keeps the best checkpoint and counts patience: paper = the "
+                        "paper's loss (L_wp; dual-td 10 L_wp + CE), total = with the auxiliary and memory terms "
+                        "(default paper)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu | cuda (one GPU per rank under torchrun)")
     p.add_argument("--amp", choices=("auto", "bf16", "none"), default="auto")
@@ -147,6 +151,7 @@ def parse_args(argv=None) -> TrainConfig:
                            token_noise=a.token_noise, token_dropout=a.token_dropout,
                            history_dropout=a.history_dropout, history_dropout_scope=a.history_dropout_scope,
                            memory_bins=a.memory_bins, memory_weight=a.memory_weight, hidden_repeat=a.hidden_repeat,
+                           select_on=a.select_on,
                            grad_accum=a.grad_accum, global_batch=a.global_batch,
                            grad_checkpointing=a.grad_checkpointing, strategy=a.strategy,
                            loader_workers=a.loader_workers,
@@ -169,7 +174,7 @@ def main(argv=None) -> int:
         return 130   # the state was saved (Trainer.fit says where)
     if trainer.dist.main:
         print(f"train: stopped ({state['stopped']}) at step {state['step']} / {trainer.total_steps}, epoch "
-              f"{state['epoch']}, best val {state['best_val']} at step {state['best_step']}, "
+              f"{state['epoch']}, best val ({cfg.select_on} loss) {state['best_val']} at step {state['best_step']}, "
               f"{state['train_seconds']:.0f} s; checkpoint {cfg.out}")
         base = trainer.val_baselines()
         if base is not None:

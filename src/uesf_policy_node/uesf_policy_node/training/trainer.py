@@ -70,13 +70,17 @@ BEST_TMP_DIR = ".best.tmp"
 # the names aux_loss and memory_loss report
 AUX_ACC_FIELDS = tuple(f"aux_{n}_acc" for n in SeekFollowVLA.AUX_NAMES + SeekFollowVLA.MEMORY_NAMES)
 METRIC_FIELDS = ("step", "epoch", "phase", "loss", "l_wp", "ce", "router_acc", "lr", "val_loss",
-                 "samples_per_s", "unique_frames", "wall_s") + AUX_ACC_FIELDS
+                 "samples_per_s", "unique_frames", "wall_s") + AUX_ACC_FIELDS + ("paper_loss",)
+# what picks the best checkpoint and counts patience: the validation mean of
+#   paper: the paper's loss (model.md "Losses": L_wp, dual-td 10 L_wp + CE), our auxiliary terms left out
+#   total: the loss trained on, auxiliary and memory terms included (the only rule before 2026-12-21)
+SELECT_ON = ("paper", "total")
 TRAINER_STATE_VERSION = 1
 STRATEGIES = ("ddp", "fsdp")
 # trainer_state.json's state fields (checkpoint.read_state_json kinds): a wrong type is refused at --resume.
 STATE_KINDS = {"step": "count", "epoch": "count", "batch_in_epoch": "count", "best_val": "number?",
                "best_step": "count?", "bad_validations": "count", "stopped": "str?", "train_seconds": "number",
-               "samples_seen": "count"}
+               "samples_seen": "count", "select_on": "str?"}
 
 
 class _StateView:
@@ -129,6 +133,7 @@ class TrainConfig:
     memory_bins: int | None = None  # add the memory head with this many sectors (None: the --init checkpoint's)
     memory_weight: float | None = None  # None: the checkpoint config's (0.5)
     hidden_repeat: int = 1  # windows whose current frame does not show the target appear this many times per epoch
+    select_on: str = "paper"  # SELECT_ON: the validation figure that keeps the best checkpoint
     dino_path: str | None = None
     siglip_path: str | None = None
     qwen3_path: str | None = None
@@ -191,6 +196,8 @@ class Trainer:
         device = cfg.device
         if device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"--device {device} but CUDA is not available: use --device cpu")
+        if cfg.select_on not in SELECT_ON:
+            raise ValueError(f"--select-on {cfg.select_on!r} must be one of {', '.join(SELECT_ON)}")
         self.dist = init_distributed(device)
         if cfg.strategy == "fsdp" and not self.dist.enabled:
             raise ValueError("--strategy fsdp shards the model over torchrun's ranks: launch with torchrun "
@@ -206,7 +213,8 @@ class Trainer:
         torch.manual_seed(cfg.seed + self.dist.rank)
 
         self.state = {"step": 0, "epoch": 0, "batch_in_epoch": 0, "best_val": None, "best_step": None,
-                      "bad_validations": 0, "stopped": None, "train_seconds": 0.0, "samples_seen": 0}
+                      "bad_validations": 0, "stopped": None, "train_seconds": 0.0, "samples_seen": 0,
+                      "select_on": cfg.select_on}
         if cfg.resume and self.dist.main:
             self._recover_last()   # a kill inside save_last
         if cfg.resume and self.dist.enabled:
@@ -406,7 +414,13 @@ class Trainer:
         if not isinstance(saved.get("state"), dict):
             raise CheckpointError(f"{path} has no \"state\" object: {RESUME_FIX}")
         check_state_fields(path, saved["state"], STATE_KINDS)
+        # a state saved before --select-on existed picked its best on the total loss
+        was = saved["state"].get("select_on") or "total"
+        if was != self.cfg.select_on and saved["state"].get("best_val") is not None:
+            raise CheckpointError(f"{path}: its best checkpoint was picked on the {was} validation loss, not the "
+                                  f"{self.cfg.select_on} one: resume with --select-on {was} or use a new --out")
         self.state.update(saved["state"])
+        self.state["select_on"] = self.cfg.select_on
         rng = self.last / "rng.safetensors"
         try:
             if self.fsdp:
@@ -444,7 +458,7 @@ class Trainer:
                 "token_noise": self.cfg.token_noise, "token_dropout": self.cfg.token_dropout,
                 "history_dropout": self.cfg.history_dropout, "history_dropout_scope": self.cfg.history_dropout_scope,
                 "memory_bins": int(self.config.memory_bins), "memory_weight": float(self.config.memory_weight),
-                "hidden_repeat": int(self.cfg.hidden_repeat),
+                "hidden_repeat": int(self.cfg.hidden_repeat), "select_on": self.cfg.select_on,
                 "data": {"train": self.train_set.summary(), "val": self.val_set.summary() if self.val_set else None,
                          "train_repeat": self.cfg.data_repeat},
                 # val L_wp of predictors that ignore the images: a model that has learnt nothing but
@@ -601,8 +615,9 @@ class Trainer:
         self.model.eval()
         every = self._val_batches()
         batches = every[self.dist.rank::self.dist.world_size]
-        # loss, l_wp, ce, correct router, windows, then per auxiliary head: correct, windows with labels
-        sums = torch.zeros(5 + 2 * len(AUX_ACC_FIELDS), dtype=torch.float64)
+        # loss, l_wp, ce, correct router, windows, then per auxiliary head: correct, windows with labels,
+        # then the paper's loss
+        sums = torch.zeros(6 + 2 * len(AUX_ACC_FIELDS), dtype=torch.float64)
         # Every forward of an FSDP model gathers parameters with all ranks: the ranks with fewer
         # batches run the first one again, uncounted, so that all make the same number of calls.
         pad = math.ceil(len(every) / self.dist.world_size) - len(batches) if self.fsdp else 0
@@ -616,7 +631,8 @@ class Trainer:
             acc = router_accuracy(logits, batch["stage"])
             aux = [x for f in AUX_ACC_FIELDS for x in ((d[f] * n, n) if f in d else (0.0, 0))]
             sums += torch.tensor([d["loss"] * n, d["l_wp"] * n, d.get("ce", 0.0) * n,
-                                  (acc if acc == acc else 0.0) * n, n, *aux], dtype=torch.float64)
+                                  (acc if acc == acc else 0.0) * n, n, *aux, d["paper_loss"] * n],
+                                 dtype=torch.float64)
         if self.dist.enabled:
             import torch.distributed as dist
             t = sums.to(self.device)
@@ -624,7 +640,7 @@ class Trainer:
             sums = t.cpu()
         self.model.train()
         n = max(float(sums[4]), 1.0)
-        return {"loss": float(sums[0]) / n, "l_wp": float(sums[1]) / n,
+        return {"loss": float(sums[0]) / n, "l_wp": float(sums[1]) / n, "paper_loss": float(sums[-1]) / n,
                 "ce": float(sums[2]) / n if self.config.head == "dual-td" else float("nan"),
                 "router_acc": float(sums[3]) / n if self.config.is_dual else float("nan"), "windows": int(n),
                 **{f: float(sums[5 + 2 * i]) / float(sums[6 + 2 * i]) if sums[6 + 2 * i] > 0 else float("nan")
@@ -634,9 +650,10 @@ class Trainer:
         """Validate, keep the best checkpoint, count patience; True = stop early."""
         v = self.validate()
         st = self.state
-        improved = st["best_val"] is None or v["loss"] < st["best_val"]
+        figure = v["paper_loss"] if self.cfg.select_on == "paper" else v["loss"]
+        improved = st["best_val"] is None or figure < st["best_val"]
         if improved:
-            st["best_val"], st["best_step"], st["bad_validations"] = v["loss"], st["step"], 0
+            st["best_val"], st["best_step"], st["bad_validations"] = figure, st["step"], 0
         else:
             st["bad_validations"] += 1
         if self.dist.main:
@@ -824,7 +841,8 @@ def _row(step, epoch, phase, m: dict, lr, val_loss, wall, rate=None, frames=None
     return {"step": step, "epoch": epoch, "phase": phase, "loss": _fmt(m.get("loss")), "l_wp": _fmt(m.get("l_wp")),
             "ce": _fmt(m.get("ce")), "router_acc": _fmt(m.get("router_acc")), "lr": _fmt(lr),
             "val_loss": _fmt(val_loss), "samples_per_s": _fmt(rate), "unique_frames": _fmt(frames),
-            "wall_s": _fmt(round(wall, 1)), **{f: _fmt(m.get(f)) for f in AUX_ACC_FIELDS}}
+            "wall_s": _fmt(round(wall, 1)), **{f: _fmt(m.get(f)) for f in AUX_ACC_FIELDS},
+            "paper_loss": _fmt(m.get("paper_loss"))}
 
 
 def _rmtree(path: Path) -> None:
