@@ -29,8 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..expert.expert import Expert
-from ..expert.teacher import CameraServoTeacher, DistanceServoTeacher, ServoTeacher, Teacher
+from ..expert.teacher import DRIVERS
 from ..ros import ros_runner
 from ..task import episodes as ep
 from ..task import modes
@@ -63,7 +62,12 @@ class ExpertPolicy:
 
     name = "expert"
     needs_frames = False
-    driver_class = Expert   # what drives; the teachers below share the constructor's signature
+
+    @property
+    def driver_class(self):
+        """What drives: teacher.DRIVERS[name] (one table for bench and gen_data); the teachers
+        share the Expert's constructor signature."""
+        return DRIVERS[self.name]
 
     def _make(self, world, spec, limits: EpisodeLimitsConfig):
         return self.driver_class(world, spec, follow_steps=limits.follow_steps,
@@ -81,28 +85,24 @@ class TeacherPolicy(ExpertPolicy):
     """The data teacher (teacher.py): seeks without the hidden target's position."""
 
     name = "teacher"
-    driver_class = Teacher
 
 
 class ServoTeacherPolicy(TeacherPolicy):
     """The teacher with the visual-servo follower (teacher.ServoTeacher)."""
 
     name = "teacher-servo"
-    driver_class = ServoTeacher
 
 
 class DistanceServoTeacherPolicy(TeacherPolicy):
     """The servo teacher whose speed follows the distance alone (teacher.DistanceServoTeacher)."""
 
     name = "teacher-servo-d"
-    driver_class = DistanceServoTeacher
 
 
 class CameraServoTeacherPolicy(TeacherPolicy):
     """The distance servo whose regain reads no target position out of view (teacher.CameraServoTeacher)."""
 
     name = "teacher-servo-c"
-    driver_class = CameraServoTeacher
 
 
 class RandomPolicy:

@@ -50,9 +50,9 @@ import numpy as np
 
 from uesf_policy_node.training import dataset as ds
 
-from ..expert.expert import NUM_WAYPOINTS, Expert, command_waypoints, future_waypoints
+from ..expert.expert import NUM_WAYPOINTS, command_waypoints, future_waypoints
 from ..expert.labels import CLASS_NAMES, FrameLabeler, stack_labels
-from ..expert.teacher import CameraServoTeacher, DistanceServoTeacher, ServoTeacher, Teacher
+from ..expert.teacher import DRIVERS
 from ..task import episodes as ep
 from ..task import modes
 from ..task.metrics import EpisodeLimitsConfig
@@ -76,8 +76,7 @@ SIM_SOURCES = ("task/episodes.py", "task/spec.py", "task/sampling.py", "expert/e
                "expert/follow_planner.py", "cli/gen_data.py")
 # Who drives the data: the camera-imitable teacher (the default: what the policy learns) or the
 # privileged expert (the benchmark's ceiling; its seek uses the hidden target's position).
-TEACHERS = {"teacher": Teacher, "teacher-servo": ServoTeacher, "teacher-servo-d": DistanceServoTeacher,
-            "teacher-servo-c": CameraServoTeacher, "expert": Expert}
+TEACHERS = DRIVERS   # --teacher NAME (the same names as bench --policy)
 DEFAULT_TEACHER = "teacher"
 NOISE_SEED = 6  # mixes the noise of --noise with the episode seed
 DAGGER_SEED = 5  # mixes the on-policy round's teacher/policy coin with the episode seed

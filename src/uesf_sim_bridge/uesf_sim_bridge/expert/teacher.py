@@ -344,3 +344,9 @@ class CameraServoTeacher(DistanceServoTeacher):
                  found_at: int | None = None, teacher_config: TeacherConfig | None = None):
         super().__init__(world, spec, config, follow_steps=follow_steps, found_at=found_at,
                          teacher_config=teacher_config or TeacherConfig(regain="camera"))
+
+
+# The simulator's drivers by the name the CLIs give them: gen_data --teacher and bench --policy
+# (the privileged Expert is the benchmark's ceiling row, the teachers are what the policy imitates).
+DRIVERS = {"expert": Expert, "teacher": Teacher, "teacher-servo": ServoTeacher,
+           "teacher-servo-d": DistanceServoTeacher, "teacher-servo-c": CameraServoTeacher}
