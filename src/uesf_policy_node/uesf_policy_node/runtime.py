@@ -28,7 +28,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from .controller import waypoints_to_velocity
+from .controller import conversion_kwargs, waypoints_to_velocity
 from .model.checkpoint import DEFAULT_CHECKPOINT_DIR, CheckpointError, load_checkpoint
 from .model.configuration_seekfollow import SeekFollowConfig, window_indices
 from .model.modeling_seekfollow import FOLLOW, SEEK, SeekFollowVLA
@@ -230,8 +230,7 @@ class PolicyRuntime:
             if finite:
                 phase = "seek" if a[SEEK] >= a[FOLLOW] else "follow"
         if finite:
-            v, omega = waypoints_to_velocity(wp, cfg.dt, cfg.ctrl_lookahead, cfg.max_linear, cfg.max_angular,
-                                             cfg.min_linear)
+            v, omega = waypoints_to_velocity(wp, **conversion_kwargs(cfg))
         else:
             v, omega = 0.0, 0.0
         return StepResult(v=v, omega=omega, waypoints=wp, phase=phase, router_weights=router, finite=finite,
