@@ -363,6 +363,7 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
                             "--batch", "4", "--val-every", "2", "--threads", "1", "--no-progress"]) == 0
     report = json.loads((perc / "perception.json").read_text())
     assert report["state"]["step"] == 4 and 0.0 <= report["val_metrics"]["class_acc"] <= 1.0
+    assert report["val_metrics"]["person_depth_mae_m"] >= 0.0      # the target is in view: person patches
     assert (perc / "last" / "state.json").is_file() and (perc / "metrics.csv").stat().st_size > 0
     # killed between the two renames of the state swap: --resume takes last.old and goes on
     again = tmp_path / "again"

@@ -249,14 +249,16 @@ class PerceptionTrainer:
 
     @torch.no_grad()
     def validate(self) -> dict:
-        """Patch-class accuracy, person-patch recall and precision, depth error, attribute accuracy."""
+        """Patch-class accuracy, person-patch recall and precision, depth error (all patches, and the
+        true person patches), attribute accuracy."""
         self.model.vision.eval()
         rng = np.random.default_rng(1234)
         items = [self.val_set.frames[i] for i in
                  rng.choice(len(self.val_set), min(self.cfg.val_frames, len(self.val_set)), replace=False)]
         person = self.train_set.classes.index("person")
         tot = {"patches": 0, "correct": 0, "person_true": 0, "person_hit": 0, "person_pred": 0,
-               "depth_abs": 0.0, "attr_n": 0, "attr_correct": np.zeros(len(ATTRIBUTE_FIELDS)), "loss": 0.0}
+               "depth_abs": 0.0, "person_depth_abs": 0.0, "attr_n": 0, "attr_correct": np.zeros(len(ATTRIBUTE_FIELDS)),
+               "loss": 0.0}
         for i in range(0, len(items), 64):
             b = self._tensors(self.val_set.batch(items[i:i + 64]))
             parts = self.heads(patch_tokens(self.model, b["dino"], b["siglip"]))
@@ -268,7 +270,9 @@ class PerceptionTrainer:
             tot["person_pred"] += int((pred == person).sum())
             tot["person_hit"] += int(((pred == person) & (b["class"] == person)).sum())
             depth = torch.expm1(parts[1][..., 0]).reshape(b["depth"].shape)
-            tot["depth_abs"] += float((depth - b["depth"].clamp(0, MAX_DEPTH_M)).abs().sum())
+            err = (depth - b["depth"].clamp(0, MAX_DEPTH_M)).abs()
+            tot["depth_abs"] += float(err.sum())
+            tot["person_depth_abs"] += float(err[b["class"] == person].sum())  # the distance a follower needs
             n, p = parts[0].shape[:2]
             attrs = b["attrs"].reshape(n, len(ATTRIBUTE_FIELDS), p)
             valid = attrs[:, 0] != IGNORE
@@ -281,6 +285,8 @@ class PerceptionTrainer:
                 "person_recall": tot["person_hit"] / max(tot["person_true"], 1),
                 "person_precision": tot["person_hit"] / max(tot["person_pred"], 1),
                 "depth_mae_m": tot["depth_abs"] / tot["patches"],
+                "person_depth_mae_m": (tot["person_depth_abs"] / tot["person_true"] if tot["person_true"]
+                                       else float("nan")),
                 **{f"acc_{f}": float(c) / max(tot["attr_n"], 1)
                    for f, c in zip(ATTRIBUTE_FIELDS, tot["attr_correct"])}}
 
