@@ -420,6 +420,25 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
                        "--select-on", "total", "--freeze-vision", "--steps", "8", "--threads", "1",
                        "--no-progress"]) == 2
     assert "resume with --select-on paper" in capsys.readouterr().err
+    # --vision-from: the towers of another perception run, the policy of --init
+    import torch
+
+    from uesf_policy_node.model.checkpoint import load_checkpoint as load
+    from uesf_policy_node.training.trainer import _swap_vision
+    policy, other = load(out, "cpu")[0], load(again, "cpu")[0]
+    head_before = {k: v.clone() for k, v in policy.state_dict().items() if not k.startswith("vision.")}
+    _swap_vision(policy, str(again))
+    for k, v in policy.state_dict().items():
+        want = other.state_dict()[k] if k.startswith("vision.") else head_before[k]
+        assert torch.equal(v, want), k
+    assert any(not torch.equal(v, load(out, "cpu")[0].state_dict()[k])
+               for k, v in policy.state_dict().items() if k.startswith("vision."))
+    # the data is cached with perc's towers, so training on again's is refused; no --init is refused too
+    for extra in (["--init", str(out), "--vision-from", str(again)], ["--vision-from", str(again)]):
+        assert train.main(["--head", "dual-td", "--data", str(labelled), "--out", str(tmp_path / "swap"),
+                           "--freeze-vision", "--steps", "1", "--threads", "1", "--no-progress", *extra]) == 2
+    err = capsys.readouterr().err
+    assert "give --init too" in err and "encoder" in err
     # the augmentation changes training batches only; validation batches are the cached tokens
     from uesf_policy_node.model.checkpoint import load_checkpoint
     model, tok, cfg = load_checkpoint(out, "cpu")

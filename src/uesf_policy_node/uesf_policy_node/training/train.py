@@ -125,6 +125,9 @@ def parse_args(argv=None) -> TrainConfig:
                    help="the validation figure that keeps the best checkpoint and counts patience: paper = the "
                         "paper's loss (L_wp; dual-td 10 L_wp + CE), total = with the auxiliary and memory terms "
                         "(default paper)")
+    p.add_argument("--vision-from", default=None, metavar="CKPT",
+                   help="with --init: take the towers from this checkpoint (e.g. a longer perception run), "
+                        "keep --init's projector, backbone and heads; cache the data with CKPT")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu | cuda (one GPU per rank under torchrun)")
     p.add_argument("--amp", choices=("auto", "bf16", "none"), default="auto")
@@ -151,7 +154,7 @@ def parse_args(argv=None) -> TrainConfig:
                            token_noise=a.token_noise, token_dropout=a.token_dropout,
                            history_dropout=a.history_dropout, history_dropout_scope=a.history_dropout_scope,
                            memory_bins=a.memory_bins, memory_weight=a.memory_weight, hidden_repeat=a.hidden_repeat,
-                           select_on=a.select_on,
+                           select_on=a.select_on, vision_from=a.vision_from,
                            grad_accum=a.grad_accum, global_batch=a.global_batch,
                            grad_checkpointing=a.grad_checkpointing, strategy=a.strategy,
                            loader_workers=a.loader_workers,

@@ -134,6 +134,7 @@ class TrainConfig:
     memory_weight: float | None = None  # None: the checkpoint config's (0.5)
     hidden_repeat: int = 1  # windows whose current frame does not show the target appear this many times per epoch
     select_on: str = "paper"  # SELECT_ON: the validation figure that keeps the best checkpoint
+    vision_from: str | None = None  # with --init: the towers from this checkpoint (a retrained encoder)
     dino_path: str | None = None
     siglip_path: str | None = None
     qwen3_path: str | None = None
@@ -321,10 +322,14 @@ class Trainer:
             return model, tok
         if cfg.resume:
             raise CheckpointError(f"--resume but {self.last} holds no state: drop --resume to start training")
+        if cfg.vision_from and not cfg.init:
+            raise ValueError("--vision-from replaces the towers of the --init checkpoint: give --init too")
         if cfg.init:
             model, tok, config = load_checkpoint(cfg.init, "cpu")
             if config.head != cfg.head:
                 raise CheckpointError(f"--init {cfg.init} has head {config.head}, not {cfg.head}")
+            if cfg.vision_from:
+                _swap_vision(model, cfg.vision_from)
             return self._with_aux(model, tok)
         paths = {k: v for k, v in (("dino_path", cfg.dino_path), ("siglip_path", cfg.siglip_path),
                                    ("qwen3_path", cfg.qwen3_path)) if v}
@@ -459,6 +464,7 @@ class Trainer:
                 "history_dropout": self.cfg.history_dropout, "history_dropout_scope": self.cfg.history_dropout_scope,
                 "memory_bins": int(self.config.memory_bins), "memory_weight": float(self.config.memory_weight),
                 "hidden_repeat": int(self.cfg.hidden_repeat), "select_on": self.cfg.select_on,
+                "vision_from": self.cfg.vision_from,
                 "data": {"train": self.train_set.summary(), "val": self.val_set.summary() if self.val_set else None,
                          "train_repeat": self.cfg.data_repeat},
                 # val L_wp of predictors that ignore the images: a model that has learnt nothing but
@@ -835,6 +841,20 @@ def _fmt(x) -> str:
     if x is None or (isinstance(x, float) and x != x):
         return ""
     return f"{x:.6g}" if isinstance(x, float) else str(x)
+
+
+def _swap_vision(model, source: str) -> None:
+    """The towers of checkpoint `source` into `model` (the projector, backbone and heads stay):
+    a policy moved onto a retrained encoder.  Both must frame the image alike."""
+    other, _, oc = load_checkpoint(source, "cpu")
+    mc = model.config
+    keys = ("dino_config", "siglip_config", "image_size", "dino_mean", "dino_std", "siglip_mean", "siglip_std",
+            "grid_size")
+    differ = [k for k in keys if getattr(mc, k) != getattr(oc, k)]
+    if differ:
+        raise CheckpointError(f"--vision-from {source}: its towers differ from the --init checkpoint's in "
+                              f"{', '.join(differ)}: use a perception run of the same preset")
+    model.vision.load_state_dict(other.vision.state_dict())
 
 
 def _row(step, epoch, phase, m: dict, lr, val_loss, wall, rate=None, frames=None) -> dict:
