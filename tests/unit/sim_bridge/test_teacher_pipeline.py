@@ -414,6 +414,7 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     picked = min((p, int(r["step"])) for p, r in zip(paper, val_rows) if int(r["step"]) > 0)
     assert meta["state"]["best_val"] == pytest.approx(min(paper), rel=1e-4) and \
         (meta["state"]["best_step"] == picked[1] or picked[0] > paper[0])
+    assert meta["state"]["kept"] == ("best" if picked[0] < paper[0] else "last")
     # a resume that would pick on the other figure is refused in one line
     capsys.readouterr()
     assert train.main(["--head", "dual-td", "--data", str(labelled), "--out", str(out), "--resume",

@@ -176,9 +176,15 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         return 130   # the state was saved (Trainer.fit says where)
     if trainer.dist.main:
+        if state.get("kept") == "last" and cfg.val:
+            kept = (f"no validation beat step 0's ({cfg.select_on} loss {state['best_val']:.6g}), so OUT holds the "
+                    f"last weights (step {state['best_step']})")
+        elif cfg.val:
+            kept = f"best val ({cfg.select_on} loss) {state['best_val']:.6g} at step {state['best_step']}"
+        else:
+            kept = "no validation: the last weights"
         print(f"train: stopped ({state['stopped']}) at step {state['step']} / {trainer.total_steps}, epoch "
-              f"{state['epoch']}, best val ({cfg.select_on} loss) {state['best_val']} at step {state['best_step']}, "
-              f"{state['train_seconds']:.0f} s; checkpoint {cfg.out}")
+              f"{state['epoch']}, {kept}, {state['train_seconds']:.0f} s; checkpoint {cfg.out}")
         base = trainer.val_baselines()
         if base is not None:
             print(f"train: image-blind val L_wp baselines on the same batches: mean waypoints {base['mean']:.4g}, "

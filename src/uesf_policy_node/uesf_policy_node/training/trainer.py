@@ -80,7 +80,7 @@ STRATEGIES = ("ddp", "fsdp")
 # trainer_state.json's state fields (checkpoint.read_state_json kinds): a wrong type is refused at --resume.
 STATE_KINDS = {"step": "count", "epoch": "count", "batch_in_epoch": "count", "best_val": "number?",
                "best_step": "count?", "bad_validations": "count", "stopped": "str?", "train_seconds": "number",
-               "samples_seen": "count", "select_on": "str?"}
+               "samples_seen": "count", "select_on": "str?", "kept": "str?"}
 
 
 class _StateView:
@@ -215,7 +215,7 @@ class Trainer:
 
         self.state = {"step": 0, "epoch": 0, "batch_in_epoch": 0, "best_val": None, "best_step": None,
                       "bad_validations": 0, "stopped": None, "train_seconds": 0.0, "samples_seen": 0,
-                      "select_on": cfg.select_on}
+                      "select_on": cfg.select_on, "kept": None}
         if cfg.resume and self.dist.main:
             self._recover_last()   # a kill inside save_last
         if cfg.resume and self.dist.enabled:
@@ -667,6 +667,7 @@ class Trainer:
                                  wall=time.time() - wall0))
             fh.flush()
         if improved and st["step"] > 0:
+            st["kept"] = "best"
             self.save_best()
         return st["bad_validations"] >= self.hp.patience
 
@@ -777,6 +778,7 @@ class Trainer:
         if self.val_set is None or (finished and no_best[0]):
             # No validation data (or no validation beat the untrained baseline): the last weights.
             st["best_step"] = st["step"]
+            st["kept"] = "last"
             self.save_best()
         self.save_last()
         if self.loader is not None:
