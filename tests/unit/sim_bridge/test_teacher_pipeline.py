@@ -176,6 +176,37 @@ def test_camera_teacher_never_reads_the_target_out_of_view(monkeypatch):
     assert r["outcome"] in ("success", "lost", "final_step_fail")
 
 
+def test_forecast_teacher_extrapolates_what_it_saw_and_never_reads_the_routes(monkeypatch):
+    """teacher-servo-cv: its safety filter forecasts each person at the velocity of the last step,
+    never from the world's routes or exact forecast (which no frame shows)."""
+    from uesf_sim_bridge.cli.bench import BenchConfig, ForecastServoTeacherPolicy, run_episode
+    from uesf_sim_bridge.expert.teacher import ForecastServoTeacher
+
+    forecasts = []
+    cv = ForecastServoTeacher._constant_velocity_forecast
+
+    def spy(self, steps):
+        people = np.asarray(self.world.people_poses(), dtype=float)[:, :2]
+        out = cv(self, steps)
+        forecasts.append((int(self.world.step_count), people, out))
+        return out
+
+    def privileged(self, *a, **k):
+        raise AssertionError("the forecast teacher read where people will walk")
+    monkeypatch.setattr(ForecastServoTeacher, "_constant_velocity_forecast", spy)
+    monkeypatch.setattr(ForecastServoTeacher, "_exact_people", privileged)
+    spec = modes.follow_variant(ep.generate_episode("test", "single", 6))
+    r = run_episode(spec, ForecastServoTeacherPolicy(), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
+        "follow", EpisodeLimitsConfig(follow_steps=30))))
+    assert len(forecasts) >= 10 and r["outcome"] in ("success", "lost", "final_step_fail")
+    for (k0, p0, _), (k1, p1, out) in zip(forecasts, forecasts[1:]):
+        if k1 > k0:   # the velocity since the previous call, per step, carried on
+            step = (p1 - p0) / (k1 - k0)
+            np.testing.assert_allclose(out[0], p1 + step, atol=1e-9)
+            np.testing.assert_allclose(out[-1], p1 + len(out) * step, atol=1e-9)
+    assert any(np.abs(f[2][-1] - f[1]).max() > 0.05 for f in forecasts[1:])   # the target walks
+
+
 def test_on_policy_round_labels_the_drivers_states_with_the_teacher(tmp_path):
     """gen_data --driver: the checkpoint drives (beta 0) or the teacher does (beta 1); either way
     the teacher's command at each visited state is the label, as waypoints the controller inverts."""

@@ -179,9 +179,16 @@ class SafePolicy:
         return state.v, state.omega, phase
 
 
+class ForecastServoTeacherPolicy(TeacherPolicy):
+    """teacher-servo-c whose safety filter forecasts people at constant velocity (teacher.ForecastServoTeacher)."""
+
+    name = "teacher-servo-cv"
+
+
 # Policies that read the simulator, not a checkpoint (run in-process only).
 SIM_POLICY_CLASSES = {p.name: p for p in (ExpertPolicy, TeacherPolicy, ServoTeacherPolicy,
-                                          DistanceServoTeacherPolicy, CameraServoTeacherPolicy)}
+                                          DistanceServoTeacherPolicy, CameraServoTeacherPolicy,
+                                          ForecastServoTeacherPolicy)}
 SIM_POLICIES = (*SIM_POLICY_CLASSES, "random")
 
 

@@ -250,6 +250,19 @@ class Expert:
             out[:] = people[None, :, :2] + np.arange(1, steps + 1)[:, None, None] * vel[None]
         return out
 
+    def _constant_velocity_forecast(self, steps: int) -> np.ndarray:
+        """(T, N, 2): every person walks on at the velocity it had since the previous call (what
+        two frames show), with no knowledge of its route, pauses or turns."""
+        people = np.asarray(self.world.people_poses(), dtype=float)[:, :2]         # (N, 2)
+        now = int(self.world.step_count)
+        prev = getattr(self, "_cv_last", None)
+        if prev is not None and len(prev[1]) == len(people) and now > prev[0]:
+            vel = (people - prev[1]) / (now - prev[0])                             # per step
+        else:
+            vel = np.zeros_like(people)
+        self._cv_last = (now, people.copy())
+        return people[None] + np.arange(1, steps + 1)[:, None, None] * vel[None]
+
     def _candidates(self, v0: float, omega0: float) -> np.ndarray:
         """(C, 3): (v, omega) for the first phase, then speed v2 while tracking; nominal first.
         The omega grid includes omega0, so speed-only changes are candidates too."""

@@ -43,6 +43,9 @@ from .expert import OMEGA_MAX, V_MAX, V_MIN, Expert, ExpertConfig
 HALF_HFOV_RAD = math.radians(robot_mod.HFOV_DEG / 2.0)
 UNSEEN_FAR_M = 1e6   # where the safety filter places a target that has not been seen yet
 REGAIN_MODES = ("last-seen", "viewpoint", "camera")
+# what the people-safety filter assumes people will do: "exact" (the Expert's: their routes, pauses
+# and turns, which no frame shows) or "constant-velocity" (each walks on as it walked the last step)
+FORECAST_MODES = ("exact", "constant-velocity")
 # regain "camera": the last sighting is carried on at the target's last seen walking velocity for at
 # most this long (a person keeps walking for a second or two where they were going)
 CAMERA_EXTRAPOLATE_S = 1.5
@@ -66,6 +69,7 @@ class TeacherConfig:
     regain: str = "last-seen"
     # m: this close to the point "last-seen" hands over to "viewpoint", and "camera" turns on the spot
     regain_arrive: float = 0.4
+    forecast: str = "exact"           # FORECAST_MODES: the people-safety filter's forecast
 
     def __post_init__(self):
         if not 0.5 <= self.see_range <= 12.0:
@@ -81,6 +85,8 @@ class TeacherConfig:
             raise ValueError(f"regain {self.regain!r}: use one of {REGAIN_MODES}")
         if self.regain_arrive <= 0:
             raise ValueError("regain_arrive must be > 0 m")
+        if self.forecast not in FORECAST_MODES:
+            raise ValueError(f"forecast {self.forecast!r}: use one of {FORECAST_MODES}")
 
 
 def in_camera_view(world, pose, torso, line_of_sight: bool, see_range: float) -> bool:
@@ -196,9 +202,10 @@ class Teacher(Expert):
         return self._explore(pose)
 
     def _predict_people(self, steps: int) -> np.ndarray:
-        """The Expert's people forecast for the safety filter, without the target until it has
-        been seen: its position is not known before (it is treated as far away)."""
-        future = super()._predict_people(steps)
+        """The safety filter's people forecast (the Expert's, or at constant velocity: TeacherConfig.forecast),
+        without the target until it has been seen: its position is not known before (it is treated as far away)."""
+        future = self._constant_velocity_forecast(steps) if self.tcfg.forecast == "constant-velocity" \
+            else super()._predict_people(steps)
         if not self.seen:
             future = future.copy()
             future[:, 0] = UNSEEN_FAR_M
@@ -346,7 +353,21 @@ class CameraServoTeacher(DistanceServoTeacher):
                          teacher_config=teacher_config or TeacherConfig(regain="camera"))
 
 
+class ForecastServoTeacher(CameraServoTeacher):
+    """CameraServoTeacher whose people-safety filter forecasts every person at constant velocity
+    (``TeacherConfig(regain="camera", forecast="constant-velocity")``) instead of the Expert's
+    exact routes.  With the exact forecast the filter holds the robot still when the target is
+    about to turn back or pause, which no frame shows: teacher-servo-c commands v < 0.2 m/s on 54 %
+    of its facing steps at 2.6-3.0 m, where its law asks for 1.2 (2026-12-21 perception report)."""
+
+    def __init__(self, world, spec=None, config: ExpertConfig | None = None, follow_steps: int = FOLLOW_STEPS,
+                 found_at: int | None = None, teacher_config: TeacherConfig | None = None):
+        super().__init__(world, spec, config, follow_steps=follow_steps, found_at=found_at,
+                         teacher_config=teacher_config or TeacherConfig(regain="camera", forecast="constant-velocity"))
+
+
 # The simulator's drivers by the name the CLIs give them: gen_data --teacher and bench --policy
 # (the privileged Expert is the benchmark's ceiling row, the teachers are what the policy imitates).
 DRIVERS = {"expert": Expert, "teacher": Teacher, "teacher-servo": ServoTeacher,
-           "teacher-servo-d": DistanceServoTeacher, "teacher-servo-c": CameraServoTeacher}
+           "teacher-servo-d": DistanceServoTeacher, "teacher-servo-c": CameraServoTeacher,
+           "teacher-servo-cv": ForecastServoTeacher}
