@@ -94,3 +94,13 @@ def make_expert_episode(tmp_path_factory, name: str):
     out = tmp_path_factory.mktemp(name) / "data"
     shutil.copytree(_EXPERT_EPISODE, out)
     return out
+
+
+def load_benchmark(name: str):
+    """benchmarks/NAME.py as a module (the benchmarks are scripts, not a package)."""
+    import importlib.util
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

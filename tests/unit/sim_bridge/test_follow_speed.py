@@ -3,24 +3,16 @@ by distance, with the slope of v on the distance."""
 from __future__ import annotations
 
 import csv
-import importlib.util
-from pathlib import Path
 
 import pytest
+
+from helpers import load_benchmark
 
 FIELDS = ("step", "stage", "facing", "target_distance_m", "v")
 
 
-def _module():
-    path = Path(__file__).resolve().parents[3] / "benchmarks" / "follow_speed.py"
-    spec = importlib.util.spec_from_file_location("follow_speed", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_speed_by_distance(tmp_path, capsys):
-    fs = _module()
+    fs = load_benchmark("follow_speed")
     # a driver with v = 1.5 (d - 1.6) while facing; a seek step and an unfaced step that break the law
     rows = [(0, 0, 1, 2.5, 0.0), (1, 1, 0, 2.5, 0.0)] + \
         [(i + 2, 1, 1, d, 1.5 * (d - 1.6)) for i, d in enumerate((1.7, 1.9, 2.0, 2.4, 2.8, 3.2))]

@@ -3,20 +3,13 @@ the side the target was last seen on."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 from pathlib import Path
 
 import pytest
 
+from helpers import load_benchmark
+
 FIELDS = ("step", "v", "omega", "target_bearing_deg", "line_of_sight")
-
-
-def _module():
-    path = Path(__file__).resolve().parents[3] / "benchmarks" / "regain_spells.py"
-    spec = importlib.util.spec_from_file_location("regain_spells", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _write(path: Path, rows) -> None:
@@ -28,7 +21,7 @@ def _write(path: Path, rows) -> None:
 
 
 def test_spells_regained_and_lost(tmp_path, capsys):
-    rs = _module()
+    rs = load_benchmark("regain_spells")
     # seen on the left (+20 deg), occluded for 3 steps turning left, seen, then off the cone for good
     _write(tmp_path / "a.csv", [(0.5, 0.0, 20, 1), (0.4, 0.5, 20, 0), (0.4, 0.5, 30, 0), (0.4, -0.5, 30, 0),
                                 (0.5, 0.0, -10, 1), (0.2, 1.0, -60, 1), (0.2, 1.0, -70, 1)])
