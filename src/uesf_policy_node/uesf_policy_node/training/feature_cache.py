@@ -36,14 +36,18 @@ CACHE_DTYPE = np.float16   # halves the cache; the tokens' spread is far inside 
 ENCODE_BATCH = 64          # frames per forward of the towers
 
 
+def encoder_settings(cfg) -> dict:
+    """The config fields that, with the towers' weights, decide a frame's tokens."""
+    return {"dino": cfg.dino_config, "siglip": cfg.siglip_config, "image_size": cfg.image_size,
+            "dino_mean": cfg.dino_mean, "dino_std": cfg.dino_std, "siglip_mean": cfg.siglip_mean,
+            "siglip_std": cfg.siglip_std, "grid": cfg.grid_size, "fine": cfg.fine_tokens,
+            "coarse": cfg.coarse_tokens}
+
+
 def encoder_hash(model) -> str:
     """sha256 (16 hex) of everything that decides a frame's tokens."""
-    cfg = model.config
     h = hashlib.sha256()
-    h.update(json.dumps({"dino": cfg.dino_config, "siglip": cfg.siglip_config, "image_size": cfg.image_size,
-                         "dino_mean": cfg.dino_mean, "dino_std": cfg.dino_std, "siglip_mean": cfg.siglip_mean,
-                         "siglip_std": cfg.siglip_std, "grid": cfg.grid_size, "fine": cfg.fine_tokens,
-                         "coarse": cfg.coarse_tokens}, sort_keys=True, default=str).encode())
+    h.update(json.dumps(encoder_settings(model.config), sort_keys=True, default=str).encode())
     for name, tensor in sorted(model.vision.state_dict().items()):
         h.update(name.encode())
         h.update(tensor.detach().to("cpu", torch.float32).contiguous().numpy().tobytes())

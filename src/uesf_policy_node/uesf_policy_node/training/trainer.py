@@ -848,11 +848,10 @@ def _fmt(x) -> str:
 def _swap_vision(model, source: str) -> None:
     """The towers of checkpoint `source` into `model` (the projector, backbone and heads stay):
     a policy moved onto a retrained encoder.  Both must frame the image alike."""
+    from ..training.feature_cache import encoder_settings
     other, _, oc = load_checkpoint(source, "cpu")
-    mc = model.config
-    keys = ("dino_config", "siglip_config", "image_size", "dino_mean", "dino_std", "siglip_mean", "siglip_std",
-            "grid_size")
-    differ = [k for k in keys if getattr(mc, k) != getattr(oc, k)]
+    mine, theirs = encoder_settings(model.config), encoder_settings(oc)
+    differ = [k for k in mine if mine[k] != theirs[k]]
     if differ:
         raise CheckpointError(f"--vision-from {source}: its towers differ from the --init checkpoint's in "
                               f"{', '.join(differ)}: use a perception run of the same preset")

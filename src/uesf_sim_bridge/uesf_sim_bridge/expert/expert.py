@@ -149,7 +149,7 @@ class Expert:
         self.stage = 0 if found_at is None else 1
         self.found_at = found_at         # world step count at which found first held
         self._last_target = None
-        self._last_people = None
+        self._cv_last = None             # (step_count, (N, 2) positions) of the last constant-velocity forecast
         self._forecast = None            # (step_count at t, PeopleForecast, (T, N, 2) standing-robot positions)
         self.planner = None
         if hasattr(world, "people_forecast"):
@@ -230,24 +230,19 @@ class Expert:
         exact = self._exact_people(steps)
         if exact is not None:
             return exact
-        people = np.asarray(self.world.people_poses(), dtype=float)               # (N, 3)
-        prev = self._last_people if self._last_people is not None \
-            and len(self._last_people) == len(people) else people
-        self._last_people = people.copy()
+        people = self.world.people_poses()
         routes = self.world.remaining_routes() if hasattr(self.world, "remaining_routes") else None
+        if routes is None or len(routes) != len(people):
+            return self._constant_velocity_forecast(steps)
         dt = self.world.dt
         out = np.empty((steps, len(people), 2))
-        if routes is not None and len(routes) == len(people):
-            speeds = np.asarray(self.world.people_speeds(), dtype=float)          # (N,)
-            pauses = np.asarray(self.world.people_pause_left(), dtype=float)      # (N,) s
-            for i, route in enumerate(routes):
-                route = np.asarray(route, dtype=float).reshape(-1, 2)
-                wait = min(int(math.ceil(pauses[i] / dt)), steps)                  # steps still paused
-                walk = _advance_along(route[0], route[1:], speeds[i] * dt, steps - wait)
-                out[:, i] = np.vstack([np.repeat(route[:1], wait, axis=0), walk]) if wait else walk
-        else:
-            vel = people[:, :2] - prev[:, :2]                                      # per step
-            out[:] = people[None, :, :2] + np.arange(1, steps + 1)[:, None, None] * vel[None]
+        speeds = np.asarray(self.world.people_speeds(), dtype=float)              # (N,)
+        pauses = np.asarray(self.world.people_pause_left(), dtype=float)          # (N,) s
+        for i, route in enumerate(routes):
+            route = np.asarray(route, dtype=float).reshape(-1, 2)
+            wait = min(int(math.ceil(pauses[i] / dt)), steps)                      # steps still paused
+            walk = _advance_along(route[0], route[1:], speeds[i] * dt, steps - wait)
+            out[:, i] = np.vstack([np.repeat(route[:1], wait, axis=0), walk]) if wait else walk
         return out
 
     def _constant_velocity_forecast(self, steps: int) -> np.ndarray:
@@ -255,7 +250,7 @@ class Expert:
         two frames show), with no knowledge of its route, pauses or turns."""
         people = np.asarray(self.world.people_poses(), dtype=float)[:, :2]         # (N, 2)
         now = int(self.world.step_count)
-        prev = getattr(self, "_cv_last", None)
+        prev = self._cv_last
         if prev is not None and len(prev[1]) == len(people) and now > prev[0]:
             vel = (people - prev[1]) / (now - prev[0])                             # per step
         else:
