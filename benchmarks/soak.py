@@ -14,7 +14,10 @@ names):
   (rss_mb_series) and the growth over the second half reported, which tells a leak (it
   keeps growing) from a plateau;
 - control tick jitter: intervals between the policy's commands (/cmd_vel_in),
-  p50 / p99 / max (goal: no tick later than 150 ms);
+  p50 / p99 / max (goal: no tick later than 150 ms), the camera's intervals beside
+  them, and each late tick with the frames that arrived inside it: with none, the
+  world stood still too (the bridge builds the next episode's world; the node's
+  timer runs on sim time), with some, the controller itself was late;
 - camera, scan and command rates;
 - messages recorded vs published: per stamped topic, the stamps this script
   received after the bag's first one against the bag's count, and how many of
@@ -27,6 +30,7 @@ tests/integration/test_soak.py runs a short version.
 from __future__ import annotations
 
 import argparse
+import bisect
 import json
 import os
 import shutil
@@ -54,11 +58,31 @@ STOP_TIMEOUT_S = 20.0
 STAMPED_TOPICS = ("/camera/image_raw", "/scan")
 RECORD_TOPICS = (*STAMPED_TOPICS, "/cmd_vel", "/cmd_vel_in", "/odom", "/clock")
 PAGE_KB = 1                       # VmRSS is reported in kB
+LATE_MS = 150.0                   # the issue's bound on a control tick
 
 
 def percentile(xs: list[float], q: float) -> float:
     s = sorted(xs)
     return s[min(len(s) - 1, int(round(q / 100.0 * (len(s) - 1))))] if s else float("nan")
+
+
+def gap_stats(times: list[float], late_ms: float = LATE_MS) -> dict:
+    """p50 / p99 / max of the intervals between arrival times [s], in ms, and how many exceed late_ms."""
+    gaps = [(b - a) * 1e3 for a, b in zip(times, times[1:])]
+    return {"p50": statistics.median(gaps) if gaps else float("nan"), "p99": percentile(gaps, 99),
+            "max": max(gaps) if gaps else float("nan"), f"over_{late_ms:.0f}ms": sum(1 for g in gaps if g > late_ms),
+            "n": len(gaps)}
+
+
+def late_gaps(ticks: list[float], frames: list[float], late_ms: float = LATE_MS) -> list[tuple[float, float, int]]:
+    """(start [s], length [ms], camera frames that arrived inside it) of every tick interval over late_ms.
+    A late tick with no frame inside is one where the world stood still too (the bridge builds the
+    next episode's world, sim time and the node's timer wait); one with frames is the controller's."""
+    out = []
+    for a, b in zip(ticks, ticks[1:]):
+        if (b - a) * 1e3 > late_ms:
+            out.append((a, (b - a) * 1e3, bisect.bisect_left(frames, b) - bisect.bisect_right(frames, a)))
+    return out
 
 
 def group_rss_mb(pgid: int) -> float:
@@ -221,7 +245,7 @@ def run(minutes: float, work: Path, warmup_s: float = WARMUP_S) -> dict:
         ours = {k: list(v) for k, v in listener.stamps.items()}
     window = t_end - t_start
     ticks = [t for t in arrivals["/cmd_vel_in"] if t_start <= t <= t_end]
-    gaps_ms = [(b - a) * 1e3 for a, b in zip(ticks, ticks[1:])]
+    frames = [t for t in arrivals["/camera/image_raw"] if t_start <= t <= t_end]
     rates = {k: sum(1 for t in v if t_start <= t <= t_end) / window for k, v in arrivals.items()}
     try:
         recorded, counts = bag_stamps(bag)
@@ -241,10 +265,9 @@ def run(minutes: float, work: Path, warmup_s: float = WARMUP_S) -> dict:
         "rss_mb_growth": {n: rss_end[n] - rss_start[n] for n in rss_start},
         "rss_mb_growth_second_half": {n: _second_half_growth(series[n]) for n in series},
         "rss_mb_series": series, "warmup_s": warmup_s,
-        "tick_ms": {"p50": statistics.median(gaps_ms) if gaps_ms else float("nan"),
-                    "p99": percentile(gaps_ms, 99),
-                    "max": max(gaps_ms) if gaps_ms else float("nan"),
-                    "over_150ms": sum(1 for g in gaps_ms if g > 150.0), "n": len(gaps_ms)},
+        "tick_ms": gap_stats(ticks),
+        "frame_ms": gap_stats(frames),
+        "late_ticks": [{"at_s": a - t_start, "ms": ms, "frames_inside": n} for a, ms, n in late_gaps(ticks, frames)],
         "rates_hz": rates, "recorded_vs_published": compare, "bag_counts": counts,
         "bag_opens": bag_ok, "bag_error": bag_error, "exit_codes": codes,
         "load_average": os.getloadavg()[0],
@@ -273,6 +296,13 @@ def main(argv: list[str] | None = None) -> int:
     t = out["tick_ms"]
     print(f"  control ticks (policy commands): p50 {t['p50']:.1f} ms  p99 {t['p99']:.1f} ms  "
           f"max {t['max']:.1f} ms  over 150 ms: {t['over_150ms']} of {t['n']}")
+    f = out["frame_ms"]
+    print(f"  camera frames (bridge): p50 {f['p50']:.1f} ms  p99 {f['p99']:.1f} ms  "
+          f"max {f['max']:.1f} ms  over 150 ms: {f['over_150ms']} of {f['n']}")
+    late = out["late_ticks"]
+    running = [g for g in late if g["frames_inside"] > 0]
+    print(f"  late ticks: {len(running)} while camera frames kept coming (the controller's), "
+          f"{len(late) - len(running)} while the bridge sent none (the world stood still)")
     print("  rates: " + ", ".join(f"{k} {v:.2f} Hz" for k, v in out["rates_hz"].items()))
     for topic, c in out["recorded_vs_published"].items():
         print(f"  {topic}: recorded {c['recorded']} / published {c['published']} "

@@ -25,6 +25,8 @@ def test_short_soak_records_everything_and_stops_cleanly(repo_root, tmp_path):
         # subscriber is the lower bound: a slow reader can lose KEEP_LAST samples)
         assert c["published"] > 0 and c["missing"] == 0, (topic, c)
         assert c["recorded"] >= c["published"], (topic, c)
-    assert res["tick_ms"]["n"] > 0                       # the policy drove through the monitor
+    assert res["tick_ms"]["n"] > 0 and res["frame_ms"]["n"] > 0   # the policy drove through the monitor
+    for late in res["late_ticks"]:                       # each late tick says whether the world ran
+        assert late["ms"] > 150.0 and late["frames_inside"] >= 0
     assert res["rates_hz"]["/cmd_vel"] > 0
     assert all(len(points) >= 2 for points in res["rss_mb_series"].values())   # start and end at least

@@ -207,6 +207,47 @@ def test_forecast_teacher_extrapolates_what_it_saw_and_never_reads_the_routes(mo
     assert any(np.abs(f[2][-1] - f[1]).max() > 0.05 for f in forecasts[1:])   # the target walks
 
 
+def test_yield_teacher_slows_for_the_people_it_sees_and_keeps_its_steering(monkeypatch):
+    """teacher-servo-r (safety "yield"): the fastest speed up to the nominal one that keeps every
+    person in view reactive_radius away, each walking on as it walks; the nominal steering kept."""
+    from uesf_sim_bridge.expert.teacher import ReactiveServoTeacher
+    spec = modes.follow_variant(ep.generate_episode("test", "single", 6))
+    world = ep.build_world(spec, image_size=(32, 32))
+    teacher = ReactiveServoTeacher(world, spec)
+    pose = tuple(float(x) for x in world.robot_pose())
+    ahead = np.array([math.cos(pose[2]), math.sin(pose[2])])
+    steps = int(round(teacher.tcfg.reactive_horizon / world.dt))
+
+    def walking(start_m: float, speed: float):      # one person on the robot's heading, walking along it
+        xy = np.asarray(pose[:2]) + ahead * start_m
+        t = np.arange(1, steps + 1)[:, None] * world.dt
+        return lambda n: (xy + ahead * speed * t)[:n, None, :]
+    monkeypatch.setattr(teacher, "_seen_people", lambda pose: np.array([0]))
+    monkeypatch.setattr(teacher, "_constant_velocity_forecast", walking(2.0, 1.0))
+    assert teacher._yield_command(pose, 1.0, 0.3) == (1.0, 0.3)          # walking away: the servo's command
+    monkeypatch.setattr(teacher, "_constant_velocity_forecast", walking(1.5, 0.0))
+    v, omega = teacher._yield_command(pose, 1.0, 0.0)                    # standing 1.5 m ahead
+    assert omega == 0.0 and 0.2 < v <= (1.5 - teacher.tcfg.reactive_radius) / teacher.tcfg.reactive_horizon
+    monkeypatch.setattr(teacher, "_constant_velocity_forecast", walking(2.0, -1.0))
+    assert teacher._yield_command(pose, 1.0, 0.3) == (pytest.approx(-0.3), 0.3)   # coming at it: back off
+    monkeypatch.setattr(teacher, "_seen_people", lambda pose: np.array([], dtype=int))
+    assert teacher._yield_command(pose, 1.0, 0.3) == (1.0, 0.3)          # nobody in view: nothing changes
+
+
+def test_yield_teacher_never_reads_where_people_will_walk(monkeypatch):
+    from uesf_sim_bridge.cli.bench import BenchConfig, ReactiveServoTeacherPolicy, run_episode
+    from uesf_sim_bridge.expert.teacher import ReactiveServoTeacher
+
+    def privileged(self, *a, **k):
+        raise AssertionError("the yield teacher read where people will walk")
+    monkeypatch.setattr(ReactiveServoTeacher, "_exact_people", privileged)
+    monkeypatch.setattr(ReactiveServoTeacher, "_predict_people", privileged)
+    spec = modes.follow_variant(ep.generate_episode("test", "single", 6))
+    r = run_episode(spec, ReactiveServoTeacherPolicy(), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
+        "follow", EpisodeLimitsConfig(follow_steps=30))))
+    assert r["outcome"] in ("success", "lost", "final_step_fail")
+
+
 def test_on_policy_round_labels_the_drivers_states_with_the_teacher(tmp_path):
     """gen_data --driver: the checkpoint drives (beta 0) or the teacher does (beta 1); either way
     the teacher's command at each visited state is the label, as waypoints the controller inverts."""

@@ -296,6 +296,23 @@ def test_people_step_aside_only_into_free_space():
     assert min(ys) > 0.4 - SIDESTEP_MAX + 0.2       # the wall stopped the sidestep short
 
 
+def test_a_walker_whose_offset_runs_into_an_obstacle_squeezes_back_and_never_jumps():
+    # Stepped aside 0.75 m, the route now passes an obstacle on that side: the offset shrinks by at
+    # most SQUEEZE_SPEED * dt per step (before, it fell to half or none at once: up to 0.8 m in one
+    # step, into a robot beside the walker).
+    from uesf_sim_bridge.world.people.walker import SQUEEZE_SPEED, sidestep_offsets
+    dt, offset = 0.1, np.array([[0.0, -SIDESTEP_MAX]])
+    blocked = lambda pts: np.abs(np.asarray(pts)[:, 1] - 4.0) < 0.2   # noqa: E731 - only near the route is free
+    sizes = []
+    for k in range(12):
+        base = np.array([[2.0 + 0.1 * k, 4.0]])
+        offset = sidestep_offsets(offset, base + offset, base, np.zeros(1), None, dt, blocked)
+        sizes.append(float(np.hypot(*offset[0])))
+    steps = -np.diff([SIDESTEP_MAX, *sizes])
+    assert np.all(steps <= SQUEEZE_SPEED * dt + 1e-9) and np.all(steps > 0)   # back towards the route, smoothly
+    assert sizes[-1] < 0.2                                                      # and onto it
+
+
 def test_planner_rollouts_with_the_servo_lag_track_the_simulated_base():
     # The follow planner rolls commands out with the base's first-order velocity lag
     # (robot.SERVO_TAU_*): in open floor its positions stay within a few cm of the

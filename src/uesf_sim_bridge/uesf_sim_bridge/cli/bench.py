@@ -185,10 +185,17 @@ class ForecastServoTeacherPolicy(TeacherPolicy):
     name = "teacher-servo-cv"
 
 
+class ReactiveServoTeacherPolicy(TeacherPolicy):
+    """teacher-servo-c that yields to the people the camera shows instead of the safety filter
+    (teacher.ReactiveServoTeacher)."""
+
+    name = "teacher-servo-r"
+
+
 # Policies that read the simulator, not a checkpoint (run in-process only).
 SIM_POLICY_CLASSES = {p.name: p for p in (ExpertPolicy, TeacherPolicy, ServoTeacherPolicy,
                                           DistanceServoTeacherPolicy, CameraServoTeacherPolicy,
-                                          ForecastServoTeacherPolicy)}
+                                          ForecastServoTeacherPolicy, ReactiveServoTeacherPolicy)}
 SIM_POLICIES = (*SIM_POLICY_CLASSES, "random")
 
 

@@ -46,6 +46,10 @@ REGAIN_MODES = ("last-seen", "viewpoint", "camera")
 # what the people-safety filter assumes people will do: "exact" (the Expert's: their routes, pauses
 # and turns, which no frame shows) or "constant-velocity" (each walks on as it walked the last step)
 FORECAST_MODES = ("exact", "constant-velocity")
+# how the teacher keeps clear of people: "filter" (the Expert's people-safety filter: candidate commands
+# scored against the forecast) or "yield" (only people the camera shows, each walking on the way it walks
+# now; the fastest speed at the nominal steering that keeps them all reactive_radius away: ReactiveServoTeacher)
+SAFETY_MODES = ("filter", "yield")
 # regain "camera": the last sighting is carried on at the target's last seen walking velocity for at
 # most this long (a person keeps walking for a second or two where they were going)
 CAMERA_EXTRAPOLATE_S = 1.5
@@ -70,6 +74,13 @@ class TeacherConfig:
     # m: this close to the point "last-seen" hands over to "viewpoint", and "camera" turns on the spot
     regain_arrive: float = 0.4
     forecast: str = "exact"           # FORECAST_MODES: the people-safety filter's forecast
+    safety: str = "filter"            # SAFETY_MODES
+    reactive_radius: float = 0.8      # m: safety "yield" keeps every person it sees at least this far
+    reactive_horizon: float = 2.0     # s: over which safety "yield" checks that distance
+    reactive_speeds: int = 16         # speeds tried from the nominal one down to V_MIN
+    # with no safe speed at the nominal steering: also every (v, omega) of the Expert's candidate grid,
+    # the one nearest the nominal command among the safe ones (or the safest), e.g. turning away
+    reactive_turn: bool = False
 
     def __post_init__(self):
         if not 0.5 <= self.see_range <= 12.0:
@@ -87,6 +98,12 @@ class TeacherConfig:
             raise ValueError("regain_arrive must be > 0 m")
         if self.forecast not in FORECAST_MODES:
             raise ValueError(f"forecast {self.forecast!r}: use one of {FORECAST_MODES}")
+        if self.safety not in SAFETY_MODES:
+            raise ValueError(f"safety {self.safety!r}: use one of {SAFETY_MODES}")
+        if not 0.5 < self.reactive_radius <= 3.0:
+            raise ValueError(f"reactive_radius {self.reactive_radius} m: use (0.5, 3] (above the collision distance)")
+        if not 0.0 < self.reactive_horizon <= 10.0 or self.reactive_speeds < 2:
+            raise ValueError("reactive_horizon must be in (0, 10] s and reactive_speeds >= 2")
 
 
 def in_camera_view(world, pose, torso, line_of_sight: bool, see_range: float) -> bool:
@@ -210,6 +227,51 @@ class Teacher(Expert):
             future = future.copy()
             future[:, 0] = UNSEEN_FAR_M
         return future
+
+    def _safe_command(self, pose, v0: float, omega0: float, visible: bool) -> tuple[float, float]:
+        """TeacherConfig.safety: the Expert's people-safety filter, or the camera's "yield" rule."""
+        if self.tcfg.safety == "yield":
+            return self._yield_command(pose, v0, omega0)
+        return super()._safe_command(pose, v0, omega0, visible)
+
+    def _seen_people(self, pose) -> np.ndarray:
+        """Indices of the people the camera shows now (torso inside the HFOV, within see_range, unblocked)."""
+        torsos = np.asarray(self.world.torso_points(), dtype=float)                 # (N, 3)
+        cam = np.asarray(self.world.camera_pose()[0], dtype=float).reshape(-1)[:3]
+        cam_pose = (float(cam[0]), float(cam[1]), float(pose[2]))
+        return np.array([i for i, t in enumerate(torsos)
+                         if math.hypot(t[0] - cam[0], t[1] - cam[1]) <= self.tcfg.see_range
+                         and abs(bearing(cam_pose, t[:2])) <= HALF_HFOV_RAD and self.world.line_of_sight(cam, t)],
+                        dtype=int)
+
+    def _yield_command(self, pose, v0: float, omega0: float) -> tuple[float, float]:
+        """Safety "yield": keep the nominal steering and take the fastest speed from v0 down to V_MIN
+        whose straight rollout keeps every person the camera shows reactive_radius away over
+        reactive_horizon, each person walking on as it walked the last step (what its facing and
+        two frames show); with none, the speed that keeps them farthest.  People out of the camera's
+        view are not looked at."""
+        cfg = self.tcfg
+        steps = max(1, int(round(cfg.reactive_horizon / self.world.dt)))
+        future = self._constant_velocity_forecast(steps)   # every step, so its velocities are one step old
+        seen = self._seen_people(pose)
+        if not len(seen):
+            return v0, omega0
+        vs = np.linspace(v0, V_MIN, cfg.reactive_speeds) if v0 > V_MIN else np.array([v0])
+        cands = np.stack([vs, np.full_like(vs, omega0), vs], axis=1)
+        traj, _ = self._rollout(pose, cands, steps, switch=steps)                 # (C, T, 2)
+        dmin = np.linalg.norm(traj[:, :, None, :] - future[None][:, :, seen], axis=-1).min(axis=(1, 2))
+        safe = np.flatnonzero(dmin >= cfg.reactive_radius)
+        if len(safe) or not cfg.reactive_turn:
+            k = int(safe[0]) if len(safe) else int(np.argmax(dmin))
+            return float(vs[k]), float(omega0)
+        grid = self._candidates(v0, omega0)
+        traj, _ = self._rollout(pose, grid, steps, switch=steps)
+        dmin = np.linalg.norm(traj[:, :, None, :] - future[None][:, :, seen], axis=-1).min(axis=(1, 2))
+        walls = self._wall_steps(traj[:, :max(1, int(round(self.cfg.wall_horizon / self.world.dt)))])
+        dev = ((grid[:, 0] - v0) / (V_MAX - V_MIN)) ** 2 + ((grid[:, 1] - omega0) / (2 * OMEGA_MAX)) ** 2
+        safe = np.flatnonzero((dmin >= cfg.reactive_radius) & (walls == 0))
+        k = int(safe[np.argmin(dev[safe])]) if len(safe) else int(np.argmax(dmin - 10.0 * (walls > 0)))
+        return float(grid[k, 0]), float(grid[k, 1])
 
     # ------------------------------------------------------------------ API
     def act(self) -> tuple[float, float]:
@@ -366,8 +428,24 @@ class ForecastServoTeacher(CameraServoTeacher):
                          teacher_config=teacher_config or TeacherConfig(regain="camera", forecast="constant-velocity"))
 
 
+class ReactiveServoTeacher(CameraServoTeacher):
+    """CameraServoTeacher that keeps clear of people by what the camera shows
+    (``TeacherConfig(regain="camera", forecast="constant-velocity", safety="yield")``): no
+    candidate search, no forecast of routes.  The servo's steering stays; its speed is the
+    fastest one up to the servo's that keeps every person in view ``reactive_radius`` away over
+    ``reactive_horizon``, each walking on as it walks now (``Teacher._yield_command``).  A target
+    that turns back towards the robot makes it back off while facing her; one that walks away is
+    followed at the servo's law."""
+
+    def __init__(self, world, spec=None, config: ExpertConfig | None = None, follow_steps: int = FOLLOW_STEPS,
+                 found_at: int | None = None, teacher_config: TeacherConfig | None = None):
+        super().__init__(world, spec, config, follow_steps=follow_steps, found_at=found_at,
+                         teacher_config=teacher_config or TeacherConfig(regain="camera", forecast="constant-velocity",
+                                                                        safety="yield"))
+
+
 # The simulator's drivers by the name the CLIs give them: gen_data --teacher and bench --policy
 # (the privileged Expert is the benchmark's ceiling row, the teachers are what the policy imitates).
 DRIVERS = {"expert": Expert, "teacher": Teacher, "teacher-servo": ServoTeacher,
            "teacher-servo-d": DistanceServoTeacher, "teacher-servo-c": CameraServoTeacher,
-           "teacher-servo-cv": ForecastServoTeacher}
+           "teacher-servo-cv": ForecastServoTeacher, "teacher-servo-r": ReactiveServoTeacher}

@@ -36,6 +36,9 @@ AVOID_HALF_ANGLE = math.radians(75.0)
 SIDESTEP_SPEED = 0.6            # m/s
 SIDESTEP_MAX = 0.75             # m
 RETURN_SPEED = 0.3              # m/s
+# m/s: how fast a walker whose offset runs into a wall or furniture (its route turns through a door)
+# moves back towards its route; it may brush the obstacle for a few steps, it never jumps
+SQUEEZE_SPEED = 1.0
 
 
 def sidestep_offsets(offset: np.ndarray, prev_xy: np.ndarray, base: np.ndarray, yaw: np.ndarray,
@@ -70,10 +73,15 @@ def sidestep_offsets(offset: np.ndarray, prev_xy: np.ndarray, base: np.ndarray, 
         want = np.where(ahead[..., None], step, np.where(near[..., None], offset, want))   # beside: hold
     if free_at is None:
         return want
-    # the first free choice: the wanted offset, the current one, half of it, none
-    out = np.zeros_like(offset)
+    # the first free choice: the wanted offset, the current one, the current one moved back towards the
+    # route by SQUEEZE_SPEED; with none free that last one anyway: a walker never jumps (before, the
+    # offset fell to half or none at once, up to 0.8 m in one step, into a robot beside it)
+    n = np.hypot(offset[..., 0], offset[..., 1])
+    squeeze = SQUEEZE_SPEED * dt
+    squeezed = offset * np.where(n <= squeeze, 0.0, 1.0 - squeeze / np.maximum(n, 1e-12))[..., None]
+    out = squeezed.copy()
     todo = np.ones(offset.shape[:-1], dtype=bool)
-    for cand in (want, offset, 0.5 * offset):
+    for cand in (want, offset, squeezed):
         zero = ~cand.any(axis=-1)
         ok = zero.copy()
         ask = todo & ~zero
