@@ -192,10 +192,17 @@ class ReactiveServoTeacherPolicy(TeacherPolicy):
     name = "teacher-servo-r"
 
 
+class ShortHorizonServoTeacherPolicy(TeacherPolicy):
+    """teacher-servo-c whose people-safety filter looks 1 s ahead, not 2.5 s (teacher.ShortHorizonServoTeacher)."""
+
+    name = "teacher-servo-h"
+
+
 # Policies that read the simulator, not a checkpoint (run in-process only).
 SIM_POLICY_CLASSES = {p.name: p for p in (ExpertPolicy, TeacherPolicy, ServoTeacherPolicy,
                                           DistanceServoTeacherPolicy, CameraServoTeacherPolicy,
-                                          ForecastServoTeacherPolicy, ReactiveServoTeacherPolicy)}
+                                          ForecastServoTeacherPolicy, ReactiveServoTeacherPolicy,
+                                          ShortHorizonServoTeacherPolicy)}
 SIM_POLICIES = (*SIM_POLICY_CLASSES, "random")
 
 
