@@ -193,7 +193,7 @@ class ReactiveServoTeacherPolicy(TeacherPolicy):
 
 
 class ShortHorizonServoTeacherPolicy(TeacherPolicy):
-    """teacher-servo-c whose people-safety filter looks 1 s ahead, not 2.5 s (teacher.ShortHorizonServoTeacher)."""
+    """teacher-servo-c whose people-safety filter looks 1.5 s ahead, not 2.5 s (teacher.ShortHorizonServoTeacher)."""
 
     name = "teacher-servo-h"
 

@@ -430,17 +430,18 @@ class ForecastServoTeacher(CameraServoTeacher):
 
 
 # teacher-servo-h's look-ahead of the people-safety filter [s] (the Expert's is 2.5 s)
-SHORT_HORIZON_S = 1.0
+SHORT_HORIZON_S = 1.5
 
 
 class ShortHorizonServoTeacher(CameraServoTeacher):
     """CameraServoTeacher whose people-safety filter looks SHORT_HORIZON_S ahead instead of the
     Expert's 2.5 s (``ExpertConfig.horizon``): it still scores commands against where people will
-    walk, but only a second ahead, where what the frames show (a person turning, stopping, coming
-    back) already tells it.  With 2.5 s the filter holds the robot still seconds before the target
+    walk, but only 1.5 s ahead, where what the frames show (a person turning, stopping, coming
+    back) mostly tells it.  With 2.5 s the filter holds the robot still seconds before the target
     turns back, which no frame explains (teacher-servo-c: v < 0.2 m/s on 54 % of its facing steps at
-    2.6-3.0 m).  First 50 follow-only test episodes: TSR 0.60, CR 0.04, in-view slope of v on the
-    distance 1.05 (correlation 0.92), against teacher-servo-c's 0.56, 0.00, 0.81 (0.74)."""
+    2.6-3.0 m).  First 50 follow-only test episodes: TSR 0.58, CR 0.00, in-view slope of v on the
+    distance 1.04 (correlation 0.91), against teacher-servo-c's 0.56, 0.00, 0.81 (0.74); with a
+    1.0 s look-ahead 0.60, CR 0.04, 1.05 (0.92)."""
 
     def __init__(self, world, spec=None, config: ExpertConfig | None = None, follow_steps: int = FOLLOW_STEPS,
                  found_at: int | None = None, teacher_config: TeacherConfig | None = None):
