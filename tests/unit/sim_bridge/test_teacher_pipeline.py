@@ -234,6 +234,23 @@ def test_yield_teacher_slows_for_the_people_it_sees_and_keeps_its_steering(monke
     assert teacher._yield_command(pose, 1.0, 0.3) == (1.0, 0.3)          # nobody in view: nothing changes
 
 
+def test_short_horizon_teacher_is_the_camera_servo_with_a_shorter_safety_look_ahead():
+    """teacher-servo-h: teacher-servo-c's follow law, regain and filter, the filter's rollouts
+    SHORT_HORIZON_S long; gen_data --teacher and bench --policy know it by one name."""
+    import dataclasses
+
+    from uesf_sim_bridge.cli.bench import make_policy
+    from uesf_sim_bridge.cli.gen_data import TEACHERS
+    from uesf_sim_bridge.expert.teacher import SHORT_HORIZON_S, CameraServoTeacher, ShortHorizonServoTeacher
+    spec = modes.follow_variant(ep.generate_episode("test", "single", 6))
+    world = ep.build_world(spec, image_size=(32, 32))
+    h, c = ShortHorizonServoTeacher(world, spec, found_at=0), CameraServoTeacher(world, spec, found_at=0)
+    assert h.cfg.horizon == SHORT_HORIZON_S < c.cfg.horizon
+    assert dataclasses.replace(h.cfg, horizon=c.cfg.horizon) == c.cfg and h.tcfg == c.tcfg
+    assert TEACHERS["teacher-servo-h"] is ShortHorizonServoTeacher
+    assert make_policy("teacher-servo-h").driver_class is ShortHorizonServoTeacher
+
+
 def test_yield_teacher_never_reads_where_people_will_walk(monkeypatch):
     from uesf_sim_bridge.cli.bench import BenchConfig, ReactiveServoTeacherPolicy, run_episode
     from uesf_sim_bridge.expert.teacher import ReactiveServoTeacher
