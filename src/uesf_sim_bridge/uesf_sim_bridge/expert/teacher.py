@@ -21,7 +21,9 @@ seek actions depend only on what the robot has observed and on the instruction
   Expert does (the follow planner), whose commands keep the target in the
   camera's cone and at ~1.7-2 m: what the frames show.
 
-The Expert's people-safety filter (``_safe_command``) stays on in both phases.
+The Expert's people-safety filter (``_safe_command``) stays on in both phases
+(``TeacherConfig.safety = "filter"``; "yield" replaces it with a rule that only
+slows for the people the camera shows, ``ReactiveServoTeacher``).
 
     teacher = Teacher(world, spec, follow_steps=limits.follow_steps)
     v, omega = teacher.act()         # before each world.step
@@ -81,6 +83,7 @@ class TeacherConfig:
     reactive_speeds: int = 16         # speeds tried from the nominal one down to V_MIN
     # with no safe speed at the nominal steering: also every (v, omega) of the Expert's candidate grid,
     # the one nearest the nominal command among the safe ones (or the safest), e.g. turning away
+    # (first 50 follow-only test episodes: CR 0.34 with it, 0.20 without)
     reactive_turn: bool = False
 
     def __post_init__(self):
@@ -245,6 +248,11 @@ class Teacher(Expert):
                          and abs(bearing(cam_pose, t[:2])) <= HALF_HFOV_RAD and self.world.line_of_sight(cam, t)],
                         dtype=int)
 
+    @staticmethod
+    def _nearest_approach(traj: np.ndarray, future: np.ndarray) -> np.ndarray:
+        """(C,) the least distance of each rollout (C, T, 2) to any forecast person (T, N, 2)."""
+        return np.linalg.norm(traj[:, :, None, :] - future[None], axis=-1).min(axis=(1, 2))
+
     def _yield_command(self, pose, v0: float, omega0: float) -> tuple[float, float]:
         """Safety "yield": keep the nominal steering and take the fastest speed from v0 down to V_MIN
         whose straight rollout keeps every person the camera shows reactive_radius away over
@@ -260,14 +268,14 @@ class Teacher(Expert):
         vs = np.linspace(v0, V_MIN, cfg.reactive_speeds) if v0 > V_MIN else np.array([v0])
         cands = np.stack([vs, np.full_like(vs, omega0), vs], axis=1)
         traj, _ = self._rollout(pose, cands, steps, switch=steps)                 # (C, T, 2)
-        dmin = np.linalg.norm(traj[:, :, None, :] - future[None][:, :, seen], axis=-1).min(axis=(1, 2))
+        dmin = self._nearest_approach(traj, future[:, seen])
         safe = np.flatnonzero(dmin >= cfg.reactive_radius)
         if len(safe) or not cfg.reactive_turn:
             k = int(safe[0]) if len(safe) else int(np.argmax(dmin))
             return float(vs[k]), float(omega0)
         grid = self._candidates(v0, omega0)
         traj, _ = self._rollout(pose, grid, steps, switch=steps)
-        dmin = np.linalg.norm(traj[:, :, None, :] - future[None][:, :, seen], axis=-1).min(axis=(1, 2))
+        dmin = self._nearest_approach(traj, future[:, seen])
         walls = self._wall_steps(traj[:, :max(1, int(round(self.cfg.wall_horizon / self.world.dt)))])
         dev = ((grid[:, 0] - v0) / (V_MAX - V_MIN)) ** 2 + ((grid[:, 1] - omega0) / (2 * OMEGA_MAX)) ** 2
         safe = np.flatnonzero((dmin >= cfg.reactive_radius) & (walls == 0))
@@ -441,7 +449,8 @@ class ShortHorizonServoTeacher(CameraServoTeacher):
     turns back, which no frame explains (teacher-servo-c: v < 0.2 m/s on 54 % of its facing steps at
     2.6-3.0 m).  First 50 follow-only test episodes: TSR 0.58, CR 0.00, in-view slope of v on the
     distance 1.04 (correlation 0.91), against teacher-servo-c's 0.56, 0.00, 0.81 (0.74); with a
-    1.0 s look-ahead 0.60, CR 0.04, 1.05 (0.92)."""
+    1.0 s look-ahead 0.60, CR 0.04, 1.05 (0.92).  First 100: TSR 0.59 [0.49, 0.68], CR 0.01, FR 0.72
+    (teacher-servo-c 0.55, 0.01, 0.68).  The data of runs/q26 (2026-12-21 teacher-horizon report)."""
 
     def __init__(self, world, spec=None, config: ExpertConfig | None = None, follow_steps: int = FOLLOW_STEPS,
                  found_at: int | None = None, teacher_config: TeacherConfig | None = None):
@@ -456,7 +465,9 @@ class ReactiveServoTeacher(CameraServoTeacher):
     fastest one up to the servo's that keeps every person in view ``reactive_radius`` away over
     ``reactive_horizon``, each walking on as it walks now (``Teacher._yield_command``).  A target
     that turns back towards the robot makes it back off while facing her; one that walks away is
-    followed at the servo's law."""
+    followed at the servo's law.  First 50 follow-only test episodes: TSR 0.46, CR 0.20: backing at
+    0.3 m/s does not outrun a target that walks back where she cannot step aside (a hallway), so it
+    is not a data teacher (2026-12-21 teacher-horizon report)."""
 
     def __init__(self, world, spec=None, config: ExpertConfig | None = None, follow_steps: int = FOLLOW_STEPS,
                  found_at: int | None = None, teacher_config: TeacherConfig | None = None):
