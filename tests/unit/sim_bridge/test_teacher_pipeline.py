@@ -176,10 +176,24 @@ def test_camera_teacher_never_reads_the_target_out_of_view(monkeypatch):
     assert r["outcome"] in ("success", "lost", "final_step_fail")
 
 
+def _run_blind_to_routes(monkeypatch, teacher_cls, policy, names: tuple[str, ...]) -> dict:
+    """A 30-step follow-only episode (test-single-0006) with the named methods of teacher_cls raising:
+    the privileged forecasts that a camera teacher must never read."""
+    from uesf_sim_bridge.cli.bench import BenchConfig, run_episode
+
+    def privileged(self, *a, **k):
+        raise AssertionError(f"{teacher_cls.__name__} read where people will walk")
+    for name in names:
+        monkeypatch.setattr(teacher_cls, name, privileged)
+    spec = modes.follow_variant(ep.generate_episode("test", "single", 6))
+    return run_episode(spec, policy, BenchConfig(image_size=(32, 32), limits=modes.limits_for(
+        "follow", EpisodeLimitsConfig(follow_steps=30))))
+
+
 def test_forecast_teacher_extrapolates_what_it_saw_and_never_reads_the_routes(monkeypatch):
     """teacher-servo-cv: its safety filter forecasts each person at the velocity of the last step,
     never from the world's routes or exact forecast (which no frame shows)."""
-    from uesf_sim_bridge.cli.bench import BenchConfig, ForecastServoTeacherPolicy, run_episode
+    from uesf_sim_bridge.cli.bench import ForecastServoTeacherPolicy
     from uesf_sim_bridge.expert.teacher import ForecastServoTeacher
 
     forecasts = []
@@ -191,13 +205,8 @@ def test_forecast_teacher_extrapolates_what_it_saw_and_never_reads_the_routes(mo
         forecasts.append((int(self.world.step_count), people, out))
         return out
 
-    def privileged(self, *a, **k):
-        raise AssertionError("the forecast teacher read where people will walk")
     monkeypatch.setattr(ForecastServoTeacher, "_constant_velocity_forecast", spy)
-    monkeypatch.setattr(ForecastServoTeacher, "_exact_people", privileged)
-    spec = modes.follow_variant(ep.generate_episode("test", "single", 6))
-    r = run_episode(spec, ForecastServoTeacherPolicy(), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
-        "follow", EpisodeLimitsConfig(follow_steps=30))))
+    r = _run_blind_to_routes(monkeypatch, ForecastServoTeacher, ForecastServoTeacherPolicy(), ("_exact_people",))
     assert len(forecasts) >= 10 and r["outcome"] in ("success", "lost", "final_step_fail")
     for (k0, p0, _), (k1, p1, out) in zip(forecasts, forecasts[1:]):
         if k1 > k0:   # the velocity since the previous call, per step, carried on
@@ -252,16 +261,10 @@ def test_short_horizon_teacher_is_the_camera_servo_with_a_shorter_safety_look_ah
 
 
 def test_yield_teacher_never_reads_where_people_will_walk(monkeypatch):
-    from uesf_sim_bridge.cli.bench import BenchConfig, ReactiveServoTeacherPolicy, run_episode
+    from uesf_sim_bridge.cli.bench import ReactiveServoTeacherPolicy
     from uesf_sim_bridge.expert.teacher import ReactiveServoTeacher
-
-    def privileged(self, *a, **k):
-        raise AssertionError("the yield teacher read where people will walk")
-    monkeypatch.setattr(ReactiveServoTeacher, "_exact_people", privileged)
-    monkeypatch.setattr(ReactiveServoTeacher, "_predict_people", privileged)
-    spec = modes.follow_variant(ep.generate_episode("test", "single", 6))
-    r = run_episode(spec, ReactiveServoTeacherPolicy(), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
-        "follow", EpisodeLimitsConfig(follow_steps=30))))
+    r = _run_blind_to_routes(monkeypatch, ReactiveServoTeacher, ReactiveServoTeacherPolicy(),
+                             ("_exact_people", "_predict_people"))
     assert r["outcome"] in ("success", "lost", "final_step_fail")
 
 
