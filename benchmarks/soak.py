@@ -15,9 +15,9 @@ names):
   keeps growing) from a plateau;
 - control tick jitter: intervals between the policy's commands (/cmd_vel_in),
   p50 / p99 / max (goal: no tick later than 150 ms), the camera's intervals beside
-  them, and each late tick with the frames that arrived inside it: with none, the
-  world stood still too (the bridge builds the next episode's world; the node's
-  timer runs on sim time), with some, the controller itself was late;
+  them, and each late tick with the longest camera interval around it: over
+  150 ms too, the world stood still (the bridge builds the next episode's world;
+  the node's timer runs on sim time), under it the controller itself was late;
 - camera, scan and command rates;
 - messages recorded vs published: per stamped topic, the stamps this script
   received after the bag's first one against the bag's count, and how many of
@@ -74,14 +74,19 @@ def gap_stats(times: list[float], late_ms: float = LATE_MS) -> dict:
             "n": len(gaps)}
 
 
-def late_gaps(ticks: list[float], frames: list[float], late_ms: float = LATE_MS) -> list[tuple[float, float, int]]:
-    """(start [s], length [ms], camera frames that arrived inside it) of every tick interval over late_ms.
-    A late tick with no frame inside is one where the world stood still too (the bridge builds the
-    next episode's world, sim time and the node's timer wait); one with frames is the controller's."""
+def late_gaps(ticks: list[float], frames: list[float], late_ms: float = LATE_MS) -> list[tuple[float, float, float]]:
+    """(start [s], length [ms], the longest camera interval overlapping it [ms]) of every tick interval
+    over late_ms.  When that camera interval is over late_ms too, the world stood still (the bridge
+    builds the next episode's world; sim time and the node's timer wait): the command followed the
+    frames.  When it is not, frames kept coming and the controller itself was late."""
     out = []
     for a, b in zip(ticks, ticks[1:]):
-        if (b - a) * 1e3 > late_ms:
-            out.append((a, (b - a) * 1e3, bisect.bisect_left(frames, b) - bisect.bisect_right(frames, a)))
+        if (b - a) * 1e3 <= late_ms:
+            continue
+        lo, hi = max(0, bisect.bisect_right(frames, a) - 1), min(len(frames), bisect.bisect_left(frames, b) + 1)
+        around = frames[lo:hi]
+        longest = max(((y - x) * 1e3 for x, y in zip(around, around[1:])), default=float("nan"))
+        out.append((a, (b - a) * 1e3, longest))
     return out
 
 
@@ -267,7 +272,8 @@ def run(minutes: float, work: Path, warmup_s: float = WARMUP_S) -> dict:
         "rss_mb_series": series, "warmup_s": warmup_s,
         "tick_ms": gap_stats(ticks),
         "frame_ms": gap_stats(frames),
-        "late_ticks": [{"at_s": a - t_start, "ms": ms, "frames_inside": n} for a, ms, n in late_gaps(ticks, frames)],
+        "late_ticks": [{"at_s": a - t_start, "ms": ms, "camera_gap_ms": cam}
+                       for a, ms, cam in late_gaps(ticks, frames)],
         "rates_hz": rates, "recorded_vs_published": compare, "bag_counts": counts,
         "bag_opens": bag_ok, "bag_error": bag_error, "exit_codes": codes,
         "load_average": os.getloadavg()[0],
@@ -300,9 +306,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  camera frames (bridge): p50 {f['p50']:.1f} ms  p99 {f['p99']:.1f} ms  "
           f"max {f['max']:.1f} ms  over 150 ms: {f['over_150ms']} of {f['n']}")
     late = out["late_ticks"]
-    running = [g for g in late if g["frames_inside"] > 0]
-    print(f"  late ticks: {len(running)} while camera frames kept coming (the controller's), "
-          f"{len(late) - len(running)} while the bridge sent none (the world stood still)")
+    paused = [g for g in late if g["camera_gap_ms"] > LATE_MS]
+    print(f"  late ticks: {len(paused)} with a camera gap over 150 ms around them (the world stood still), "
+          f"{len(late) - len(paused)} while frames kept coming (the controller's)")
     print("  rates: " + ", ".join(f"{k} {v:.2f} Hz" for k, v in out["rates_hz"].items()))
     for topic, c in out["recorded_vs_published"].items():
         print(f"  {topic}: recorded {c['recorded']} / published {c['published']} "

@@ -27,6 +27,6 @@ def test_short_soak_records_everything_and_stops_cleanly(repo_root, tmp_path):
         assert c["recorded"] >= c["published"], (topic, c)
     assert res["tick_ms"]["n"] > 0 and res["frame_ms"]["n"] > 0   # the policy drove through the monitor
     for late in res["late_ticks"]:                       # each late tick says whether the world ran
-        assert late["ms"] > 150.0 and late["frames_inside"] >= 0
+        assert late["ms"] > 150.0 and late["camera_gap_ms"] > 0
     assert res["rates_hz"]["/cmd_vel"] > 0
     assert all(len(points) >= 2 for points in res["rss_mb_series"].values())   # start and end at least

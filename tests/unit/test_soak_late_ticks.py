@@ -1,0 +1,18 @@
+"""benchmarks/soak.py's late-tick split: a late command around a pause of the camera is the world's
+(the bridge built the next episode), one while frames kept coming is the controller's."""
+from __future__ import annotations
+
+import pytest
+
+from helpers import load_benchmark
+
+
+def test_late_ticks_are_split_by_the_camera_around_them():
+    soak = load_benchmark("soak")
+    ticks = [0.0, 0.1, 0.2, 0.6, 0.7, 1.2]                       # two gaps over 150 ms
+    frames = [0.05, 0.15, 0.55, 0.65, 0.75, 0.85, 0.95, 1.05, 1.15]  # a 400 ms pause, then every 100 ms
+    (a0, ms0, cam0), (a1, ms1, cam1) = soak.late_gaps(ticks, frames)
+    assert (a0, a1) == (0.2, 0.7) and ms0 == pytest.approx(400) and ms1 == pytest.approx(500)
+    assert cam0 == pytest.approx(400) and cam1 == pytest.approx(100)
+    stats = soak.gap_stats(ticks)
+    assert stats["n"] == 5 and stats["over_150ms"] == 2 and stats["max"] == pytest.approx(500)
