@@ -242,11 +242,10 @@ class Teacher(Expert):
         """Indices of the people the camera shows now (torso inside the HFOV, within see_range, unblocked)."""
         torsos = np.asarray(self.world.torso_points(), dtype=float)                 # (N, 3)
         cam = np.asarray(self.world.camera_pose()[0], dtype=float).reshape(-1)[:3]
-        cam_pose = (float(cam[0]), float(cam[1]), float(pose[2]))
+        # the cone and range first (in_camera_view, the target's test), the ray cast only inside them
         return np.array([i for i, t in enumerate(torsos)
-                         if math.hypot(t[0] - cam[0], t[1] - cam[1]) <= self.tcfg.see_range
-                         and abs(bearing(cam_pose, t[:2])) <= HALF_HFOV_RAD and self.world.line_of_sight(cam, t)],
-                        dtype=int)
+                         if in_camera_view(self.world, pose, t, True, self.tcfg.see_range)
+                         and self.world.line_of_sight(cam, t)], dtype=int)
 
     @staticmethod
     def _nearest_approach(traj: np.ndarray, future: np.ndarray) -> np.ndarray:
