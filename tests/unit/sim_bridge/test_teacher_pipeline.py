@@ -260,6 +260,26 @@ def test_short_horizon_teacher_is_the_camera_servo_with_a_shorter_safety_look_ah
     assert make_policy("teacher-servo-h").driver_class is ShortHorizonServoTeacher
 
 
+def test_braking_teacher_never_speeds_up_to_dodge():
+    """teacher-servo-b: teacher-servo-h whose people-safety filter only chooses among commands no
+    faster than the servo's own (or standing still when the servo backs off); the nominal stays first."""
+    from uesf_sim_bridge.cli.bench import make_policy
+    from uesf_sim_bridge.cli.gen_data import TEACHERS
+    from uesf_sim_bridge.expert.teacher import BrakingServoTeacher, ShortHorizonServoTeacher
+    spec = modes.follow_variant(ep.generate_episode("test", "single", 6))
+    world = ep.build_world(spec, image_size=(32, 32))
+    b, h = BrakingServoTeacher(world, spec, found_at=0), ShortHorizonServoTeacher(world, spec, found_at=0)
+    assert b.cfg == h.cfg and b.tcfg == h.tcfg
+    for v0, omega0 in ((-0.3, 0.4), (0.0, -0.2), (0.5, 0.1)):
+        cb, ch = b._candidates(v0, omega0), h._candidates(v0, omega0)
+        assert tuple(cb[0]) == (v0, omega0, v0)
+        assert cb[:, 0].max() <= max(v0, 0.0) + 1e-9 < ch[:, 0].max()
+        assert set(map(tuple, cb)) <= set(map(tuple, ch))            # a subset: only the faster ones go
+        assert np.isclose(cb[:, 1], omega0).any() and np.isclose(cb[:, 0], min(v0, 0.0)).any()
+    assert TEACHERS["teacher-servo-b"] is BrakingServoTeacher
+    assert make_policy("teacher-servo-b").driver_class is BrakingServoTeacher
+
+
 def test_yield_teacher_never_reads_where_people_will_walk(monkeypatch):
     from uesf_sim_bridge.cli.bench import ReactiveServoTeacherPolicy
     from uesf_sim_bridge.expert.teacher import ReactiveServoTeacher

@@ -198,11 +198,17 @@ class ShortHorizonServoTeacherPolicy(TeacherPolicy):
     name = "teacher-servo-h"
 
 
+class BrakingServoTeacherPolicy(TeacherPolicy):
+    """teacher-servo-h whose people-safety filter only brakes, never speeds up (teacher.BrakingServoTeacher)."""
+
+    name = "teacher-servo-b"
+
+
 # Policies that read the simulator, not a checkpoint (run in-process only).
 SIM_POLICY_CLASSES = {p.name: p for p in (ExpertPolicy, TeacherPolicy, ServoTeacherPolicy,
                                           DistanceServoTeacherPolicy, CameraServoTeacherPolicy,
                                           ForecastServoTeacherPolicy, ReactiveServoTeacherPolicy,
-                                          ShortHorizonServoTeacherPolicy)}
+                                          ShortHorizonServoTeacherPolicy, BrakingServoTeacherPolicy)}
 SIM_POLICIES = (*SIM_POLICY_CLASSES, "random")
 
 

@@ -457,6 +457,24 @@ class ShortHorizonServoTeacher(CameraServoTeacher):
                          follow_steps=follow_steps, found_at=found_at, teacher_config=teacher_config)
 
 
+class BrakingServoTeacher(ShortHorizonServoTeacher):
+    """teacher-servo-h whose people-safety filter may only brake: its candidate commands are
+    those no faster than the servo's own command (or than standing still, when the servo backs
+    off).  It slows, stops, backs off and turns, but never speeds up past a person.
+
+    Why: with the target closer than 0.65 m, teacher-servo-h drives forward in 11 % of its own
+    states (g15) and in 31 % of the states its students lead it into (data/g15d1-q26; 1.2 m/s
+    with a hard turn: a dodge past her that its exact forecast of her route makes safe).  The
+    students copy the burst without the forecast: 8 of runs/q27's 11 collisions in the first 50
+    follow-only test episodes come at 0.5-0.6 m right after the command flips from backing off
+    (-0.2 m/s) to forward (+0.2 to +0.9 m/s).  First 50 follow-only test episodes: TSR 0.58,
+    CR 0.04, FR 0.72 (teacher-servo-h 0.58, 0.00); 2026-12-21 braking-teacher report."""
+
+    def _candidates(self, v0: float, omega0: float) -> np.ndarray:
+        cands = super()._candidates(v0, omega0)
+        return cands[cands[:, 0] <= max(v0, 0.0) + 1e-9]          # the nominal (first) is kept
+
+
 class ReactiveServoTeacher(CameraServoTeacher):
     """CameraServoTeacher that keeps clear of people by what the camera shows
     (``TeacherConfig(regain="camera", forecast="constant-velocity", safety="yield")``): no
@@ -480,4 +498,4 @@ class ReactiveServoTeacher(CameraServoTeacher):
 DRIVERS = {"expert": Expert, "teacher": Teacher, "teacher-servo": ServoTeacher,
            "teacher-servo-d": DistanceServoTeacher, "teacher-servo-c": CameraServoTeacher,
            "teacher-servo-cv": ForecastServoTeacher, "teacher-servo-r": ReactiveServoTeacher,
-           "teacher-servo-h": ShortHorizonServoTeacher}
+           "teacher-servo-h": ShortHorizonServoTeacher, "teacher-servo-b": BrakingServoTeacher}
