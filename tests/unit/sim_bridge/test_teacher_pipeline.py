@@ -77,14 +77,14 @@ def test_teacher_finds_and_follows_a_single_person():
 def test_servo_teacher_follows_without_the_planner(monkeypatch):
     """The visual-servo teacher follows a single person (follow-only) with its reactive law
     alone: the follow planner, which forecasts where people will walk, is never asked."""
-    from uesf_sim_bridge.cli.bench import BenchConfig, ServoTeacherPolicy, run_episode
+    from uesf_sim_bridge.cli.bench import BenchConfig, TeacherPolicy, run_episode
     from uesf_sim_bridge.expert import follow_planner
 
     def refuse(*args, **kwargs):
         raise AssertionError("the servo teacher asked the follow planner")
     monkeypatch.setattr(follow_planner.FollowPlanner, "act", refuse)
     spec = modes.follow_variant(ep.generate_episode("test", "single", 0))
-    res = run_episode(spec, ServoTeacherPolicy(), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
+    res = run_episode(spec, TeacherPolicy("teacher-servo"), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
         "follow", EpisodeLimitsConfig(follow_steps=60))))
     assert res["found_step"] == 0 and res["outcome"] == "success", res
 
@@ -92,7 +92,7 @@ def test_servo_teacher_follows_without_the_planner(monkeypatch):
 def test_distance_servo_teacher_speed_follows_the_distance_alone():
     """teacher-servo-d: in view, v = gain * (d - distance) whatever the target's speed (what one
     frame shows); the feed-forward servo's v moves with that speed.  It still follows a person."""
-    from uesf_sim_bridge.cli.bench import BenchConfig, DistanceServoTeacherPolicy, run_episode
+    from uesf_sim_bridge.cli.bench import BenchConfig, TeacherPolicy, run_episode
     from uesf_sim_bridge.expert import teacher as tm
     from uesf_sim_bridge.expert.expert import ExpertConfig
 
@@ -108,7 +108,7 @@ def test_distance_servo_teacher_speed_follows_the_distance_alone():
     v_s = [servo._follow(pose, ahead, True, s)[0] for s in (-0.5, 0.0, 0.3)]
     assert v_d == pytest.approx([tm.DISTANCE_SERVO_GAIN * (2.2 - tm.DISTANCE_SERVO_DISTANCE_M)] * 3)
     assert v_s[2] - v_s[0] == pytest.approx(0.8)
-    res = run_episode(spec, DistanceServoTeacherPolicy(), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
+    res = run_episode(spec, TeacherPolicy("teacher-servo-d"), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
         "follow", EpisodeLimitsConfig(follow_steps=60))))
     assert res["found_step"] == 0 and res["outcome"] == "success", res
 
@@ -119,7 +119,7 @@ def test_servo_teacher_regains_an_occluded_target_from_where_the_camera_last_sho
     position) is asked only once the robot is within regain_arrive of it."""
     import math
 
-    from uesf_sim_bridge.cli.bench import BenchConfig, ServoTeacherPolicy, run_episode
+    from uesf_sim_bridge.cli.bench import BenchConfig, TeacherPolicy, run_episode
     from uesf_sim_bridge.expert.teacher import ServoTeacher, TeacherConfig
 
     with pytest.raises(ValueError, match="regain"):
@@ -138,7 +138,7 @@ def test_servo_teacher_regains_an_occluded_target_from_where_the_camera_last_sho
     monkeypatch.setattr(ServoTeacher, "_follow", spy_follow)
     monkeypatch.setattr(ServoTeacher, "_pursuit", spy_pursuit)
     spec = modes.follow_variant(ep.generate_episode("test", "single", 6))   # occluded by a wall at step ~19
-    run_episode(spec, ServoTeacherPolicy(), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
+    run_episode(spec, TeacherPolicy("teacher-servo"), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
         "follow", EpisodeLimitsConfig(follow_steps=60))))
     assert pursuits, "the episode never lost the line of sight: pick one that does"
     assert not [c for c in calls if not c[0] and c[1]]
@@ -149,7 +149,7 @@ def test_camera_teacher_never_reads_the_target_out_of_view(monkeypatch):
     sighting (the path to it carried on at its last seen velocity, then a turn on the spot); the
     follow law, which reads the target's pose, and the Expert's viewpoint search are asked only
     while the target is in view."""
-    from uesf_sim_bridge.cli.bench import BenchConfig, CameraServoTeacherPolicy, run_episode
+    from uesf_sim_bridge.cli.bench import BenchConfig, TeacherPolicy, run_episode
     from uesf_sim_bridge.expert.teacher import CameraServoTeacher
 
     follows, regains = [], []
@@ -169,7 +169,7 @@ def test_camera_teacher_never_reads_the_target_out_of_view(monkeypatch):
     monkeypatch.setattr(CameraServoTeacher, "_camera_regain", spy_regain)
     monkeypatch.setattr(CameraServoTeacher, "_viewpoint", no_viewpoint)
     spec = modes.follow_variant(ep.generate_episode("test", "single", 6))   # occluded by a wall at step ~19
-    r = run_episode(spec, CameraServoTeacherPolicy(), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
+    r = run_episode(spec, TeacherPolicy("teacher-servo-c"), BenchConfig(image_size=(32, 32), limits=modes.limits_for(
         "follow", EpisodeLimitsConfig(follow_steps=60))))
     assert regains, "the target never left the view: pick an episode where it does"
     assert all(follows) and not any(v for v, _ in regains) and all(n >= 1 for _, n in regains)
@@ -193,7 +193,7 @@ def _run_blind_to_routes(monkeypatch, teacher_cls, policy, names: tuple[str, ...
 def test_forecast_teacher_extrapolates_what_it_saw_and_never_reads_the_routes(monkeypatch):
     """teacher-servo-cv: its safety filter forecasts each person at the velocity of the last step,
     never from the world's routes or exact forecast (which no frame shows)."""
-    from uesf_sim_bridge.cli.bench import ForecastServoTeacherPolicy
+    from uesf_sim_bridge.cli.bench import TeacherPolicy
     from uesf_sim_bridge.expert.teacher import ForecastServoTeacher
 
     forecasts = []
@@ -206,7 +206,7 @@ def test_forecast_teacher_extrapolates_what_it_saw_and_never_reads_the_routes(mo
         return out
 
     monkeypatch.setattr(ForecastServoTeacher, "_constant_velocity_forecast", spy)
-    r = _run_blind_to_routes(monkeypatch, ForecastServoTeacher, ForecastServoTeacherPolicy(), ("_exact_people",))
+    r = _run_blind_to_routes(monkeypatch, ForecastServoTeacher, TeacherPolicy("teacher-servo-cv"), ("_exact_people",))
     assert len(forecasts) >= 10 and r["outcome"] in ("success", "lost", "final_step_fail")
     for (k0, p0, _), (k1, p1, out) in zip(forecasts, forecasts[1:]):
         if k1 > k0:   # the velocity since the previous call, per step, carried on
@@ -281,9 +281,9 @@ def test_braking_teacher_never_speeds_up_to_dodge():
 
 
 def test_yield_teacher_never_reads_where_people_will_walk(monkeypatch):
-    from uesf_sim_bridge.cli.bench import ReactiveServoTeacherPolicy
+    from uesf_sim_bridge.cli.bench import TeacherPolicy
     from uesf_sim_bridge.expert.teacher import ReactiveServoTeacher
-    r = _run_blind_to_routes(monkeypatch, ReactiveServoTeacher, ReactiveServoTeacherPolicy(),
+    r = _run_blind_to_routes(monkeypatch, ReactiveServoTeacher, TeacherPolicy("teacher-servo-r"),
                              ("_exact_people", "_predict_people"))
     assert r["outcome"] in ("success", "lost", "final_step_fail")
 

@@ -58,15 +58,22 @@ BENCH_SEED = 0                # base seed of the random policy
 
 # --------------------------------------------------------------------------- policies
 class ExpertPolicy:
-    """The privileged expert (the benchmark's ceiling row)."""
+    """A driver that reads the simulator, by its CLI name (teacher.DRIVERS: one table for bench
+    --policy and gen_data --teacher): the privileged expert (the benchmark's ceiling row) or one of
+    the camera-imitable data teachers.  Subclasses may set ``name`` or override ``_make``."""
 
     name = "expert"
     needs_frames = False
 
+    def __init__(self, name: str | None = None):
+        if name is not None:
+            self.name = name
+        if self.name not in DRIVERS:
+            raise ValueError(f"no simulator driver {self.name!r}: use one of {', '.join(DRIVERS)}")
+
     @property
     def driver_class(self):
-        """What drives: teacher.DRIVERS[name] (one table for bench and gen_data); the teachers
-        share the Expert's constructor signature."""
+        """What drives: teacher.DRIVERS[name]; the teachers share the Expert's constructor signature."""
         return DRIVERS[self.name]
 
     def _make(self, world, spec, limits: EpisodeLimitsConfig):
@@ -82,27 +89,10 @@ class ExpertPolicy:
 
 
 class TeacherPolicy(ExpertPolicy):
-    """The data teacher (teacher.py): seeks without the hidden target's position."""
+    """The data teacher (teacher.py): seeks without the hidden target's position; ``TeacherPolicy(name)``
+    for the other teachers of teacher.DRIVERS."""
 
     name = "teacher"
-
-
-class ServoTeacherPolicy(TeacherPolicy):
-    """The teacher with the visual-servo follower (teacher.ServoTeacher)."""
-
-    name = "teacher-servo"
-
-
-class DistanceServoTeacherPolicy(TeacherPolicy):
-    """The servo teacher whose speed follows the distance alone (teacher.DistanceServoTeacher)."""
-
-    name = "teacher-servo-d"
-
-
-class CameraServoTeacherPolicy(TeacherPolicy):
-    """The distance servo whose regain reads no target position out of view (teacher.CameraServoTeacher)."""
-
-    name = "teacher-servo-c"
 
 
 class RandomPolicy:
@@ -179,42 +169,13 @@ class SafePolicy:
         return state.v, state.omega, phase
 
 
-class ForecastServoTeacherPolicy(TeacherPolicy):
-    """teacher-servo-c whose safety filter forecasts people at constant velocity (teacher.ForecastServoTeacher)."""
-
-    name = "teacher-servo-cv"
-
-
-class ReactiveServoTeacherPolicy(TeacherPolicy):
-    """teacher-servo-c that yields to the people the camera shows instead of the safety filter
-    (teacher.ReactiveServoTeacher)."""
-
-    name = "teacher-servo-r"
-
-
-class ShortHorizonServoTeacherPolicy(TeacherPolicy):
-    """teacher-servo-c whose people-safety filter looks 1.5 s ahead, not 2.5 s (teacher.ShortHorizonServoTeacher)."""
-
-    name = "teacher-servo-h"
-
-
-class BrakingServoTeacherPolicy(TeacherPolicy):
-    """teacher-servo-h whose people-safety filter only brakes, never speeds up (teacher.BrakingServoTeacher)."""
-
-    name = "teacher-servo-b"
-
-
 # Policies that read the simulator, not a checkpoint (run in-process only).
-SIM_POLICY_CLASSES = {p.name: p for p in (ExpertPolicy, TeacherPolicy, ServoTeacherPolicy,
-                                          DistanceServoTeacherPolicy, CameraServoTeacherPolicy,
-                                          ForecastServoTeacherPolicy, ReactiveServoTeacherPolicy,
-                                          ShortHorizonServoTeacherPolicy, BrakingServoTeacherPolicy)}
-SIM_POLICIES = (*SIM_POLICY_CLASSES, "random")
+SIM_POLICIES = (*DRIVERS, "random")
 
 
 def make_policy(name: str, device: str = "cpu", seed: int = BENCH_SEED):
-    if name in SIM_POLICY_CLASSES:
-        return SIM_POLICY_CLASSES[name]()
+    if name in DRIVERS:
+        return ExpertPolicy(name)
     if name == "random":
         return RandomPolicy(seed)
     if name != "default" and not Path(name).is_dir():
