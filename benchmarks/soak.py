@@ -16,8 +16,9 @@ names):
 - control tick jitter: intervals between the policy's commands (/cmd_vel_in),
   p50 / p99 / max (goal: no tick later than 150 ms), the camera's intervals beside
   them, and each late tick with the longest camera interval around it: over
-  150 ms too, the world stood still (the bridge builds the next episode's world;
-  the node's timer runs on sim time), under it the controller itself was late;
+  150 ms too, the world stood still (the node's timer runs on sim time), under it
+  the controller itself was late; and whether an episode started in it (the bridge
+  builds the next episode's world and renders its first frame between two ticks);
 - camera, scan and command rates;
 - messages recorded vs published: per stamped topic, the stamps this script
   received after the bag's first one against the bag's count, and how many of
@@ -59,6 +60,7 @@ STAMPED_TOPICS = ("/camera/image_raw", "/scan")
 RECORD_TOPICS = (*STAMPED_TOPICS, "/cmd_vel", "/cmd_vel_in", "/odom", "/clock")
 PAGE_KB = 1                       # VmRSS is reported in kB
 LATE_MS = 150.0                   # the issue's bound on a control tick
+EPISODE_START_SLACK_S = 0.3       # an episode start this close to a late tick is taken as its cause
 
 
 def percentile(xs: list[float], q: float) -> float:
@@ -88,6 +90,13 @@ def late_gaps(ticks: list[float], frames: list[float], late_ms: float = LATE_MS)
         longest = max(((y - x) * 1e3 for x, y in zip(around, around[1:])), default=float("nan"))
         out.append((a, (b - a) * 1e3, longest))
     return out
+
+
+def spans_episode_start(a: float, b: float, starts: list[float], slack_s: float = EPISODE_START_SLACK_S) -> bool:
+    """Whether an episode start event arrived within the interval [a, b] (widened by slack_s: the
+    event is published before the new episode's first frame, and DDS delivers it a little apart)."""
+    i = bisect.bisect_left(starts, a - slack_s)
+    return i < len(starts) and starts[i] <= b + slack_s
 
 
 def group_rss_mb(pgid: int) -> float:
@@ -120,8 +129,9 @@ class Listener:
         import rclpy
         from geometry_msgs.msg import Twist
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import Image, LaserScan
+        from std_msgs.msg import String
 
         rclpy.init()
         self.rclpy = rclpy
@@ -134,6 +144,12 @@ class Listener:
         for topic, typ in (("/camera/image_raw", Image), ("/scan", LaserScan),
                            ("/cmd_vel", Twist), ("/cmd_vel_in", Twist)):
             self.node.create_subscription(typ, topic, self._keep(topic), qos)
+        # episode starts (/uesf/episode "start" events): a late tick that spans one is the bridge
+        # building the next episode, not the loop of a running one
+        self.episode_starts: list[float] = []
+        self.node.create_subscription(String, "/uesf/episode", self._episode_event,
+                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                                                 durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.ex = SingleThreadedExecutor()
         self.ex.add_node(self.node)
         self.thread = threading.Thread(target=self.ex.spin, daemon=True)
@@ -147,6 +163,16 @@ class Listener:
                 if topic in self.stamps:
                     self.stamps[topic].append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
         return cb
+
+    def _episode_event(self, msg):
+        now = time.monotonic()
+        try:
+            started = json.loads(msg.data).get("event") == "start"
+        except (ValueError, AttributeError):
+            return
+        if started:
+            with self.lock:
+                self.episode_starts.append(now)
 
     def close(self):
         self.ex.shutdown()
@@ -248,6 +274,7 @@ def run(minutes: float, work: Path, warmup_s: float = WARMUP_S) -> dict:
     with listener.lock:
         arrivals = {k: list(v) for k, v in listener.arrivals.items()}
         ours = {k: list(v) for k, v in listener.stamps.items()}
+        starts = list(listener.episode_starts)
     window = t_end - t_start
     ticks = [t for t in arrivals["/cmd_vel_in"] if t_start <= t <= t_end]
     frames = [t for t in arrivals["/camera/image_raw"] if t_start <= t <= t_end]
@@ -272,8 +299,10 @@ def run(minutes: float, work: Path, warmup_s: float = WARMUP_S) -> dict:
         "rss_mb_series": series, "warmup_s": warmup_s,
         "tick_ms": gap_stats(ticks),
         "frame_ms": gap_stats(frames),
-        "late_ticks": [{"at_s": a - t_start, "ms": ms, "camera_gap_ms": cam}
+        "late_ticks": [{"at_s": a - t_start, "ms": ms, "camera_gap_ms": cam,
+                        "episode_start": spans_episode_start(a, a + ms / 1e3, starts)}
                        for a, ms, cam in late_gaps(ticks, frames)],
+        "episode_starts": sum(1 for t in starts if t_start <= t <= t_end),
         "rates_hz": rates, "recorded_vs_published": compare, "bag_counts": counts,
         "bag_opens": bag_ok, "bag_error": bag_error, "exit_codes": codes,
         "load_average": os.getloadavg()[0],
@@ -308,7 +337,8 @@ def main(argv: list[str] | None = None) -> int:
     late = out["late_ticks"]
     paused = [g for g in late if g["camera_gap_ms"] > LATE_MS]
     print(f"  late ticks: {len(paused)} with a camera gap over 150 ms around them (the world stood still), "
-          f"{len(late) - len(paused)} while frames kept coming (the controller's)")
+          f"{len(late) - len(paused)} while frames kept coming (the controller's); "
+          f"{sum(1 for g in late if g['episode_start'])} of them at one of the {out['episode_starts']} episode starts")
     print("  rates: " + ", ".join(f"{k} {v:.2f} Hz" for k, v in out["rates_hz"].items()))
     for topic, c in out["recorded_vs_published"].items():
         print(f"  {topic}: recorded {c['recorded']} / published {c['published']} "

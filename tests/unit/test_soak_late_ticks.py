@@ -16,3 +16,12 @@ def test_late_ticks_are_split_by_the_camera_around_them():
     assert cam0 == pytest.approx(400) and cam1 == pytest.approx(100)
     stats = soak.gap_stats(ticks)
     assert stats["n"] == 5 and stats["over_150ms"] == 2 and stats["max"] == pytest.approx(500)
+
+
+def test_a_late_tick_is_put_down_to_an_episode_start_only_near_one():
+    soak = load_benchmark("soak")
+    starts = [0.25, 5.0]
+    assert soak.spans_episode_start(0.2, 0.6, starts)                 # inside
+    assert soak.spans_episode_start(0.3, 0.6, [0.05])                 # just before (the event leads the frame)
+    assert not soak.spans_episode_start(1.0, 1.4, starts)             # none near
+    assert not soak.spans_episode_start(0.2, 0.6, [])

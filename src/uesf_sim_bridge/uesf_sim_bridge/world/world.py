@@ -41,6 +41,7 @@ import numpy as np
 from uesf_policy_node.controller import clamp_command
 
 from . import robot as robot_mod
+from .gl import make_renderer
 from .layout import WALL_HEIGHT, Apartment
 from .people import SPEED_RANGE, Avatar, PeopleForecast, PersonAttributes, Walker, build_avatar
 
@@ -494,7 +495,7 @@ class World:
     def _renderer(self, h: int, w: int) -> mujoco.Renderer:
         r = self._renderers.get((h, w))
         if r is None:
-            r = mujoco.Renderer(self.model, height=h, width=w)
+            r = make_renderer(self.model, h, w)
             for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                          mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_FOG,
                          mujoco.mjtRndFlag.mjRND_HAZE):
@@ -525,7 +526,7 @@ class World:
         key = ("labels", h, w)
         r = self._renderers.get(key)
         if r is None:
-            r = mujoco.Renderer(self.model, height=h, width=w)
+            r = make_renderer(self.model, h, w)
             self._renderers[key] = r
             _LIVE_RENDERING_WORLDS.add(self)
             _register_exit_close()
