@@ -337,8 +337,11 @@ def main(argv: list[str] | None = None) -> int:
     late = out["late_ticks"]
     paused = [g for g in late if g["camera_gap_ms"] > LATE_MS]
     print(f"  late ticks: {len(paused)} with a camera gap over 150 ms around them (the world stood still), "
-          f"{len(late) - len(paused)} while frames kept coming (the controller's); "
-          f"{sum(1 for g in late if g['episode_start'])} of them at one of the {out['episode_starts']} episode starts")
+          f"{len(late) - len(paused)} while frames kept coming (the controller's)")
+    inside = [g for g in late if not g["episode_start"]]
+    print(f"  late ticks at one of the {out['episode_starts']} episode starts: {len(late) - len(inside)} (the bridge "
+          "sends the new instruction one period before the first frame); inside episodes: "
+          f"{len(inside)}, max {max((g['ms'] for g in inside), default=0.0):.1f} ms")
     print("  rates: " + ", ".join(f"{k} {v:.2f} Hz" for k, v in out["rates_hz"].items()))
     for topic, c in out["recorded_vs_published"].items():
         print(f"  {topic}: recorded {c['recorded']} / published {c['published']} "
