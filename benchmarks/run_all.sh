@@ -9,6 +9,7 @@ export MUJOCO_GL=${MUJOCO_GL:-egl}
 run() { echo; echo "=== $* ==="; "$@"; }
 run python benchmarks/bench_policy_step.py
 run python benchmarks/bench_world.py
+run python benchmarks/first_frame.py
 run python benchmarks/bench_node_rate.py
 run python benchmarks/bench_bridge.py
 run python benchmarks/bench_bags.py
