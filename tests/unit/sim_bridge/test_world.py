@@ -201,8 +201,9 @@ def test_a_dropped_world_is_freed_at_once():
 
 
 def test_worlds_share_one_gl_context_and_render_what_mujoco_renderer_renders():
-    """world/gl.py: every world's renderer draws on the thread's one EGL context; the frames, labels
-    and depth are mujoco.Renderer's, bit for bit, and closing one world leaves the next one drawing."""
+    """world/gl.py: every world's renderer draws on the thread's one EGL context; frames, labels and
+    depth are mujoco.Renderer's, bit for bit, however the renderers' draws interleave (each binds its
+    own framebuffer), and closing one world leaves the others drawing."""
     import mujoco
 
     from uesf_sim_bridge.world import gl
@@ -210,26 +211,37 @@ def test_worlds_share_one_gl_context_and_render_what_mujoco_renderer_renders():
         pytest.skip("MUJOCO_GL is not egl: each renderer keeps its own context")
     worlds = [World(_box_apartment(), [PersonSpec(_person(top), [(4.0, 7.0)], 0.8, 0)], robot_start=(2.0, 7.0, 0.0))
               for top in ("red", "green")]
-    frames = [w.render() for w in worlds]
-    labels = [w.render_labels() for w in worlds]
+    refs = []
+    for w in worlds:                                   # what each world shows, from renderers of their own
+        cam = mujoco.Renderer(w.model, height=128, width=128)
+        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                     mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_FOG, mujoco.mjtRndFlag.mjRND_HAZE):
+            cam.scene.flags[flag] = 0
+        cam.update_scene(w.data, camera=w._cam, scene_option=w._vopt)
+        lab = mujoco.Renderer(w.model, height=128, width=128)
+        lab.update_scene(w.data, camera=w._cam, scene_option=w._vopt)
+        lab.enable_segmentation_rendering()
+        seg = lab.render()
+        lab.disable_segmentation_rendering()
+        lab.enable_depth_rendering()
+        refs.append((cam.render(), np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1),
+                     lab.render().astype(np.float32)))
+        cam.close()
+        lab.close()
+    for k in (0, 1, 1, 0, 0, 1):                        # interleaved: frame, labels, the other world's, ...
+        frame, (geom, depth) = worlds[k].render(), worlds[k].render_labels()
+        np.testing.assert_array_equal(frame, refs[k][0])
+        np.testing.assert_array_equal(geom, refs[k][1])
+        np.testing.assert_array_equal(depth, refs[k][2])
     renderers = [r for w in worlds for r in w._renderers.values()]
     assert all(isinstance(r, gl.SharedContextRenderer) for r in renderers) and len(renderers) == 4
     assert len({id(r._gl_context) for r in renderers}) == 1
-    for w, frame, (geom, depth) in zip(worlds, frames, labels):
-        ref = mujoco.Renderer(w.model, height=128, width=128)    # its own context
-        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
-                     mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_FOG, mujoco.mjtRndFlag.mjRND_HAZE):
-            ref.scene.flags[flag] = 0
-        ref.update_scene(w.data, camera=w._cam, scene_option=w._vopt)
-        np.testing.assert_array_equal(ref.render(), frame)
-        ref.enable_depth_rendering()
-        np.testing.assert_array_equal(ref.render().astype(np.float32), depth)
-        ref.close()
-    assert _red_pixels(frames[0]) > 150 and _red_pixels(frames[1]) == 0
+    assert _red_pixels(refs[0][0]) > 150 and _red_pixels(refs[1][0]) == 0 and (refs[0][1] >= 0).any()
     worlds[0].close()
-    np.testing.assert_array_equal(worlds[1].render(), frames[1])       # the shared context lives on
+    np.testing.assert_array_equal(worlds[1].render(), refs[1][0])      # the shared context lives on
     third = World(_box_apartment(), [PersonSpec(_person("red"), [(4.0, 7.0)], 0.8, 0)], robot_start=(2.0, 7.0, 0.0))
-    np.testing.assert_array_equal(third.render(), frames[0])
+    np.testing.assert_array_equal(third.render(), refs[0][0])
+    np.testing.assert_array_equal(worlds[1].render_labels()[0], refs[1][1])
 
 
 @pytest.mark.parametrize("step_aside, command", [(True, (0.0, 0.0)), (False, (0.3, 0.2))])

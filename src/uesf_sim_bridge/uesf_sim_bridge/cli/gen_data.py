@@ -69,7 +69,8 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1]   # uesf_sim_bridge/
 # A package is listed as its __init__.py and every module in it
 # (tests/unit/sim_bridge/test_gen_data.py checks that every listed file exists).
 SIM_SOURCES = ("task/episodes.py", "task/spec.py", "task/sampling.py", "expert/expert.py", "expert/teacher.py",
-               "world/world.py", "world/robot.py", "world/layout.py", "world/furniture.py", "world/grid.py",
+               "world/world.py", "world/gl.py", "world/robot.py", "world/layout.py", "world/furniture.py",
+               "world/grid.py",
                "world/people/__init__.py", "world/people/attributes.py", "world/people/description.py",
                "world/people/avatar.py", "world/people/walker.py",
                "task/metrics.py", "task/instructions.py", "task/modes.py", "task/rollout.py", "expert/labels.py",

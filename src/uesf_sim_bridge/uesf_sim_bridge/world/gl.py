@@ -77,6 +77,14 @@ class SharedContextRenderer(mujoco.Renderer):
         self._depth_rendering = False
         self._segmentation_rendering = False
 
+    def render(self, *args, **kwargs):
+        """mujoco.Renderer.render into this renderer's own offscreen framebuffer: on a shared context
+        the framebuffer bound is whichever renderer made or drew last, so bind ours first."""
+        if self._mjr_context is not None and self._gl_context is not None:
+            self._gl_context.make_current()
+            mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._mjr_context)
+        return super().render(*args, **kwargs)
+
     def close(self) -> None:
         """Free this renderer's MjrContext; the shared GL context stays for the next world."""
         mjr, ctx = getattr(self, "_mjr_context", None), getattr(self, "_gl_context", None)
