@@ -65,7 +65,7 @@ class SharedContextRenderer(mujoco.Renderer):
                              f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}")
         self._width, self._height, self._model = width, height, model
         # the scene holds the model's geoms (and the few the visualiser adds); mujoco's default of
-        # 10000 costs 45 ms to allocate, this about 5
+        # 10000 took 38 ms to allocate here, 1000 took 16 ms
         self._scene = mujoco.MjvScene(model=model, maxgeom=max(1000, 4 * model.ngeom))
         self._scene_option = mujoco.MjvOption()
         self._rect = mujoco.MjrRect(0, 0, width, height)
