@@ -7,7 +7,7 @@ import pytest
 from uesf_sim_bridge.world import robot as robot_mod
 from uesf_sim_bridge.world.layout import Apartment, FloorStyle, Room, Wall, generate_apartment
 from uesf_sim_bridge.world.people import COLOR_RGB, SIDESTEP_MAX, SPEED_RANGE, PersonAttributes
-from uesf_sim_bridge.world.world import DT, PersonSpec, World
+from uesf_sim_bridge.world.world import CAMERA_FLAGS_OFF, DT, PersonSpec, World
 
 pytestmark = pytest.mark.sim
 T = 0.1   # wall thickness
@@ -214,8 +214,7 @@ def test_worlds_share_one_gl_context_and_render_what_mujoco_renderer_renders():
     refs = []
     for w in worlds:                                   # what each world shows, from renderers of their own
         cam = mujoco.Renderer(w.model, height=128, width=128)
-        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
-                     mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_FOG, mujoco.mjtRndFlag.mjRND_HAZE):
+        for flag in CAMERA_FLAGS_OFF:
             cam.scene.flags[flag] = 0
         cam.update_scene(w.data, camera=w._cam, scene_option=w._vopt)
         lab = mujoco.Renderer(w.model, height=128, width=128)

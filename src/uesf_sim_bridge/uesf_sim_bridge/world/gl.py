@@ -4,7 +4,8 @@
 EGL) the first ``MjrContext`` made on a fresh context costs 100-230 ms, the next ones on the
 same context 4-10 ms (measured on this project's 2-core CPU), and every episode is a new world
 with a new renderer: the bridge's first frame of each episode held its 10 Hz loop for
-150-420 ms (benchmarks/soak.py: one late control tick at every episode start).
+150-520 ms at 640 x 480 (benchmarks/soak.py: one late control tick at every episode start;
+benchmarks/first_frame.py).
 
 ``SharedContextRenderer`` is ``mujoco.Renderer`` drawing on the calling thread's shared EGL
 context (kept until exit); closing it frees only its own ``MjrContext``.  Other back ends

@@ -181,6 +181,10 @@ def _add_lights(spec: mujoco.MjSpec) -> None:
                                  castshadow=False, pos=[0, 0, 4])
 
 
+# Scene effects the camera renders without: shadows and the rest cost about 50x in software rendering.
+CAMERA_FLAGS_OFF = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                    mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_FOG, mujoco.mjtRndFlag.mjRND_HAZE)
+
 # Worlds holding GL contexts; closed at exit before mujoco's EGL display is terminated
 # (atexit runs handlers last-registered first, and ours is registered after the first
 # context exists), which avoids EGL_NOT_INITIALIZED noise at interpreter shutdown.
@@ -496,9 +500,7 @@ class World:
         r = self._renderers.get((h, w))
         if r is None:
             r = make_renderer(self.model, h, w)
-            for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
-                         mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_FOG,
-                         mujoco.mjtRndFlag.mjRND_HAZE):
+            for flag in CAMERA_FLAGS_OFF:
                 r.scene.flags[flag] = 0
             self._renderers[(h, w)] = r
             _LIVE_RENDERING_WORLDS.add(self)
