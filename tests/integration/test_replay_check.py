@@ -122,7 +122,8 @@ def node_bag(tmp_path_factory):
                         logs["record"])
     try:
         assert _wait_log(logs["policy"], "uesf_policy ready", 120), logs["policy"].read_text()
-        assert _wait_log(logs["record"], "subscribed /cmd_vel", 60), logs["record"].read_text()
+        for topic in ("/cmd_vel", "/uesf/phase", "/uesf/router_weights", "/uesf/waypoints"):
+            assert _wait_log(logs["record"], f"subscribed {topic} ", 60), logs["record"].read_text()
         replay = subprocess.run(_ros2("run", "uesf_bringup", "replay", str(SINGLE), "--topics",
                                       "/camera/image_raw", "/uesf/instruction", "/clock",
                                       "--rate", "0.5", "--wait-subscribers", "2",
@@ -153,7 +154,7 @@ def _check(*args):
 @pytest.mark.slow
 def test_bag_played_into_a_policy_node_is_reproduced(node_bag):
     out = _check(node_bag)
-    assert out.returncode == 0, out.stdout + out.stderr
+    assert out.returncode == 0, out.stdout + out.stderr + f"message counts: {BagReader(node_bag).counts}"
     assert "OK" in out.stdout and "note:" not in out.stdout
     steps = int(out.stdout.split(" model steps")[0].rsplit("(", 1)[1])
     frames = BagReader(SINGLE).counts["/camera/image_raw"]
@@ -272,6 +273,58 @@ def test_batched_check_equals_per_step_check(tmp_path):
                                                           first.expected)
         assert abs(d.got - first.got) <= DEFAULT_TOL if isinstance(d.got, float) else d.got == first.got
         assert r.steps == reports[0].steps and r.ticks == reports[0].ticks
+
+
+def _rerecord(src: Path, dst: Path, edit) -> Path:
+    """src copied message by message into a new bag; edit(topic, k, t_ns) gives the k-th message
+    of the topic a new receive time, or None to leave it out (what the recorder would have done)."""
+    reader = BagReader(src)
+    w = BagWriter(dst, custom_data=reader.custom_data)
+    seen: dict[str, int] = {}
+    for m in reader.messages():
+        w.add_topic(m.topic, m.msgtype, [QosSpec.for_class("reliable")])
+        k = seen[m.topic] = seen.get(m.topic, -1) + 1
+        t = edit(m.topic, k, m.t_ns)
+        if t is not None:
+            w.write(m.topic, t, m.data)
+    w.close()
+    return dst
+
+
+def test_replay_check_is_exact_under_recorder_stalls_and_late_subscriptions(tmp_path):
+    """A recorder that stalls takes one topic's queue long before another's: bags/single with the
+    first 3 /uesf/phase and /uesf/router_weights messages received (in order) three ticks after
+    their /cmd_vel still checks exactly (equal counts are never trimmed by receive time).  A recorder
+    that subscribed to /uesf/router_weights two ticks late leaves those ticks' weights
+    unchecked, and a message lost mid-stream is a one-line BagError, not a false mismatch."""
+    from uesf_bringup.bags import BagError
+    from uesf_bringup.bags.replay_check import check_bag
+    _require_fresh(SINGLE)
+
+    times: dict[str, list[int]] = {}
+    for m in BagReader(SINGLE).messages():
+        times.setdefault(m.topic, []).append(m.t_ns)
+
+    def stall(topic, k, t):      # the first 3 taken, in order, just before the 4th arrives
+        if topic in ("/uesf/phase", "/uesf/router_weights") and k < 3:
+            return times[topic][3] - (3 - k) * 1000
+        return t
+
+    r = check_bag(_rerecord(SINGLE, tmp_path / "stall", stall))
+    assert r.ok and max(r.max_err.values()) <= 1e-5, (r.divergence, r.max_err)
+
+    def late(topic, k, t):
+        return None if topic == "/uesf/router_weights" and k < 2 else t
+
+    full = check_bag(SINGLE)
+    r = check_bag(_rerecord(SINGLE, tmp_path / "late", late))
+    assert r.ok and (r.ticks, r.steps) == (full.ticks, full.steps), r.divergence
+
+    def lost(topic, k, t):
+        return None if topic == "/uesf/router_weights" and k == 20 else t
+
+    with pytest.raises(BagError, match="lost messages"):
+        check_bag(_rerecord(SINGLE, tmp_path / "lost", lost))
 
 
 def test_checkpoint_hash_covers_the_model_files_only(tmp_path):

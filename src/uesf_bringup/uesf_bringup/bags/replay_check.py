@@ -14,6 +14,11 @@ that fired the tick).  DDS keeps the order within a topic but not across
 topics (under load a tick's phase can be recorded after the next tick's
 command), so ticks are rebuilt by index per topic: the k-th command with the
 k-th phase, the j-th non-idle tick with the j-th router weights and waypoints.
+Receive times only place the leading messages of a topic the recorder
+subscribed to a tick or more before another (and then only as many as that
+topic holds more); the non-idle ticks before a late topic's first message are
+not compared on that topic, and any other difference in count is a BagError
+(the recording lost messages).
 A tick with phase 'idle' ran no model (no instruction, no image for
 image_timeout_s, non-finite output) and must command zero.  Any other tick
 stepped the model iff a camera frame newer than the last used one had arrived
@@ -144,6 +149,19 @@ class _Tick:
     weights: tuple[float, float] | None = None
     waypoints: np.ndarray | None = None   # (M, 3) x, y, theta
     stamp_ns: int | None = None           # header stamp of the tick's outputs (node clock)
+    unrecorded: set = field(default_factory=set)   # output topics the recorder had not subscribed yet
+
+
+def _trim_leading(a: list, b: list) -> None:
+    """Drop the leading messages only one of two every-tick streams holds (the recorder
+    subscribed to them a tick or more apart): at most as many as it holds more than the other,
+    and only those received over half a tick before the other's first.  Equal counts are never
+    trimmed: a stalled recorder takes one topic's queue long before the other's, so receive
+    times alone do not tell which tick a message belongs to."""
+    while len(a) > len(b) and b and a[0][0] < b[0][0] - HALF_TICK_NS:
+        a.pop(0)
+    while len(b) > len(a) and a and b[0][0] < a[0][0] - HALF_TICK_NS:
+        b.pop(0)
 
 
 def _stamp_ns(stamp) -> int:
@@ -309,8 +327,8 @@ class ReplayChecker:
         clock_at: dict[int, list[int]] = {}           # /clock value [ns] -> bag times (sorted)
         cmds: list[tuple[int, tuple[float, float], int | None]] = []   # (t, (v, w), stamp)
         phases: list[tuple[int, str]] = []
-        weights: list[tuple[float, float] | None] = []
-        paths: list[tuple[int, np.ndarray]] = []      # (stamp, (M, 3))
+        weights: list[tuple[int, tuple[float, float] | None]] = []   # (t, (p_seek, p_follow))
+        paths: list[tuple[int, int, np.ndarray]] = []   # (t, stamp, (M, 3))
         topics = [CAMERA_TOPIC, INSTRUCTION_TOPIC, CMD_TOPIC, PHASE_TOPIC, ROUTER_TOPIC,
                   WAYPOINTS_TOPIC, CLOCK_TOPIC]
         for m in bag.messages([t for t in topics if t in bag.topics]):
@@ -329,30 +347,34 @@ class ReplayChecker:
                 phases.append((m.t_ns, msg.data))
             elif m.topic == ROUTER_TOPIC:
                 d = list(msg.data)
-                weights.append((float(d[0]), float(d[1])) if len(d) >= 2 else None)
+                weights.append((m.t_ns, (float(d[0]), float(d[1])) if len(d) >= 2 else None))
             elif m.topic == WAYPOINTS_TOPIC:
-                paths.append((_stamp_ns(msg.header.stamp), _waypoints(msg)))
+                paths.append((m.t_ns, _stamp_ns(msg.header.stamp), _waypoints(msg)))
         # The recorder may have subscribed to /cmd_vel and /uesf/phase a tick
         # apart: drop the leading messages only one of them has.
-        while cmds and phases and cmds[0][0] < phases[0][0] - HALF_TICK_NS:
-            cmds.pop(0)
-        while cmds and phases and phases[0][0] < cmds[0][0] - HALF_TICK_NS:
-            phases.pop(0)
-        ticks: list[_Tick] = []
-        active = 0
-        for (t_c, cmd, stamp), (t_p, phase) in zip(cmds, phases):
-            tick = _Tick(min(t_c, t_p), cmd, 0, None, phase=phase, stamp_ns=stamp)
-            if phase != PHASE_IDLE:
-                if active < len(paths):
-                    tick.stamp_ns = tick.stamp_ns or paths[active][0]
-                    tick.waypoints = paths[active][1]
-                if active < len(weights):
-                    tick.weights = weights[active]
-                active += 1
-            ticks.append(tick)
-        if paths and active != len(paths):
-            raise BagError(f"bag {bag.path}: {active} non-idle ticks but {len(paths)} "
-                           f"{WAYPOINTS_TOPIC} messages: the recording lost messages")
+        _trim_leading(cmds, phases)
+        ticks = [_Tick(min(t_c, t_p), cmd, 0, None, phase=phase, stamp_ns=stamp)
+                 for (t_c, cmd, stamp), (t_p, phase) in zip(cmds, phases)]
+        active = [t for t in ticks if t.phase != PHASE_IDLE]
+        # /uesf/router_weights and /uesf/waypoints are subscribed apart from /cmd_vel and
+        # /uesf/phase: the first non-idle ticks may predate either.  Those ticks are not compared
+        # on that topic; any other difference in count is a lost message.
+        for topic, stream in ((WAYPOINTS_TOPIC, paths), (ROUTER_TOPIC, weights)):
+            if not stream:
+                continue
+            late = len(active) - len(stream)
+            if late > 0 and stream[0][0] > active[late - 1].t_ns + HALF_TICK_NS:
+                for tick in active[:late]:
+                    tick.unrecorded.add(topic)
+                late = 0
+            if late != 0:
+                raise BagError(f"bag {bag.path}: {len(active)} non-idle ticks but {len(stream)} "
+                               f"{topic} messages: the recording lost messages")
+        for tick, (_, stamp, wp) in zip((t for t in active if WAYPOINTS_TOPIC not in t.unrecorded), paths):
+            tick.stamp_ns = tick.stamp_ns or stamp
+            tick.waypoints = wp
+        for tick, (_, w) in zip((t for t in active if ROUTER_TOPIC not in t.unrecorded), weights):
+            tick.weights = w
         return frames, instructions, ticks, clock_at
 
     # --- per message -------------------------------------------------------
@@ -402,7 +424,7 @@ class ReplayChecker:
                and abs(r.router_weights[0] - r.router_weights[1]) <= 2 * tol.weights)
         if tick.phase is not None and tick.phase != r.phase and not tie:
             return self._diverge(report, tick, PHASE_TOPIC, "phase", tick.phase, r.phase)
-        if tick.weights is not None or r.router_weights is not None:
+        if ROUTER_TOPIC not in tick.unrecorded and (tick.weights is not None or r.router_weights is not None):
             if tick.weights is None or r.router_weights is None:
                 return self._diverge(report, tick, ROUTER_TOPIC, "[p_seek, p_follow]",
                                      tick.weights, r.router_weights)
