@@ -45,18 +45,24 @@ gen() {
 }
 cache() { python -m uesf_policy_node.training.feature_cache --checkpoint "$RUNS/perception" --data "$@" \
   --threads "$THREADS" --no-progress; }
-# finished STATE_JSON STEPS: the saved state of a run has reached STEPS steps
+# finished STATE_JSON STEPS: the saved state of a run (perception's or train's) has reached STEPS
+# steps, or the run stopped early on its patience
 finished() {
-  [ -f "$1" ] && python -c 'import json, sys; sys.exit(json.load(open(sys.argv[1]))["step"] < int(sys.argv[2]))' "$1" "$2"
+  [ -f "$1" ] && python - "$1" "$2" <<'PY'
+import json, sys
+saved = json.load(open(sys.argv[1]))
+state = saved.get("state", saved)
+sys.exit(0 if state["step"] >= int(sys.argv[2]) or state.get("stopped") == "patience" else 1)
+PY
 }
-# train OUT STEPS [args...]: resumes OUT, and skips it once its last checkpoint has STEPS steps
+# train OUT STEPS INIT [args...]: from INIT's weights, or resumed from OUT/last; skipped once finished
 train() {
-  local out=$1 steps=$2; shift 2
+  local out=$1 steps=$2 init=$3; shift 3
   local state="$out/last/trainer_state.json"
   if finished "$state" "$steps"; then echo "[train_follow] $out: done ($steps steps)"; return; fi
-  local from=("$@"); [ -f "$state" ] && from=(--resume)
+  local from=(--init "$init"); [ -f "$state" ] && from=(--resume)
   python -m uesf_policy_node.training.train --preset tiny --head dual-td --val "$VAL" --out "$out" \
-    --steps "$steps" "${from[@]}" --freeze-vision --aux-heads --grid-pos-embed --lr 3e-4 --weight-decay 0.1 \
+    --steps "$steps" "${from[@]}" "$@" --freeze-vision --aux-heads --grid-pos-embed --lr 3e-4 --weight-decay 0.1 \
     --token-noise 0.3 --token-dropout 0.1 --history-dropout 0.3 --history-dropout-scope in-view \
     --chunk-len 1 --val-every 500 --val-batches 40 --patience 100 --threads "$THREADS" --no-progress
 }
@@ -78,7 +84,7 @@ stage "3/6 feature caches (frozen towers of $RUNS/perception)"
 cache "$DATA" "$VAL"
 
 stage "4/6 policy on the teacher's data -> $RUNS/r0"
-train "$RUNS/r0" "$POLICY_STEPS" --init "$RUNS/perception" --memory-bins 8 --data "$DATA"
+train "$RUNS/r0" "$POLICY_STEPS" "$RUNS/perception" --memory-bins 8 --data "$DATA"
 
 data=("$DATA"); repeat=(1)
 for r in $(seq 1 "$ROUNDS"); do
@@ -87,7 +93,7 @@ for r in $(seq 1 "$ROUNDS"); do
     --out "$DATA-r$r" --driver "$RUNS/r$((r - 1))/last" --beta 0.0 --round "$r"
   cache "$DATA-r$r"
   data+=("$DATA-r$r"); repeat+=(2)
-  train "$RUNS/r$r" "$ROUND_STEPS" --init "$RUNS/r$((r - 1))/last" --data "${data[@]}" --data-repeat "${repeat[@]}"
+  train "$RUNS/r$r" "$ROUND_STEPS" "$RUNS/r$((r - 1))/last" --data "${data[@]}" --data-repeat "${repeat[@]}"
 done
 
 last="$RUNS/r$ROUNDS/last"
