@@ -5,6 +5,7 @@ replay_check must reproduce that node exactly; a changed checkpoint must be
 flagged with the first divergence; bad input gets one line."""
 from __future__ import annotations
 
+import bisect
 import json
 import os
 import shutil
@@ -325,6 +326,31 @@ def test_replay_check_is_exact_under_recorder_stalls_and_late_subscriptions(tmp_
 
     with pytest.raises(BagError, match="lost messages"):
         check_bag(_rerecord(SINGLE, tmp_path / "lost", lost))
+
+
+def test_replay_check_resolves_a_frame_the_lagging_node_took_after_its_clock(tmp_path, monkeypatch):
+    """A node that lags takes, at its tick, a frame the recorder saw after that tick's /clock
+    (what CI recorded twice, at ticks 10 and 13).  bags/single with one frame received just
+    before its tick's outputs instead of just before the /clock: the timing alone then checks
+    another frame and diverges; the check tries the frames the node could have had and
+    reproduces every tick exactly, saying how many ticks it resolved that way."""
+    from uesf_bringup.bags import replay_check as rc
+    _require_fresh(SINGLE)
+    cmd_times = [m.t_ns for m in BagReader(SINGLE).messages(["/cmd_vel"])]
+
+    def late_frames(topic, k, t):
+        if topic == "/camera/image_raw" and k == 20:
+            return cmd_times[bisect.bisect_right(cmd_times, t)] - 1000   # just before the outputs
+        return t
+
+    bag = _rerecord(SINGLE, tmp_path / "race", late_frames)
+    r = rc.check_bag(bag)
+    assert r.ok and r.frame_races == 1 and max(r.max_err.values()) <= 1e-5, (r.divergence, r.frame_races)
+    full = rc.check_bag(SINGLE)
+    assert (r.ticks, r.steps) == (full.ticks, full.steps)
+    monkeypatch.setattr(rc, "MAX_FRAME_RACES", 0)
+    r = rc.check_bag(bag)
+    assert not r.ok, "the timing alone should have checked another frame"
 
 
 def test_checkpoint_hash_covers_the_model_files_only(tmp_path):

@@ -77,6 +77,7 @@ def test_signal_group_stop_leaves_no_grandchild(tmp_path):
 def test_without_a_log_the_lines_are_kept_and_echoed(capfd):
     child = ChildProcess([PY, "-c", "print('one'); print('two')"], name="clip", echo=True)
     assert child.wait_for("two", 30)
+    child.popen.wait(30)     # printing its last line is not exiting: a loaded CI took longer
     assert child.stop() == 0
     assert child.lines == ["one", "two"] and child.output() == "one\ntwo"
     assert capfd.readouterr().out.splitlines() == ["clip   | one", "clip   | two"]

@@ -27,8 +27,18 @@ node did, so the frames recorded before it are the frames the node had - and
 otherwise held its last output.  A new instruction resets the window, and only
 a frame that arrives after it starts the new one.
 
-Which frame each model step uses follows from the bag's timing alone, never
-from the model's outputs, so the check first plans every step of the bag and
+A node that lags (a loaded CPU: its tick runs a while after the /clock that
+fired it) can take a frame that the recorder saw after that /clock, or miss
+one it saw before.  Where the timing's frame does not reproduce a tick, the
+check tries the other frames the node could have had (newer than its last
+one, seen by the recorder up to half a tick after the tick's outputs, or none:
+a hold) and keeps the first that reproduces the tick; the summary says how
+many ticks took such a frame (at most MAX_FRAME_RACES per bag, each a pass over
+the bag).  A changed model reproduces no tick with any frame and is flagged at
+its first divergence as before.
+
+Given those choices, which frame each model step uses follows from the bag's
+timing, never from the model's outputs, so the check first plans every step of the bag and
 then runs them in batches (--batch, default DEFAULT_BATCH): the frames of the
 next `batch` steps of an episode go through the vision towers together
 (PolicyRuntime.encode_frames) and their windows through the backbone together
@@ -73,6 +83,9 @@ HALF_TICK_NS = 50_000_000
 # per frame.  Same value as uesf_policy_node.runtime.OFFLINE_BATCH (not imported here, so
 # that bad input fails before torch is imported).
 DEFAULT_BATCH = 16
+# Ticks per bag whose frame may be taken from the recorded outputs rather than from the
+# timing (a lagging node; see ReplayChecker.run); each costs a pass over the bag.
+MAX_FRAME_RACES = 20
 
 
 @dataclass(frozen=True)
@@ -121,6 +134,7 @@ class CheckReport:
     dt: float = 0.1
     checkpoint: str = ""
     checkpoint_note: str = ""
+    frame_races: int = 0     # ticks whose frame came from the recorded outputs, not the timing
 
     @property
     def ok(self) -> bool:
@@ -133,7 +147,9 @@ class CheckReport:
 
     def summary(self, tol: ToleranceConfig) -> str:
         errs = ", ".join(f"{k} {v:.2e}" for k, v in self.max_err.items())
-        return (f"{self.ticks} ticks ({self.steps} model steps, {self.idle_ticks} idle) in "
+        races = (f", {self.frame_races} with a frame other than the timing's (a lagging node)"
+                 if self.frame_races else "")
+        return (f"{self.ticks} ticks ({self.steps} model steps, {self.idle_ticks} idle{races}) in "
                 f"{self.episodes} episode(s); max |error| {errs} (tolerance cmd {tol.cmd:g}, "
                 f"weights {tol.weights:g}, waypoints {tol.waypoints:g}); {self.steps} steps in "
                 f"{self.elapsed_s:.2f} s = {self.realtime_factor:.1f}x real time")
@@ -214,10 +230,36 @@ class ReplayChecker:
         self.batch = max(1, int(batch))
 
     def run(self, bag: BagReader) -> CheckReport:
-        report = CheckReport(bag=bag.path, dt=float(self.rt.config.dt))
         require_topics(bag)
         frames, instructions, ticks, clock_at = self._collect(bag)
         start = time.perf_counter()
+        overrides: dict[int, int] = {}
+        report, race = self._run_once(bag, frames, instructions, ticks, clock_at, overrides)
+        # A node that lags can take a frame its tick's /clock preceded (or miss one that came
+        # before it): where the timing's frame does not reproduce a tick, the other frames the
+        # node could have had are tried, and the first that reproduces the tick is kept.
+        while race is not None and len(overrides) < MAX_FRAME_RACES:
+            index, candidates = race
+            for seq in candidates:
+                trial = {**overrides, index: seq}
+                again, next_race = self._run_once(bag, frames, instructions, ticks, clock_at, trial)
+                if again.divergence is None or again.divergence.tick > report.divergence.tick:
+                    overrides, report, race = trial, again, next_race
+                    break
+            else:
+                break
+        report.frame_races = len(overrides)
+        report.elapsed_s = time.perf_counter() - start
+        if report.ticks == 0:
+            raise BagError(f"bag {bag.path} holds no policy ticks (/cmd_vel messages after an "
+                           "instruction): was the policy node running while recording?")
+        return report
+
+    def _run_once(self, bag, frames, instructions, ticks, clock_at, overrides: dict[int, int]):
+        """One pass over the ticks with the frames of `overrides` (tick index -> frame_seq).
+        Returns the report and, at a divergence, (tick index, the other frames its node could
+        have had) or None."""
+        report = CheckReport(bag=bag.path, dt=float(self.rt.config.dt))
         self._t0 = min([t for t, _ in frames[:1]] + [t for t, _ in instructions[:1]]
                        + [k.t_ns for k in ticks[:1]], default=0)
         # Events in the order the node lived them: an instruction at its arrival,
@@ -227,7 +269,8 @@ class ReplayChecker:
         events.sort(key=lambda e: (e[0], e[1], e[2]))
         frame_times = [t for t, _ in frames]
         self._frames = frames
-        self._plan = self._plan_steps(events, instructions, frame_times) if self.batch > 1 else None
+        self._plan = (self._plan_steps(events, instructions, frame_times, overrides)
+                      if self.batch > 1 else None)
         self._episode, self._results, self._k = -1, [], 0
         self._used_seq, self._result, self._active = None, None, False
         for t_ns, kind, i, tick in events:
@@ -236,18 +279,28 @@ class ReplayChecker:
                 self._new_episode(instructions[i][1], report,
                                   bisect.bisect_left(frame_times, t_ns))
                 continue
-            seq = bisect.bisect_left(frame_times, t_ns)    # frames strictly before the tick
+            seq = overrides.get(i, bisect.bisect_left(frame_times, t_ns))   # frames strictly before the tick
             tick.frame_seq, tick.frame = seq, (frames[seq - 1][1] if seq else None)
+            used, had_result = self._used_seq, self._result is not None
             if not self._finish(tick, report):
-                break
-        report.elapsed_s = time.perf_counter() - start
-        if report.ticks == 0:
-            raise BagError(f"bag {bag.path} holds no policy ticks (/cmd_vel messages after an "
-                           "instruction): was the policy node running while recording?")
-        return report
+                return report, self._race(i, tick, seq, used, had_result, frame_times)
+        return report, None
+
+    def _race(self, index, tick, seq, used, had_result, frame_times):
+        """The other frames a diverging tick's node could have had: any newer than the last one
+        used that the recorder saw less than half a tick after the tick's outputs, nearest to
+        the timing's choice first, and holding the last output (no new frame) if there is one."""
+        if not self._active or tick.phase in (PHASE_IDLE, None) or used is None:
+            return None
+        latest = bisect.bisect_left(frame_times, tick.t_ns + HALF_TICK_NS)
+        options = [k for k in range(used + 1, latest + 1) if k != seq]
+        if had_result and seq != used:
+            options.append(used)
+        options.sort(key=lambda k: abs(k - seq))
+        return (index, options) if options else None
 
     @staticmethod
-    def _plan_steps(events, instructions, frame_times) -> list[list[int]]:
+    def _plan_steps(events, instructions, frame_times, overrides: dict[int, int]) -> list[list[int]]:
         """The frame (as frame_seq) each model step uses, per episode, in order.
 
         Mirrors run / _new_episode / _finish, which decide whether a tick steps the model
@@ -264,7 +317,7 @@ class ReplayChecker:
                 continue
             if not active or tick.phase == PHASE_IDLE:
                 continue
-            seq = bisect.bisect_left(frame_times, t_ns)
+            seq = overrides.get(i, bisect.bisect_left(frame_times, t_ns))
             if seq and seq != used:
                 episodes[-1].append(seq)
                 used = seq
