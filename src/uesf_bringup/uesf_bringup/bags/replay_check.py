@@ -233,8 +233,16 @@ class ReplayChecker:
         require_topics(bag)
         frames, instructions, ticks, clock_at = self._collect(bag)
         start = time.perf_counter()
+        self._t0 = min([t for t, _ in frames[:1]] + [t for t, _ in instructions[:1]]
+                       + [k.t_ns for k in ticks[:1]], default=0)
+        # Events in the order the node lived them: an instruction at its arrival,
+        # a tick at its start (see _anchor).
+        events = [(t, 0, i, None) for i, (t, _) in enumerate(instructions)]
+        events += [(self._anchor(k, clock_at), 1, i, k) for i, k in enumerate(ticks)]
+        events.sort(key=lambda e: (e[0], e[1], e[2]))
+        self._frames = frames
         overrides: dict[int, int] = {}
-        report, race = self._run_once(bag, frames, instructions, ticks, clock_at, overrides)
+        report, race = self._run_once(bag, events, instructions, overrides)
         # A node that lags can take a frame its tick's /clock preceded (or miss one that came
         # before it): where the timing's frame does not reproduce a tick, the other frames the
         # node could have had are tried, and the first that reproduces the tick is kept.
@@ -242,7 +250,7 @@ class ReplayChecker:
             index, candidates = race
             for seq in candidates:
                 trial = {**overrides, index: seq}
-                again, next_race = self._run_once(bag, frames, instructions, ticks, clock_at, trial)
+                again, next_race = self._run_once(bag, events, instructions, trial)
                 if again.divergence is None or again.divergence.tick > report.divergence.tick:
                     overrides, report, race = trial, again, next_race
                     break
@@ -255,20 +263,13 @@ class ReplayChecker:
                            "instruction): was the policy node running while recording?")
         return report
 
-    def _run_once(self, bag, frames, instructions, ticks, clock_at, overrides: dict[int, int]):
-        """One pass over the ticks with the frames of `overrides` (tick index -> frame_seq).
+    def _run_once(self, bag, events, instructions, overrides: dict[int, int]):
+        """One pass over the events with the frames of `overrides` (tick index -> frame_seq).
         Returns the report and, at a divergence, (tick index, the other frames its node could
         have had) or None."""
         report = CheckReport(bag=bag.path, dt=float(self.rt.config.dt))
-        self._t0 = min([t for t, _ in frames[:1]] + [t for t, _ in instructions[:1]]
-                       + [k.t_ns for k in ticks[:1]], default=0)
-        # Events in the order the node lived them: an instruction at its arrival,
-        # a tick at its start (see _anchor).
-        events = [(t, 0, i, None) for i, (t, _) in enumerate(instructions)]
-        events += [(self._anchor(k, clock_at), 1, i, k) for i, k in enumerate(ticks)]
-        events.sort(key=lambda e: (e[0], e[1], e[2]))
+        frames = self._frames
         frame_times = [t for t, _ in frames]
-        self._frames = frames
         self._plan = (self._plan_steps(events, instructions, frame_times, overrides)
                       if self.batch > 1 else None)
         self._episode, self._results, self._k = -1, [], 0
