@@ -9,14 +9,9 @@
 # stages ran one by one on 2026-12-15, not yet as this one command; one thread per process: on a
 # loaded 2-core machine two OpenMP threads made perception 6x slower).
 #   bash scripts/train_default.sh            # then: bench --policy runs/default-dual-td
-set -euo pipefail
-root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-cd "$root"
-# shellcheck disable=SC1091
-set +u   # colcon's setup.bash reads unset variables (COLCON_TRACE)
-source .venv/bin/activate && source ros2_ws/install/setup.bash
-set -u
-export MUJOCO_GL=${MUJOCO_GL:-egl}
+PIPELINE=train_default
+# shellcheck source=lib/pipeline.sh
+source "$(dirname "${BASH_SOURCE[0]}")/lib/pipeline.sh"
 
 DATA=${DATA:-data/train}           # training episodes
 VAL=${VAL:-data/val}               # validation episodes (val split: unseen scenes)
@@ -31,7 +26,6 @@ VAL_EPISODES=${VAL_EPISODES:-8}
 PERCEPTION_STEPS=${PERCEPTION_STEPS:-1100}
 POLICY_STEPS=${POLICY_STEPS:-2500}
 NICE="nice -n 10"
-stage() { printf '\n[train_default] %s  (%s)\n' "$*" "$(date -u +%H:%M:%S)"; }
 
 gen() { $NICE python -m uesf_sim_bridge.cli.gen_data --workers "$WORKERS" --no-progress "$@"; }
 stage "1/4 teacher data -> $DATA, $VAL"

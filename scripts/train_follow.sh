@@ -13,14 +13,9 @@
 # from their saved state, bench from its partial results.  A finished stage is skipped.
 #   bash scripts/train_follow.sh        # log: tee it; run it again after an interruption
 # Scale with the environment variables below; the defaults are the sizes of runs/q30..q32's data.
-set -euo pipefail
-root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-cd "$root"
-set +u   # colcon's setup.bash reads unset variables (COLCON_TRACE)
-# shellcheck disable=SC1091
-source .venv/bin/activate && source ros2_ws/install/setup.bash
-set -u
-export MUJOCO_GL=${MUJOCO_GL:-egl} OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
+PIPELINE=train_follow
+# shellcheck source=lib/pipeline.sh
+source "$(dirname "${BASH_SOURCE[0]}")/lib/pipeline.sh"
 
 DATA=${DATA:-data/follow}          # teacher episodes; round r goes to $DATA-r$r
 VAL=${VAL:-data/follow-val}
@@ -37,36 +32,12 @@ PERCEPTION_STEPS=${PERCEPTION_STEPS:-2500}
 POLICY_STEPS=${POLICY_STEPS:-3000}
 ROUND_STEPS=${ROUND_STEPS:-1500}
 BENCH_EPISODES=${BENCH_EPISODES:-100}
-stage() { printf '\n[train_follow] %s  (%s)\n' "$*" "$(date -u +%H:%M:%S)"; }
-
 gen() {
   python -m uesf_sim_bridge.cli.gen_data --teacher "$TEACHER" --mode follow --setting single \
     --workers "$WORKERS" --no-progress "$@"
 }
 cache() { python -m uesf_policy_node.training.feature_cache --checkpoint "$RUNS/perception" --data "$@" \
   --threads "$THREADS" --no-progress; }
-# finished STATE_JSON STEPS: the saved state of a run (perception's or train's) has reached STEPS
-# steps, or the run stopped early on its patience
-finished() {
-  [ -f "$1" ] && python - "$1" "$2" <<'PY'
-import json, sys
-saved = json.load(open(sys.argv[1]))
-state = saved.get("state", saved)
-sys.exit(0 if state["step"] >= int(sys.argv[2]) or state.get("stopped") == "patience" else 1)
-PY
-}
-# train OUT STEPS INIT [args...]: from INIT's weights, or resumed from OUT/last; skipped once finished
-train() {
-  local out=$1 steps=$2 init=$3; shift 3
-  local state="$out/last/trainer_state.json"
-  if finished "$state" "$steps"; then echo "[train_follow] $out: done ($steps steps)"; return; fi
-  local from=(--init "$init"); [ -f "$state" ] && from=(--resume)
-  python -m uesf_policy_node.training.train --preset tiny --head dual-td --val "$VAL" --out "$out" \
-    --steps "$steps" "${from[@]}" "$@" --freeze-vision --aux-heads --grid-pos-embed --lr 3e-4 --weight-decay 0.1 \
-    --token-noise 0.3 --token-dropout 0.1 --history-dropout 0.3 --history-dropout-scope in-view \
-    --chunk-len 1 --val-every 500 --val-batches 40 --patience 100 --threads "$THREADS" --no-progress
-}
-
 stage "1/6 teacher data ($TEACHER) -> $DATA, $VAL"
 gen --split val --episodes "$VAL_EPISODES" --out "$VAL"
 gen --split train --episodes "$TRAIN_EPISODES" --out "$DATA"
@@ -84,7 +55,8 @@ stage "3/6 feature caches (frozen towers of $RUNS/perception)"
 cache "$DATA" "$VAL"
 
 stage "4/6 policy on the teacher's data -> $RUNS/r0"
-train "$RUNS/r0" "$POLICY_STEPS" "$RUNS/perception" --memory-bins 8 --data "$DATA"
+train_policy "$RUNS/r0" "$POLICY_STEPS" "$RUNS/perception" --memory-bins 8 --data "$DATA" --val "$VAL" \
+  --threads "$THREADS"
 
 data=("$DATA"); repeat=(1)
 for r in $(seq 1 "$ROUNDS"); do
@@ -93,15 +65,12 @@ for r in $(seq 1 "$ROUNDS"); do
     --out "$DATA-r$r" --driver "$RUNS/r$((r - 1))/last" --beta 0.0 --round "$r"
   cache "$DATA-r$r"
   data+=("$DATA-r$r"); repeat+=(2)
-  train "$RUNS/r$r" "$ROUND_STEPS" "$RUNS/r$((r - 1))/last" --data "${data[@]}" --data-repeat "${repeat[@]}"
+  train_policy "$RUNS/r$r" "$ROUND_STEPS" "$RUNS/r$((r - 1))/last" --data "${data[@]}" --data-repeat "${repeat[@]}" \
+    --val "$VAL" --threads "$THREADS"
 done
 
 last="$RUNS/r$ROUNDS/last"
 stage "6/6 bench: $last, follow-only, first $BENCH_EPISODES single test episodes"
-json="$OUTPUTS/r$ROUNDS-follow-$BENCH_EPISODES.json"
-if [ -f "$json" ]; then echo "[train_follow] $json: done"; else
-  resume=(); [ -f "$json.partial.jsonl" ] && resume=(--resume)
-  python -m uesf_sim_bridge.cli.bench --split test --setting single --mode follow --episodes "$BENCH_EPISODES" \
-    --policy "$last" --json "$json" --no-progress "${resume[@]}"
-fi
+bench_row "$OUTPUTS/r$ROUNDS-follow-$BENCH_EPISODES.json" --setting single --mode follow \
+  --episodes "$BENCH_EPISODES" --policy "$last"
 stage "done: $last"
