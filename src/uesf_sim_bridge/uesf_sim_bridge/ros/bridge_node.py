@@ -51,6 +51,7 @@ from .bridge_core import (
     EpisodeSelectionError,
     LockstepGate,
     SimEpisode,
+    release_freed_memory,
     select_episodes,
 )
 
@@ -354,6 +355,7 @@ class BridgeNode(Node):
             return False
         spec = self.specs[self.next_index]
         t0 = time.monotonic()
+        release_freed_memory()      # the last episode's world is gone: its heap pages go back
         self.episode = SimEpisode(spec, (self.cfg.image_height, self.cfg.image_width),
                                   seek_budget=self.cfg.seek_budget,
                                   follow_steps=self.cfg.follow_steps,
