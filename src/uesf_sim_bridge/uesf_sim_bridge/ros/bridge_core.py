@@ -64,7 +64,8 @@ def release_freed_memory() -> bool:
     creeps up over dozens of episodes although nothing leaks: 24 test episodes of 80 steps at
     640 x 480 in one process grew 9.6 MB after the fifth, and 0.0 with this call after each close
     (at most 1.2 ms per call on this project's CPU).  The bridge node calls it before it builds
-    the next episode, once the last one's world is gone: a millisecond there holds nothing up.
+    the next episode, once nothing holds the last one's world and its cycles are collected (with
+    the world still referenced, the bridge alone grew 9-10 MB in 4 min; freed first, 1.9 MB).
     """
     if _MALLOC_TRIM is None:
         return False

@@ -12,6 +12,7 @@ callbacks would be spread over files that import each other.
 """
 from __future__ import annotations
 
+import gc
 import hashlib
 import os
 import sys
@@ -355,7 +356,10 @@ class BridgeNode(Node):
             return False
         spec = self.specs[self.next_index]
         t0 = time.monotonic()
-        release_freed_memory()      # the last episode's world is gone: its heap pages go back
+        # the last episode's world is gone by now: collect its reference cycles and hand its heap
+        # pages back before the next world is built on top of them (bridge_core.release_freed_memory)
+        gc.collect()
+        release_freed_memory()
         self.episode = SimEpisode(spec, (self.cfg.image_height, self.cfg.image_width),
                                   seek_budget=self.cfg.seek_budget,
                                   follow_steps=self.cfg.follow_steps,
@@ -498,6 +502,7 @@ class BridgeNode(Node):
         self.sim_time_ns += ep.dt_ns
         if not done:
             return False
+        del ep          # nothing here may hold the ended world when the next one is built
         self._end_episode()
         if not self._start_next_episode():
             self._finish()
