@@ -54,6 +54,7 @@ gen --split val --setting multi --episodes "$VAL_EPISODES" --out "$VAL"
 gen --split train --setting single --episodes "$TRAIN_SINGLE" --out "$DATA"
 gen --split train --setting multi --episodes "$TRAIN_MULTI" --out "$DATA"
 
+mkdir -p "$OUTPUTS"
 stage "2/5 feature caches (frozen towers of $FOLLOW_RUNS/perception)"
 cache "$DATA" "$VAL" "$FOLLOW_DATA"
 
@@ -75,9 +76,14 @@ for r in $(seq 1 "$ROUNDS"); do
 done
 
 last="$RUNS/s$ROUNDS/last"
-for setting in single multi; do
-  stage "5/5 bench: $last, seek-and-follow, first $BENCH_EPISODES $setting test episodes"
+stage "5/5 bench: $last, seek-and-follow, first $BENCH_EPISODES test episodes of each setting (both at once)"
+pids=()
+for setting in single multi; do       # bench is one process on one thread: one per core
   bench_row "$OUTPUTS/s$ROUNDS-$setting-$BENCH_EPISODES.json" --setting "$setting" --episodes "$BENCH_EPISODES" \
-    --policy "$last"
+    --policy "$last" > "$OUTPUTS/s$ROUNDS-$setting-$BENCH_EPISODES.log" 2>&1 &
+  pids+=($!)
 done
+rc=0; for pid in "${pids[@]}"; do wait "$pid" || rc=$?; done
+tail -n 3 "$OUTPUTS/s$ROUNDS-single-$BENCH_EPISODES.log" "$OUTPUTS/s$ROUNDS-multi-$BENCH_EPISODES.log"
+[ "$rc" -eq 0 ] || { echo "[$PIPELINE] a bench failed (exit $rc): its log is above" >&2; exit "$rc"; }
 stage "done: $last"
