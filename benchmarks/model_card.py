@@ -4,6 +4,7 @@ data, and the merged test-split results of `benchmarks/eval_heads.py`.
 
     python benchmarks/model_card.py --checkpoint runs/i5-dual-td --eval outputs/heads --name dual-td \\
         --out src/uesf_policy_node/uesf_policy_node/default_checkpoint/MODEL_CARD.md
+    python benchmarks/model_card.py --checkpoint runs/sf/s1 --weights last ...   # its last weights
 
 Nothing is typed in by hand: rerun it after retraining or re-evaluating.
 """
@@ -37,15 +38,22 @@ def _data_lines(dirs: list[str]) -> list[str]:
     return lines
 
 
-def card(checkpoint: Path, eval_dir: Path | None, name: str, notes: str = "") -> str:
-    cfg = json.loads((checkpoint / "config.json").read_text())
+def card(checkpoint: Path, eval_dir: Path | None, name: str, notes: str = "", weights: str = "best") -> str:
+    """The card of ``checkpoint`` (a train OUT directory): of its best weights (OUT itself) or of
+    its last ones (``weights="last"``: OUT/last, the state of the step the run ended at)."""
     tr = json.loads((checkpoint / "training.json").read_text())
-    weights = checkpoint / "model.safetensors"
-    sha = hashlib.sha256(weights.read_bytes()).hexdigest()
-    size = sum(p.stat().st_size for p in (checkpoint / n for n in ("config.json", "model.safetensors",
-                                                                    "tokenizer.json")) if p.is_file())
     st, hp = tr["state"], tr["hparams"]
+    files = checkpoint
+    if weights == "last":
+        files = checkpoint / "last"
+        st = {**st, **json.loads((files / "trainer_state.json").read_text())["state"]}
+    cfg = json.loads((files / "config.json").read_text())
+    sha = hashlib.sha256((files / "model.safetensors").read_bytes()).hexdigest()
+    size = sum(p.stat().st_size for p in (files / n for n in ("config.json", "model.safetensors",
+                                                               "tokenizer.json")) if p.is_file())
     epochs = st["samples_seen"] / max(tr["data"]["train"]["samples"], 1)
+    which = ("(these weights)" if weights == "best" else
+             f"(not these weights: these are the last, of step {st['step']}, `{checkpoint.name}/last`)")
     out = [
         f"# Model card: SeekFollow-VLA `{cfg['preset']}` {cfg['head']} (trained)",
         "",
@@ -57,7 +65,7 @@ def card(checkpoint: Path, eval_dir: Path | None, name: str, notes: str = "") ->
         f"- Trained with: `ros2 run uesf_policy_node {tr['command']}`",
         f"- Optimiser steps: {st['step']} of a {tr['steps_total']}-step schedule, stopped by "
         f"`{st['stopped']}`; best validation loss {st['best_val']:.4f} at step {st['best_step']} "
-        f"(these weights); {st['samples_seen']} windows seen = {epochs:.2f} epochs; "
+        f"{which}; {st['samples_seen']} windows seen = {epochs:.2f} epochs; "
         f"{st['train_seconds'] / 60:.0f} min of training on {tr['device']} "
         f"(world size {tr['world_size']}, bf16 {tr['amp_bf16']}), finished {tr.get('finished_utc', '?')}.",
         f"- Hyper-parameters (`{tr['hparams_preset']}`): " + ", ".join(f"{k} {v}" for k, v in hp.items()) + ".",
@@ -91,12 +99,16 @@ def main(argv=None) -> int:
     p.add_argument("--eval", type=Path, help="eval_heads output directory")
     p.add_argument("--name", default="dual-td", help="the policy's name in the eval results")
     p.add_argument("--notes", type=Path, help="markdown appended as is (limitations, intended use)")
+    p.add_argument("--weights", choices=("best", "last"), default="best",
+                   help="the card of the best weights (CHECKPOINT) or of the last ones (CHECKPOINT/last)")
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args(argv)
     if not (args.checkpoint / "training.json").is_file():
         p.error(f"{args.checkpoint} has no training.json: not a train output directory")
+    if args.weights == "last" and not (args.checkpoint / "last" / "trainer_state.json").is_file():
+        p.error(f"{args.checkpoint}/last has no trainer_state.json: no last weights to describe")
     text = card(args.checkpoint, args.eval, args.name,
-                args.notes.read_text(encoding="utf-8") if args.notes else "")
+                args.notes.read_text(encoding="utf-8") if args.notes else "", weights=args.weights)
     args.out.write_text(text, encoding="utf-8")
     print(text)
     return 0
