@@ -52,7 +52,7 @@ def card(checkpoint: Path, eval_dir: Path | None, name: str, notes: str = "", we
     size = sum(p.stat().st_size for p in (files / n for n in ("config.json", "model.safetensors",
                                                                "tokenizer.json")) if p.is_file())
     epochs = st["samples_seen"] / max(tr["data"]["train"]["samples"], 1)
-    which = ("(these weights)" if weights == "best" else
+    which = ("(these weights)" if weights == "best" or st["best_step"] == st["step"] else
              f"(not these weights: these are the last, of step {st['step']}, `{checkpoint.name}/last`)")
     out = [
         f"# Model card: SeekFollow-VLA `{cfg['preset']}` {cfg['head']} (trained)",
