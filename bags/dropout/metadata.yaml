@@ -5,26 +5,26 @@ rosbag2_bagfile_information:
     camera_dropout: 2:1.5
     checkpoint: default
     checkpoint_sha256: 
-      d3d5b3d6575d77a1c4ea44853a555e084d6a04cfc5c3c5a5996bbcb8db0217b4
+      500df9c4c7ae20aa5a48a93c67a2fb543745ed03d940bf8f5dc4423e13ae0f16
     episode_id: test-single-0001
     episode_ids: test-single-0001
     recorded_by: ros2 run uesf_bringup sim
     recorder_dropped: '0'
   duration:
-    nanoseconds: 17168911670
+    nanoseconds: 5823825080
   files:
   - duration:
-      nanoseconds: 17168911670
-    message_count: 696
+      nanoseconds: 5823825080
+    message_count: 690
     path: episode_000.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797794779877487614
-  message_count: 696
+      nanoseconds_since_epoch: 1797871502122429907
+  message_count: 690
   relative_file_paths:
   - episode_000.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797794779877487614
+    nanoseconds_since_epoch: 1797871502122429907
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 45
@@ -326,7 +326,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/String
       type_description_hash: 
         RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
-  - message_count: 50
+  - message_count: 49
     topic_metadata:
       name: /uesf/router_weights
       offered_qos_profiles:
@@ -349,7 +349,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float32MultiArray
       type_description_hash: 
         RIHS01_0599f6f85b4bfca379873a0b4375a0aca022156bd2d7021275d116ed1fa8bfe0
-  - message_count: 50
+  - message_count: 49
     topic_metadata:
       name: /uesf/waypoints
       offered_qos_profiles:
@@ -372,7 +372,7 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Path
       type_description_hash: 
         RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b
-  - message_count: 5
+  - message_count: 1
     topic_metadata:
       name: /diagnostics
       offered_qos_profiles:

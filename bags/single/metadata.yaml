@@ -4,26 +4,26 @@ rosbag2_bagfile_information:
   custom_data:
     checkpoint: default
     checkpoint_sha256: 
-      d3d5b3d6575d77a1c4ea44853a555e084d6a04cfc5c3c5a5996bbcb8db0217b4
+      500df9c4c7ae20aa5a48a93c67a2fb543745ed03d940bf8f5dc4423e13ae0f16
     episode_id: test-single-0000
     episode_ids: test-single-0000
     recorded_by: ros2 run uesf_bringup sim
     recorder_dropped: '0'
   duration:
-    nanoseconds: 25014927232
+    nanoseconds: 5624493183
   files:
   - duration:
-      nanoseconds: 25014927232
-    message_count: 731
+      nanoseconds: 5624493183
+    message_count: 728
     path: episode_000.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797794651482710498
-  message_count: 731
+      nanoseconds_since_epoch: 1797871458550547396
+  message_count: 728
   relative_file_paths:
   - episode_000.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797794651482710498
+    nanoseconds_since_epoch: 1797871458550547396
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 60
@@ -371,7 +371,7 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Path
       type_description_hash: 
         RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b
-  - message_count: 5
+  - message_count: 2
     topic_metadata:
       name: /diagnostics
       offered_qos_profiles:

@@ -412,12 +412,15 @@ class ReplayChecker:
         active = [t for t in ticks if t.phase != PHASE_IDLE]
         # /uesf/router_weights and /uesf/waypoints are subscribed apart from /cmd_vel and
         # /uesf/phase: the first non-idle ticks may predate either.  Those ticks are not compared
-        # on that topic; any other difference in count is a lost message.
+        # on that topic; any other difference in count is a lost message.  A late subscription
+        # shows as the topic's first message arriving with tick ``late``'s outputs, not tick 0's
+        # (the tick nearest it in receive time: lockstep ticks can be 25 ms apart in wall time,
+        # realtime ones 100 ms).
         for topic, stream in ((WAYPOINTS_TOPIC, paths), (ROUTER_TOPIC, weights)):
             if not stream:
                 continue
             late = len(active) - len(stream)
-            if late > 0 and stream[0][0] > active[late - 1].t_ns + HALF_TICK_NS:
+            if late > 0 and min(range(late + 1), key=lambda i: abs(active[i].t_ns - stream[0][0])) == late:
                 for tick in active[:late]:
                     tick.unrecorded.add(topic)
                 late = 0
