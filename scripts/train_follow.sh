@@ -63,10 +63,7 @@ for r in $(seq 1 "$ROUNDS"); do
   stage "5/6 round $r of $ROUNDS: $RUNS/r$((r - 1))/last drives, $TEACHER labels -> $DATA-r$r, $RUNS/r$r"
   gen --split train --episodes "$ROUND_EPISODES" --start $((TRAIN_EPISODES + (r - 1) * ROUND_EPISODES)) \
     --out "$DATA-r$r" --driver "$RUNS/r$((r - 1))/last" --beta 0.0 --round "$r"
-  cache "$DATA-r$r"
-  data+=("$DATA-r$r"); repeat+=(2)
-  train_policy "$RUNS/r$r" "$ROUND_STEPS" "$RUNS/r$((r - 1))/last" --data "${data[@]}" --data-repeat "${repeat[@]}" \
-    --val "$VAL" --threads "$THREADS"
+  round_train "$RUNS/r$((r - 1))" "$RUNS/r$r" "$DATA-r$r"
 done
 
 last="$RUNS/r$ROUNDS/last"

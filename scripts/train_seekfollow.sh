@@ -69,10 +69,7 @@ for r in $(seq 1 "$ROUNDS"); do
     --out "$DATA-r$r" --driver "$RUNS/s$((r - 1))/last" --beta 0.0 --round "$r"
   gen --split train --setting multi --episodes "$ROUND_EPISODES" --start $((TRAIN_MULTI + (r - 1) * ROUND_EPISODES)) \
     --out "$DATA-r$r" --driver "$RUNS/s$((r - 1))/last" --beta 0.0 --round "$r"
-  cache "$DATA-r$r"
-  data+=("$DATA-r$r"); repeat+=(2)
-  train_policy "$RUNS/s$r" "$ROUND_STEPS" "$RUNS/s$((r - 1))/last" --data "${data[@]}" --data-repeat "${repeat[@]}" \
-    --val "$VAL" --threads "$THREADS"
+  round_train "$RUNS/s$((r - 1))" "$RUNS/s$r" "$DATA-r$r"
 done
 
 last="$RUNS/s$ROUNDS/last"
@@ -80,7 +77,7 @@ stage "5/5 bench: $last, seek-and-follow, first $BENCH_EPISODES test episodes of
 pids=()
 for setting in single multi; do       # bench is one process on one thread: one per core
   bench_row "$OUTPUTS/s$ROUNDS-$setting-$BENCH_EPISODES.json" --setting "$setting" --episodes "$BENCH_EPISODES" \
-    --policy "$last" > "$OUTPUTS/s$ROUNDS-$setting-$BENCH_EPISODES.log" 2>&1 &
+    --policy "$last" >> "$OUTPUTS/s$ROUNDS-$setting-$BENCH_EPISODES.log" 2>&1 &
   pids+=($!)
 done
 rc=0; for pid in "${pids[@]}"; do wait "$pid" || rc=$?; done

@@ -38,6 +38,17 @@ train_policy() {
     --chunk-len 1 --val-every 500 --val-batches 40 --patience 100 --no-progress
 }
 
+# round_train PREV OUT ROUND_DATA: an on-policy round's episodes (ROUND_DATA, made by PREV/last)
+# are cached with the caller's `cache`, added to the caller's `data` and `repeat` arrays (twice
+# per epoch) and OUT is trained on all of it from PREV/last for ROUND_STEPS steps
+round_train() {
+  local prev=$1 out=$2 round_data=$3
+  cache "$round_data"
+  data+=("$round_data"); repeat+=(2)
+  train_policy "$out" "$ROUND_STEPS" "$prev/last" --data "${data[@]}" --data-repeat "${repeat[@]}" \
+    --val "$VAL" --threads "$THREADS"
+}
+
 # bench_row JSON [bench args...]: one benchmark row, resumed from its partial results; skipped
 # once JSON exists
 bench_row() {
