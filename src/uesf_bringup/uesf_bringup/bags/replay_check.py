@@ -241,6 +241,7 @@ class ReplayChecker:
         events += [(self._anchor(k, clock_at), 1, i, k) for i, k in enumerate(ticks)]
         events.sort(key=lambda e: (e[0], e[1], e[2]))
         self._frames = frames
+        self._frame_times = [t for t, _ in frames]
         overrides: dict[int, int] = {}
         report, race = self._run_once(bag, events, instructions, overrides)
         # A node that lags can take a frame its tick's /clock preceded (or miss one that came
@@ -268,8 +269,7 @@ class ReplayChecker:
         Returns the report and, at a divergence, (tick index, the other frames its node could
         have had) or None."""
         report = CheckReport(bag=bag.path, dt=float(self.rt.config.dt))
-        frames = self._frames
-        frame_times = [t for t, _ in frames]
+        frames, frame_times = self._frames, self._frame_times
         self._plan = (self._plan_steps(events, instructions, frame_times, overrides)
                       if self.batch > 1 else None)
         self._episode, self._results, self._k = -1, [], 0
