@@ -5,6 +5,10 @@ test split, run as resumable chunks of `bench` in parallel, merged into one tabl
         --policy dual-pa=runs/i5-dual-pa --episodes 100 --jobs 2 --out outputs/heads
     python benchmarks/eval_heads.py --out outputs/heads --tables-only      # merge what is there
 
+With --trace every job also writes one CSV per episode (bench --trace) to
+OUT/traces/NAME-SETTING, which benchmarks/routing_closed_loop.py turns into the
+closed-loop routing figure.
+
 Each job is `ros2 run uesf_sim_bridge bench --policy DIR --setting S --start I
 --episodes CHUNK --json OUT/NAME-S-I.json`; a chunk whose JSON exists is not run
 again, so an interrupted evaluation resumes.  Jobs are queued policy by policy
@@ -50,6 +54,7 @@ def jobs_for(policies, settings, episodes: int, chunk: int, out: Path) -> list[t
 
 
 MODE = "seek-follow"   # set from --mode in main (one --out directory per mode)
+TRACE = False          # --trace: every job writes bench --trace CSVs to OUT/traces/NAME-SETTING
 
 
 def run_job(job) -> tuple[str, float, int]:
@@ -59,6 +64,8 @@ def run_job(job) -> tuple[str, float, int]:
     cmd = [sys.executable, "-m", "uesf_sim_bridge.cli.bench", "--policy", path, "--split", "test",
            "--setting", setting, "--start", str(start), "--episodes", str(n), "--json", str(tmp),
            "--mode", MODE, "--no-progress"]
+    if TRACE:
+        cmd += ["--trace", str(dest.parent / "traces" / f"{name}-{setting}")]
     log = dest.with_suffix(".log")
     with open(log, "w") as fh:
         rc = subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT, env={**os.environ, "OMP_NUM_THREADS": "1"})
@@ -111,9 +118,12 @@ def main(argv=None) -> int:
     p.add_argument("--tables-only", action="store_true", help="only merge the chunks already there")
     p.add_argument("--mode", choices=("seek-follow", "follow"), default="seek-follow",
                    help="bench --mode of every job (use one --out per mode)")
+    p.add_argument("--trace", action="store_true",
+                   help="each job also writes bench --trace CSVs to OUT/traces/NAME-SETTING (for "
+                        "benchmarks/routing_closed_loop.py)")
     args = p.parse_args(argv)
-    global MODE
-    MODE = args.mode
+    global MODE, TRACE
+    MODE, TRACE = args.mode, args.trace
     if args.episodes < 1 or args.chunk < 1 or args.jobs < 1:
         p.error("--episodes, --chunk and --jobs must be >= 1")
     args.out.mkdir(parents=True, exist_ok=True)

@@ -24,15 +24,16 @@ sys.exit(0 if state["step"] >= int(sys.argv[2]) or state.get("stopped") == "pati
 PY
 }
 
-# train_policy OUT STEPS INIT [args...]: the tiny dual-td on cached tokens with the best recipe's
-# flags (docs/training.md), from INIT's weights, or resumed from OUT/last; skipped once finished.
-# The caller passes --data, --val and --threads.
+# train_policy OUT STEPS INIT [args...]: the tiny policy (head $HEAD, default dual-td) on cached
+# tokens with the best recipe's flags (docs/training.md), from INIT's weights, or resumed from
+# OUT/last; skipped once finished.  The caller passes --data, --val and --threads (and
+# --convert-head when INIT has another head).
 train_policy() {
   local out=$1 steps=$2 init=$3; shift 3
   local state="$out/last/trainer_state.json"
   if finished "$state" "$steps"; then echo "[$PIPELINE] $out: done ($steps steps)"; return; fi
   local from=(--init "$init"); [ -f "$state" ] && from=(--resume)
-  python -m uesf_policy_node.training.train --preset tiny --head dual-td --out "$out" \
+  python -m uesf_policy_node.training.train --preset tiny --head "${HEAD:-dual-td}" --out "$out" \
     --steps "$steps" "${from[@]}" "$@" --freeze-vision --aux-heads --grid-pos-embed --lr 3e-4 --weight-decay 0.1 \
     --token-noise 0.3 --token-dropout 0.1 --history-dropout 0.3 --history-dropout-scope in-view \
     --chunk-len 1 --val-every 500 --val-batches 40 --patience 100 --no-progress

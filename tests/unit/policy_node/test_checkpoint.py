@@ -125,6 +125,32 @@ def test_head_variant_mismatch(copy):
     assert "missing tensors" in _one_line_error(copy)
 
 
+def test_convert_head_keeps_the_trunk_and_carries_the_action_heads():
+    """Three heads from one starting point: every tower, projector and backbone tensor is kept;
+    dual-td <-> dual-pa keep the heads and router; to single the follow head is carried; from
+    single both heads copy it and the router is new."""
+    model, _ = ck.build_random_model("tiny", "dual-td", seed=5)
+    trunk = {k: v for k, v in model.state_dict().items()
+             if not k.startswith(("seek_head.", "follow_head.", "router.", "head."))}
+    e = torch.randn(4, model.hidden_size)
+    pa = ck.convert_head(model, "dual-pa")
+    assert pa.config.head == "dual-pa" and model.config.head == "dual-td"      # the source is untouched
+    for k, v in model.state_dict().items():
+        assert torch.equal(pa.state_dict()[k], v), k
+    single = ck.convert_head(model, "single").eval()
+    assert set(single.state_dict()) == set(trunk) | {k for k in single.state_dict() if k.startswith("head.")}
+    for k, v in trunk.items():
+        assert torch.equal(single.state_dict()[k], v), k
+    with torch.no_grad():
+        assert torch.equal(single.heads(e)["waypoints"], model.eval().follow_head(e))
+        back = ck.convert_head(single, "dual-td").eval()
+        assert torch.equal(back.seek_head(e), back.follow_head(e))
+        assert torch.equal(back.follow_head(e), single.head(e))
+    assert ck.convert_head(model, "dual-td") is model
+    with pytest.raises(ValueError, match="unknown head"):
+        ck.convert_head(model, "triple")
+
+
 @pytest.mark.parametrize("name,damage", [
     ("model.safetensors", lambda b: b"\x00garbage" * 10),
     ("model.safetensors", lambda b: b[: len(b) // 2]),                  # truncated

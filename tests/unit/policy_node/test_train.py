@@ -159,6 +159,25 @@ def test_bad_input_is_one_line_error(tmp_path, capsys):
     assert "--data-repeat" in capsys.readouterr().err
 
 
+def test_init_of_another_head_needs_convert_head(data_dir, tmp_path, capsys):
+    """The head comparison's start (docs/training.md, "Comparing the heads"): a dual-td run is
+    refused as --init of a single head in one line, and with --convert-head the single head
+    trains from its trunk and follow head."""
+    from uesf_policy_node.model.checkpoint import load_checkpoint
+    src, dst = tmp_path / "td", tmp_path / "single"
+    assert train.main(["--head", "dual-td", "--data", str(data_dir), "--out", str(src), "--steps", "2", *FAST]) == 0
+    args = ["--head", "single", "--data", str(data_dir), "--out", str(dst), "--steps", "2", "--init", str(src / "last")]
+    assert train.main([*args, *FAST]) == 2
+    err = capsys.readouterr().err
+    assert "has head dual-td, not single" in err and "--convert-head" in err and not dst.exists()
+    assert train.main([*args, "--convert-head", *FAST]) == 0
+    model, _, cfg = load_checkpoint(dst / "last")
+    assert cfg.head == "single" and hasattr(model, "head") and not hasattr(model, "router")
+    with pytest.raises(SystemExit) as exit_:
+        train.main(["--head", "single", "--data", str(data_dir), "--out", str(tmp_path / "x"), "--convert-head", *FAST])
+    assert exit_.value.code == 2 and "give --init too" in capsys.readouterr().err
+
+
 def test_hparam_presets():
     assert optim.HPARAM_PRESETS["paper"].lr == 2e-5 and optim.HPARAM_PRESETS["paper"].batch == 22
     assert optim.HPARAM_PRESETS["paper"].val_every == 1000 and optim.HPARAM_PRESETS["paper"].max_epochs == 10

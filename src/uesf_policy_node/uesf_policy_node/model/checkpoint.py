@@ -265,6 +265,36 @@ def load_checkpoint(directory: str | Path | None = None,
 
 
 # ---------------------------------------------------------------------------
+def convert_head(model: SeekFollowVLA, head: str, seed: int = 0) -> SeekFollowVLA:
+    """The same towers, projector, backbone and auxiliary heads under another action head, so
+    that the three heads can be trained from one starting point (docs/training.md, "Comparing
+    the heads").  dual-pa and dual-td have the same modules (seek_head, follow_head, router) and
+    keep all of them; to single the follow head is carried (the one a follow-only run trains);
+    from single both heads start as copies of its head and the router is new (seeded).
+    """
+    if head not in HEADS:
+        raise ValueError(f"unknown head {head!r}: one of {', '.join(HEADS)}")
+    src = model.config.head
+    if head == src:
+        return model
+    config = copy.deepcopy(model.config)
+    config.head = head
+    torch.manual_seed(seed)
+    new = SeekFollowVLA(config)
+    state = dict(model.state_dict())
+    if src != "single" and head == "single":
+        state = {k: v for k, v in state.items() if not k.startswith(("seek_head.", "follow_head.", "router."))}
+        state.update({"head." + k: v for k, v in model.follow_head.state_dict().items()})
+    elif src == "single":
+        state = {k: v for k, v in state.items() if not k.startswith("head.")}
+        for name in ("seek_head", "follow_head"):
+            state.update({f"{name}.{k}": v.clone() for k, v in model.head.state_dict().items()})
+        state.update({"router." + k: v for k, v in new.router.state_dict().items()})
+    new.load_state_dict(state, strict=True)
+    return new.train(model.training)
+
+
+# ---------------------------------------------------------------------------
 def build_random_model(preset: str = "tiny", head: str = "dual-td", seed: int = 0,
                        **overrides) -> tuple[SeekFollowVLA, Tokenizer]:
     """A randomly initialised model (deterministic from `seed`) and its tokenizer.

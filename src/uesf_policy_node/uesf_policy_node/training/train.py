@@ -80,6 +80,10 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--time-limit", type=float, default=None, help="stop this run after S seconds (resume later)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last")
     p.add_argument("--init", default=None, help="start from this checkpoint's weights")
+    p.add_argument("--convert-head", action="store_true",
+                   help="with --init of another head: keep its towers, projector, backbone and auxiliary "
+                        "heads, carry its action heads over to --head (dual-pa <-> dual-td keep all; to single "
+                        "the follow head; from single both heads copy it, the router new)")
     p.add_argument("--freeze-vision", action="store_true",
                    help="freeze the towers and read the frames' cached tokens (run feature_cache first)")
     p.add_argument("--grad-accum", type=int, default=None,
@@ -149,6 +153,7 @@ def parse_args(argv=None) -> TrainConfig:
                            steps=a.steps, stop_after=a.stop_after, time_limit=a.time_limit,
                            val_batches=a.val_batches, log_every=a.log_every, save_every=a.save_every, seed=a.seed,
                            device=a.device, amp=a.amp, threads=a.threads, resume=a.resume, init=a.init,
+                           convert_head=a.convert_head,
                            freeze_vision=a.freeze_vision, aux_heads=a.aux_heads, aux_weight=a.aux_weight,
                            grid_pos_embed=a.grid_pos_embed, history_stride=a.history_stride,
                            token_noise=a.token_noise, token_dropout=a.token_dropout,

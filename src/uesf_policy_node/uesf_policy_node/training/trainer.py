@@ -30,6 +30,7 @@ from ..model.checkpoint import (
     CheckpointError,
     build_random_model,
     check_state_fields,
+    convert_head,
     load_checkpoint,
     read_state_json,
     save_checkpoint,
@@ -116,6 +117,7 @@ class TrainConfig:
     threads: int | None = None
     resume: bool = False
     init: str | None = None
+    convert_head: bool = False  # with init of another head: convert it (checkpoint.convert_head)
     freeze_vision: bool = False  # towers frozen; windows read the feature caches (feature_cache.py)
     grad_accum: int | None = None  # micro-batches per optimiser step (None: 1, or from global_batch)
     global_batch: int | None = None  # windows per optimiser step over all ranks: picks grad_accum
@@ -170,6 +172,8 @@ class TrainConfig:
             raise ValueError("--loader-workers must be >= 0 (0: batches made in the training process)")
         if self.resume and self.init:
             raise ValueError("--resume continues OUT/last; --init starts from another checkpoint: pick one")
+        if self.convert_head and not self.init:
+            raise ValueError("--convert-head converts the --init checkpoint's head: give --init too")
 
 
 def resolve_grad_accum(batch: int, ranks: int, grad_accum: int | None, global_batch: int | None) -> int:
@@ -327,7 +331,10 @@ class Trainer:
         if cfg.init:
             model, tok, config = load_checkpoint(cfg.init, "cpu")
             if config.head != cfg.head:
-                raise CheckpointError(f"--init {cfg.init} has head {config.head}, not {cfg.head}")
+                if not cfg.convert_head:
+                    raise CheckpointError(f"--init {cfg.init} has head {config.head}, not {cfg.head}: add "
+                                          f"--convert-head to start a {cfg.head} from its other weights")
+                model = convert_head(model, cfg.head, seed=cfg.seed)
             if cfg.vision_from:
                 _swap_vision(model, cfg.vision_from)
             return self._with_aux(model, tok)

@@ -119,6 +119,7 @@ class RuntimePolicy:
         from uesf_policy_node.runtime import PolicyRuntime
         self.rt = PolicyRuntime.from_checkpoint(checkpoint, device=device)
         self.name = str(self.rt.checkpoint_dir) if self.rt.checkpoint_dir else "default"
+        self.router_weights = None
 
     @property
     def image_size(self) -> int:
@@ -126,9 +127,11 @@ class RuntimePolicy:
 
     def reset(self, spec, world, limits: EpisodeLimitsConfig) -> None:
         self.rt.reset(spec.instruction)
+        self.router_weights = None
 
     def act(self, world, frame) -> tuple[float, float, str]:
         res = self.rt.step(frame)
+        self.router_weights = res.router_weights     # (p_seek, p_follow) of this command; None: single head
         return float(res.v), float(res.omega), res.phase
 
 
@@ -243,11 +246,11 @@ class _TraceHook(StepHook):
     """
 
     COLUMNS = ("step", "stage", "phase", "v", "omega", "x", "y", "yaw", "target_distance_m", "target_bearing_deg",
-               "line_of_sight", "facing", "following_ok", "cause", "nearest_person_m", "contact")
+               "line_of_sight", "facing", "following_ok", "cause", "nearest_person_m", "contact", "p_follow")
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, policy=None):
         path.parent.mkdir(parents=True, exist_ok=True)
-        self.path = path
+        self.path, self.policy = path, policy   # p_follow: the policy's router weight, where it has a router
         self._fh = path.open("w", newline="")
         self._csv = csv.writer(self._fh)
         self._csv.writerow(self.COLUMNS)
@@ -263,7 +266,11 @@ class _TraceHook(StepHook):
             f"{step.action.omega:.4f}", *(f"{c:.4f}" for c in pose), f"{planar_distance(pose, torso):.4f}",
             f"{math.degrees(target_bearing(pose, torso)):.2f}", int(obs.line_of_sight),
             int(facing(pose, torso, obs.line_of_sight)), int(cause is None), cause or "ok",
-            f"{min(obs.person_distances):.4f}", int(obs.contact)])
+            f"{min(obs.person_distances):.4f}", int(obs.contact), self._p_follow()])
+
+    def _p_follow(self) -> str:
+        weights = getattr(self.policy, "router_weights", None)
+        return "" if weights is None else f"{weights[1]:.4f}"
 
     def after_step(self, episode: Episode, step: Step) -> None:
         obs = self._next = episode.evaluator.last_observation
@@ -295,7 +302,7 @@ def run_episode(spec, policy, opts: BenchConfig, hooks: tuple[StepHook, ...] = (
         episode.hooks.append(_VideoHook(video))
     trace = None
     if opts.trace_dir is not None:
-        trace = _TraceHook(Path(opts.trace_dir) / f"{spec.episode_id}.csv")
+        trace = _TraceHook(Path(opts.trace_dir) / f"{spec.episode_id}.csv", policy)
         episode.hooks.append(trace)
     t0 = time.perf_counter()
     try:
@@ -427,7 +434,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--json", help="write the summary and per-episode results here")
     p.add_argument("--video", help="directory for one MP4 per episode (camera | top-down map)")
     p.add_argument("--trace", help="directory for one CSV per episode: each step's command, distance and bearing "
-                                   "to the target, line of sight, facing and following success")
+                                   "to the target, line of sight, facing and following success, and the "
+                                   "router's follow weight of a dual-head checkpoint")
     p.add_argument("--ros", action="store_true", help="run through the real bridge and policy nodes")
     p.add_argument("--safety", action="store_true",
                    help="the collision monitor between the policy and the base, on the simulated lidar")
