@@ -174,6 +174,22 @@ def test_missing_or_foreign_data_is_refused(tmp_path, episode_dir):
         ds.ExpertDataset([tmp_path / "old"])
 
 
+def test_outcomes_keep_the_episodes_that_ended_so(episode_dir):
+    """train --outcomes: the teacher's episodes by their recorded outcome (the names gen_data writes)."""
+    from uesf_sim_bridge.task import metrics
+    recorded = {getattr(metrics, n) for n in dir(metrics) if n.startswith("OUTCOME_")} - {metrics.OUTCOME_RUNNING}
+    assert set(ds.EPISODE_OUTCOMES) == recorded
+    outcome = json.loads(next((episode_dir / "episodes").glob("*.json")).read_text())["outcome"]
+    kept = ds.ExpertDataset([episode_dir], outcomes=[outcome, "lost"])
+    assert len(kept.episodes) == 1 and kept.summary()["dropped_episodes"] == 0
+    assert "outcomes" not in ds.ExpertDataset([episode_dir]).summary()
+    other = next(o for o in ds.EPISODE_OUTCOMES if o != outcome)
+    with pytest.raises(ds.DatasetError, match=f"none of its 1 episodes ended in {other}"):
+        ds.ExpertDataset([episode_dir], outcomes=[other])
+    with pytest.raises(ValueError, match="give one or more of"):
+        ds.ExpertDataset([episode_dir], outcomes=["won"])
+
+
 def test_an_empty_episode_file_is_a_dataset_error_naming_it(tmp_path, episode_dir):
     import shutil
     copy = tmp_path / "copy"

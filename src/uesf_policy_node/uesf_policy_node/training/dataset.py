@@ -335,11 +335,15 @@ class EpisodeData:
         return np.stack([self.frame(i) for i in indices])
 
 
+# The episode outcomes gen_data records (uesf_sim_bridge.task.metrics), for --outcomes.
+EPISODE_OUTCOMES = ("success", "final_step_fail", "lost", "collision", "not_found", "aborted")
+
+
 class ExpertDataset:
     """All complete episodes of one or more dataset directories; sample = (episode index, step t)."""
 
     def __init__(self, directories: Sequence[str | Path], window: int = 32, num_waypoints: int | None = None,
-                 history_stride: int = 1):
+                 history_stride: int = 1, outcomes: Sequence[str] | None = None):
         if isinstance(directories, (str, Path)):
             directories = [directories]
         self.directories = [Path(d) for d in directories]
@@ -347,6 +351,13 @@ class ExpertDataset:
         self.history_stride = int(history_stride)  # the checkpoint config's (model.md "History stride")
         if self.window < 1 or self.history_stride < 1:
             raise ValueError(f"window={window} and history_stride={history_stride} must be >= 1")
+        if outcomes is not None:
+            unknown = sorted(set(outcomes) - set(EPISODE_OUTCOMES))
+            if unknown or not outcomes:
+                raise ValueError(f"outcomes {unknown or list(outcomes)}: give one or more of "
+                                 f"{', '.join(EPISODE_OUTCOMES)}")
+        self.outcomes = None if outcomes is None else tuple(outcomes)
+        self.dropped = 0                       # complete episodes left out by ``outcomes``
         self.episodes: list[EpisodeData] = []
         self.directory_index: list[int] = []   # per episode: which of ``directories`` holds it
         for k, d in enumerate(self.directories):
@@ -357,6 +368,13 @@ class ExpertDataset:
             if not entries:
                 raise DatasetError(f"{d} holds no complete episode: run `ros2 run uesf_sim_bridge gen_data "
                                    f"--out {d} ...` first")
+            if self.outcomes is not None:
+                kept = [e for e in entries if e.get("outcome") in self.outcomes]
+                self.dropped += len(entries) - len(kept)
+                if not kept:
+                    raise DatasetError(f"{d}: none of its {len(entries)} episodes ended in "
+                                       f"{' or '.join(self.outcomes)}")
+                entries = kept
             for entry in entries:
                 npz, _ = episode_paths(d, entry["episode_id"])
                 self.episodes.append(EpisodeData(npz, entry))
@@ -398,8 +416,11 @@ class ExpertDataset:
     def summary(self) -> dict:
         n = len(self)
         follow = sum(int(np.count_nonzero(e.stages)) for e in self.episodes)
-        return {"episodes": len(self.episodes), "samples": n, "follow_fraction": follow / max(n, 1),
-                "directories": [str(d) for d in self.directories]}
+        out = {"episodes": len(self.episodes), "samples": n, "follow_fraction": follow / max(n, 1),
+               "directories": [str(d) for d in self.directories]}
+        if self.outcomes is not None:
+            out.update(outcomes=list(self.outcomes), dropped_episodes=self.dropped)
+        return out
 
 
 # --------------------------------------------------------------------------- batching

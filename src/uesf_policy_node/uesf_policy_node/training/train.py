@@ -80,6 +80,10 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--time-limit", type=float, default=None, help="stop this run after S seconds (resume later)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last")
     p.add_argument("--init", default=None, help="start from this checkpoint's weights")
+    p.add_argument("--outcomes", nargs="+", default=None, metavar="OUTCOME",
+                   help="train on the --data episodes that ended so only (index.json's outcome: success, "
+                        "final_step_fail, lost, collision, not_found); the teacher's own episodes, not a "
+                        "round's, where the student drove (default: all; --val keeps all)")
     p.add_argument("--convert-head", action="store_true",
                    help="with --init of another head: keep its towers, projector, backbone and auxiliary "
                         "heads, carry its action heads over to --head (dual-pa <-> dual-td keep all; to single "
@@ -159,6 +163,7 @@ def parse_args(argv=None) -> TrainConfig:
                            token_noise=a.token_noise, token_dropout=a.token_dropout,
                            history_dropout=a.history_dropout, history_dropout_scope=a.history_dropout_scope,
                            memory_bins=a.memory_bins, memory_weight=a.memory_weight, hidden_repeat=a.hidden_repeat,
+                           outcomes=tuple(a.outcomes) if a.outcomes else None,
                            select_on=a.select_on, vision_from=a.vision_from,
                            grad_accum=a.grad_accum, global_batch=a.global_batch,
                            grad_checkpointing=a.grad_checkpointing, strategy=a.strategy,

@@ -134,6 +134,7 @@ class TrainConfig:
     history_dropout_scope: str = "all"  # all | in-view: only windows whose current frame shows the target
     memory_bins: int | None = None  # add the memory head with this many sectors (None: the --init checkpoint's)
     memory_weight: float | None = None  # None: the checkpoint config's (0.5)
+    outcomes: tuple[str, ...] | None = None  # train on the episodes that ended so only (None: all)
     hidden_repeat: int = 1  # windows whose current frame does not show the target appear this many times per epoch
     select_on: str = "paper"  # SELECT_ON: the validation figure that keeps the best checkpoint
     vision_from: str | None = None  # with --init: the towers from this checkpoint (a retrained encoder)
@@ -232,7 +233,7 @@ class Trainer:
             self._enable_grad_checkpointing()
 
         self.train_set = ds.ExpertDataset(cfg.data, self.config.window, self.config.num_waypoints,
-                                          self.config.history_stride)
+                                          self.config.history_stride, outcomes=cfg.outcomes)
         self.val_set = ds.ExpertDataset(cfg.val, self.config.window, self.config.num_waypoints,
                                         self.config.history_stride) if cfg.val \
             else None
