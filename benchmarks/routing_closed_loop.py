@@ -39,23 +39,29 @@ def read_trace(path: Path) -> dict[str, np.ndarray] | None:
             "p_follow": np.array([float(r["p_follow"]) for r in rows])}
 
 
+def find_step(trace: dict[str, np.ndarray]) -> int | None:
+    """The evaluator's find: the first following step of a trace, None if it never found the target."""
+    follow = np.flatnonzero(trace["stage"] == 1)
+    return int(follow[0]) if len(follow) else None
+
+
 def summarise(traces: list[dict[str, np.ndarray]]) -> dict:
     stage = np.concatenate([t["stage"] for t in traces])
     pf = np.concatenate([t["p_follow"] for t in traces])
     pick = (pf > 0.5).astype(int)
     seek, follow = stage == 0, stage == 1
+    finds = [find_step(t) for t in traces]
     delays, never = [], 0
-    for t in traces:
-        found = np.flatnonzero(t["stage"] == 1)
-        if not len(found):
+    for t, found in zip(traces, finds):
+        if found is None:
             continue
-        after = np.flatnonzero(t["p_follow"][found[0]:] > 0.5)
+        after = np.flatnonzero(t["p_follow"][found:] > 0.5)
         if len(after):
             delays.append(int(after[0]))
         else:
             never += 1
     return {"episodes": len(traces), "steps": int(len(stage)),
-            "found": int(sum(bool((t["stage"] == 1).any()) for t in traces)),
+            "found": sum(f is not None for f in finds),
             "acc_all": float((pick == stage).mean()),
             "acc_seek": float((pick[seek] == 0).mean()) if seek.any() else float("nan"),
             "acc_follow": float((pick[follow] == 1).mean()) if follow.any() else float("nan"),
@@ -69,10 +75,10 @@ def aligned_mean(traces, before: int, after: int) -> tuple[np.ndarray, np.ndarra
     lags = np.arange(-before, after)
     total, count = np.zeros(len(lags)), np.zeros(len(lags))
     for t in traces:
-        found = np.flatnonzero(t["stage"] == 1)
-        if not len(found):
+        found = find_step(t)
+        if found is None:
             continue
-        idx = found[0] + lags
+        idx = found + lags
         ok = (idx >= 0) & (idx < len(t["stage"]))
         total[ok] += t["p_follow"][idx[ok]]
         count[ok] += 1

@@ -80,7 +80,7 @@ def parse_args(argv=None) -> TrainConfig:
     p.add_argument("--time-limit", type=float, default=None, help="stop this run after S seconds (resume later)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last")
     p.add_argument("--init", default=None, help="start from this checkpoint's weights")
-    p.add_argument("--outcomes", nargs="+", default=None, metavar="OUTCOME",
+    p.add_argument("--outcomes", nargs="+", default=None, metavar="OUTCOME", choices=ds.EPISODE_OUTCOMES,
                    help="train on the --data episodes that ended so only (index.json's outcome: success, "
                         "final_step_fail, lost, collision, not_found); the teacher's own episodes, not a "
                         "round's, where the student drove (default: all; --val keeps all)")
