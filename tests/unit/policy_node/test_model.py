@@ -197,3 +197,65 @@ def test_grid_pos_embed_marks_each_cell_and_survives_a_checkpoint(tmp_path):
     assert cfg.grid_pos_embed and torch.equal(again.fine_pos, m.fine_pos)
     with torch.no_grad():
         assert torch.allclose(again.visual_tokens(fine, coarse), marked, atol=1e-6)
+
+
+def _text_first(head="dual-td", patch_weight=0.5, seed=0) -> SeekFollowVLA:
+    torch.manual_seed(seed)
+    cfg = make_config("tiny", head)
+    cfg.token_order, cfg.target_patch_weight = "text_then_visual", patch_weight
+    return SeekFollowVLA(cfg).eval()
+
+
+def test_text_first_order_pads_before_the_instruction_and_reads_e_t_after_the_patches():
+    """text_then_visual: a right-padded batch row gives what the same sample gives alone (the runtime's
+    unpadded call, and its last-position fast path), and every patch sees the instruction: changing a
+    word changes the current frame's patch states, while under visual_then_text it cannot."""
+    m = _text_first()
+    c_dim = m.vision.channels
+    g = torch.Generator().manual_seed(5)
+    fine, coarse = torch.randn(2, 64, c_dim, generator=g), torch.randn(2, 31, 4, c_dim, generator=g)
+    rows = [torch.tensor([5, 6, 7, 8, 9, 3]), torch.tensor([11, 12, 3])]
+    ids, mask = torch.zeros(2, 6, dtype=torch.long), torch.zeros(2, 6, dtype=torch.long)
+    for b, x in enumerate(rows):
+        ids[b, :len(x)], mask[b, :len(x)] = x, 1
+    with torch.no_grad():
+        batch = m.forward_tokens(fine, coarse, ids, mask, patch_hidden=True)
+        for b, x in enumerate(rows):
+            alone = m.forward_tokens(fine[b:b + 1], coarse[b:b + 1], x[None], patch_hidden=True)
+            fast = m.forward_tokens(fine[b:b + 1], coarse[b:b + 1], x[None], last_only=True)
+            assert torch.allclose(batch["waypoints"][b], alone["waypoints"][0], atol=1e-5)
+            assert torch.allclose(batch["alpha"][b], alone["alpha"][0], atol=1e-5)
+            assert torch.allclose(batch["patch_hidden"][b], alone["patch_hidden"][0], atol=1e-5)
+            assert torch.allclose(fast["waypoints"], alone["waypoints"], atol=1e-5)
+        other = m.forward_tokens(fine[:1], coarse[:1], torch.tensor([[5, 6, 40, 8, 9, 3]]), patch_hidden=True)
+        assert not torch.allclose(other["patch_hidden"], batch["patch_hidden"][:1], atol=1e-4)
+        m.config.token_order = "visual_then_text"
+        first = m.forward_tokens(fine[:1], coarse[:1], rows[0][None], patch_hidden=True)["patch_hidden"]
+        second = m.forward_tokens(fine[:1], coarse[:1], torch.tensor([[5, 6, 40, 8, 9, 3]]),
+                                  patch_hidden=True)["patch_hidden"]
+    assert batch["patch_hidden"].shape == (2, 64, m.hidden_size)
+    assert torch.equal(first, second)
+
+
+def test_target_patch_head_learns_from_its_label_and_needs_the_text_first():
+    m = _text_first(head="single").train()
+    c_dim = m.vision.channels
+    target = torch.zeros(2, 64)
+    target[0, 27:29] = 1
+    batch = {"fine": torch.randn(2, 64, c_dim), "coarse": torch.randn(2, 31, 4, c_dim),
+             "input_ids": torch.tensor([[5, 6, 3], [7, 3, 0]]), "attention_mask": torch.tensor([[1, 1, 1], [1, 1, 0]]),
+             "waypoints": torch.randn(2, 10, 3) * 0.3, "waypoint_mask": torch.ones(2, 10), "target_patch": target}
+    loss, logs = m(batch)
+    assert logs["patch"] > 0 and logs["loss"] == pytest.approx(logs["paper_loss"] + 0.5 * logs["patch"], rel=1e-5)
+    assert 0.0 <= logs["aux_patch_recall"] <= 1.0 and set(logs) >= {"patch", "aux_patch_recall"}
+    loss.backward()
+    assert m.target_patch_head.weight.grad.abs().sum() > 0
+    assert m.backbone.layers[0].mlp.down_proj.weight.grad.abs().sum() > 0
+    without = {k: v for k, v in batch.items() if k != "target_patch"}     # unlabelled data: no patch term
+    assert "patch" not in m(without)[1]
+    cfg = make_config("tiny", "single")
+    cfg.target_patch_weight = 0.5
+    with pytest.raises(ValueError, match="text_then_visual"):
+        cfg.__post_init__()
+    with pytest.raises(ValueError, match="text_then_visual"):
+        SeekFollowVLA(make_config("tiny", "single")).enable_target_patch_head()

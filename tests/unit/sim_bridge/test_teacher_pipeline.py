@@ -504,6 +504,7 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
                            "--freeze-vision", "--aux-heads", "--grid-pos-embed", "--data-repeat", "2",
                            "--token-noise", "0.5", "--token-dropout", "0.2", "--history-dropout", "0.5",
                            "--history-dropout-scope", "in-view", "--memory-bins", "8",
+                           "--token-order", "text_then_visual", "--target-patch-weight", "0.5",
                            "--steps", "6", "--val-every", "3", "--val-batches", "1",
                            "--batch", "8", "--threads", "1", "--no-progress", "--log-every", "2"]) == 0
     finally:
@@ -513,11 +514,14 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     assert meta["token_noise"] == 0.5 and meta["token_dropout"] == 0.2 and meta["history_dropout"] == 0.5
     assert meta["data"]["train_repeat"] == [2]
     assert meta["memory_bins"] == 8 and meta["history_dropout_scope"] == "in-view"
+    assert meta["token_order"] == "text_then_visual" and meta["target_patch_weight"] == 0.5
     import csv
     with open(out / "metrics.csv", newline="") as fh:
         val_rows = [r for r in csv.DictReader(fh) if r["phase"] == "val"]
     assert val_rows and all(0.0 <= float(r[f]) <= 1.0 for r in val_rows
                             for f in ("aux_bearing_acc", "aux_memory_bearing_acc", "aux_memory_distance_acc"))
+    assert all(0.0 <= float(r[f]) <= 1.0 for r in val_rows for f in ("aux_patch_recall", "aux_patch_precision")
+               if r[f])   # blank where the validation windows show no target patch
     # the best checkpoint is picked on the paper's loss (10 L_wp + CE), below the total with the aux terms
     assert meta["select_on"] == "paper" and meta["state"]["select_on"] == "paper"
     paper = [float(r["paper_loss"]) for r in val_rows]
@@ -581,6 +585,11 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     assert cfg.memory_bins == 8 and "memory_head.weight" in dict(model.named_parameters())
     mem = still(every)[0]["memory_bearing_bin"].numpy()
     assert ((mem == cfg.memory_bins) == ~np.array(seen)).all()
+    # the target-patch labels are the current frame's patches of person 0, row-major like the fine tokens
+    patches = plain(every)[0]["target_patch"].numpy()
+    want = np.stack([data.episodes[e].labels["patch_person"][t] == 0 for e, t in every]).reshape(len(every), 64)
+    assert cfg.token_order == "text_then_visual" and "target_patch_head.weight" in dict(model.named_parameters())
+    assert np.array_equal(patches, want.astype(np.float32)) and patches[np.array(seen)].sum() > 0
     with pytest.raises(ValueError, match="scope"):
         FeatureBatchMaker(data, tok, cfg, "cpu", report["encoder_hash"], history_dropout_scope="hidden")
     from safetensors.torch import load_file

@@ -22,10 +22,14 @@ HEADS = ("single", "dual-pa", "dual-td")
 # We pad the start of an episode by repeating the first frame (model.md allows
 # "repeat" or "mask"); a trainer may still mask history via `history_mask`.
 PADDING_MODES = ("repeat_first",)
-# Token order fed to Qwen3: all visual tokens (oldest history frame first, the
-# current frame's 64 fine tokens last), then the instruction tokens; E_T is
-# taken at the last instruction token.
-TOKEN_ORDERS = ("visual_then_text",)
+# Token order fed to Qwen3 (model.md: "document the token order you choose"); E_T is read at the
+# instruction's EOS in both.
+# - visual_then_text: all visual tokens (oldest history frame first, the current frame's 64 fine
+#   tokens last), then the instruction tokens and its EOS.
+# - text_then_visual: the instruction's tokens, then all visual tokens in the same order, then the
+#   instruction's EOS.  Under causal attention every visual token then sees the instruction, so a
+#   patch's hidden state can say whether it shows the person the instruction describes.
+TOKEN_ORDERS = ("visual_then_text", "text_then_visual")
 
 # ImageNet statistics (DINOv3's processor) and SigLIP's (0.5, 0.5, 0.5) ones.
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -108,6 +112,11 @@ class SeekFollowConfig:
     # spec is silent on positions beyond the backbone's RoPE over the flattened sequence; without this,
     # the tiny backbone did not bring the target's place in the grid to E_T (docs/results.md).
     grid_pos_embed: bool = False
+    # Target-patch head (ours, training only): a linear map from the backbone's hidden state at each
+    # of the current frame's fine tokens to "this patch shows the target" (the simulator's per-patch
+    # person label), binary cross-entropy added with this weight.  0 = no head.  Needs
+    # token_order "text_then_visual": otherwise the patches have not seen the instruction.
+    target_patch_weight: float = 0.0
 
     # --- controller (controller.py) -----------------------------------------
     ctrl_lookahead: int = 5  # 1-based waypoint index the controller steers to
@@ -171,6 +180,12 @@ class SeekFollowConfig:
         if self.aux_bearing_bins < 1 or not self.aux_weight >= 0 or \
                 list(self.aux_distance_edges) != sorted(self.aux_distance_edges):
             raise ValueError("aux_bearing_bins must be >= 1, aux_weight >= 0 and aux_distance_edges increasing")
+        if not self.target_patch_weight >= 0:
+            raise ValueError(f"target_patch_weight={self.target_patch_weight!r} must be >= 0 "
+                             "(0 = no target-patch head)")
+        if self.target_patch_weight > 0 and self.token_order != "text_then_visual":
+            raise ValueError("target_patch_weight > 0 needs token_order 'text_then_visual': with the visual tokens "
+                             f"first ({self.token_order!r}) no patch has seen the instruction")
         if isinstance(self.memory_bins, bool) or not isinstance(self.memory_bins, int) or self.memory_bins < 0 \
                 or not self.memory_weight >= 0:
             raise ValueError(f"memory_bins={self.memory_bins!r} must be a whole number >= 0 (0 = no memory head) "

@@ -209,6 +209,8 @@ class SeekFollowVLA(nn.Module):
             self.enable_memory_head(config.memory_bins)
         if config.grid_pos_embed:
             self.enable_grid_pos_embed()
+        if config.target_patch_weight > 0:
+            self.enable_target_patch_head()
 
     def enable_grid_pos_embed(self) -> None:
         """Add the learnt 2-D position embedding of the visual tokens if the model has none yet:
@@ -244,6 +246,15 @@ class SeekFollowVLA(nn.Module):
         if not hasattr(self, "memory_head"):
             self.memory_head = nn.Linear(self.hidden_size, sum(self.memory_sizes()))
 
+    def enable_target_patch_head(self) -> None:
+        """Add the target-patch head (a linear map from each current-frame fine token's final hidden
+        state to one logit: the patch shows the target) if the model has none yet."""
+        if self.config.token_order != "text_then_visual":
+            raise ValueError("the target-patch head needs token_order 'text_then_visual' (the patches must "
+                             f"have seen the instruction), the model has {self.config.token_order!r}")
+        if not hasattr(self, "target_patch_head"):
+            self.target_patch_head = nn.Linear(self.hidden_size, 1)
+
     # ------------------------------------------------------------------ vision
     def encode_frames(self, dino_pixels: torch.Tensor,
                       siglip_pixels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -278,10 +289,50 @@ class SeekFollowVLA(nn.Module):
         return vis
 
     # ---------------------------------------------------------------- backbone
+    def sequence(self, vis: torch.Tensor, input_ids: torch.Tensor, attention_mask: torch.Tensor | None,
+                 vis_mask: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor | None, int]:
+        """The backbone's input in the config's token order (docs/model.md):
+        -> embeds (B, S, D), mask (B, S) long (None when every position is real), index of the first
+        fine token.  vis (B, V, D) projected visual tokens; input_ids (B, L) right-padded, the EOS the
+        last real token of each row; attention_mask (B, L); vis_mask (B, V).
+
+        visual_then_text: [vis][instruction ... EOS][pads].  text_then_visual: [pads][instruction
+        without its EOS][vis][EOS], the instruction right-aligned so that its padding comes first and
+        E_T is always the last position; RoPE is relative, so the real tokens see each other as in an
+        unpadded sequence (the runtime's)."""
+        txt = self.backbone.embed_tokens(input_ids).to(vis.dtype)  # (B, L, D)
+        b, n_vis = vis.shape[0], vis.shape[1]
+        first_fine = n_vis - self.config.fine_tokens
+        if self.config.token_order == "visual_then_text":
+            embeds = torch.cat([vis, txt], dim=1)
+            if attention_mask is None and vis_mask is None:
+                return embeds, None, first_fine
+            vm = torch.ones(b, n_vis, dtype=torch.long, device=vis.device) if vis_mask is None else vis_mask
+            am = torch.ones_like(input_ids) if attention_mask is None else attention_mask
+            return embeds, torch.cat([vm.long(), am.long()], dim=1), first_fine
+        width = txt.shape[1] - 1
+        if attention_mask is None:
+            instr, eos, instr_mask = txt[:, :-1], txt[:, -1:], None
+        else:
+            lengths = attention_mask.long().sum(dim=1)                                    # (B,) with EOS
+            src = torch.arange(width, device=txt.device)[None, :] - (width + 1 - lengths)[:, None]  # (B, W)
+            real = src >= 0
+            instr = torch.gather(txt, 1, src.clamp(min=0)[..., None].expand(-1, -1, txt.shape[-1]))
+            instr = instr * real[..., None].to(instr.dtype)
+            eos = txt[torch.arange(b, device=txt.device), lengths - 1][:, None]         # (B, 1, D)
+            instr_mask = real.long()
+        embeds = torch.cat([instr, vis, eos], dim=1)
+        if instr_mask is None and vis_mask is None:
+            return embeds, None, width + first_fine
+        ones = torch.ones(b, 1, dtype=torch.long, device=vis.device)
+        parts = [instr_mask if instr_mask is not None else ones.expand(b, width),
+                 vis_mask.long() if vis_mask is not None else ones.expand(b, n_vis), ones]
+        return embeds, torch.cat(parts, dim=1), width + first_fine
+
     def forward_tokens(self, fine: torch.Tensor, coarse_history: torch.Tensor, input_ids: torch.Tensor,
                        attention_mask: torch.Tensor | None = None,
                        history_mask: torch.Tensor | None = None,
-                       last_only: bool = False) -> dict[str, torch.Tensor | None]:
+                       last_only: bool = False, patch_hidden: bool = False) -> dict[str, torch.Tensor | None]:
         """Run backbone and heads from cached vision tokens.
 
         fine (B, 64, C); coarse_history (B, 31, 4, C); input_ids (B, L) right-padded;
@@ -290,32 +341,35 @@ class SeekFollowVLA(nn.Module):
         last_only (only without masks): the last decoder layer runs its query, output
         projection and MLP at the last position only, the one E_T reads (see
         `_last_position_hidden`); equal to the full pass within float32 rounding.
+        patch_hidden: also return "patch_hidden" (B, 64, D), the final hidden states of the current
+        frame's fine tokens (the target-patch head's input).
         Returns waypoints (B, M, 3) in tanh units, alpha (B, 2) | None, logits (B, 2) | None, e_t (B, D).
         """
         b = fine.shape[0]
         vis = self.visual_tokens(fine, coarse_history)  # (B, V, D)
-        txt = self.backbone.embed_tokens(input_ids)  # (B, L, D)
-        embeds = torch.cat([vis, txt.to(vis.dtype)], dim=1)  # (B, V + L, D)
-        if attention_mask is None and history_mask is None:
+        vis_mask = None
+        if history_mask is not None:
+            n_coarse = coarse_history.shape[1] * coarse_history.shape[2]
+            vis_mask = torch.ones(b, vis.shape[1], dtype=torch.long, device=vis.device)
+            vis_mask[:, :n_coarse] = history_mask.to(torch.long).repeat_interleave(coarse_history.shape[2], dim=1)
+        embeds, mask, first_fine = self.sequence(vis, input_ids, attention_mask, vis_mask)
+        if mask is None:
             # Every position is real (the runtime's case): plain causal attention, E_T = last position.
             # (No data-dependent mask checks either, so this path also runs on the meta device.)
-            if last_only and self._last_only_supported():
+            if last_only and not patch_hidden and self._last_only_supported():
                 return self.heads(self._last_position_hidden(embeds))
-            hidden = self.backbone(inputs_embeds=embeds).last_hidden_state  # (B, V + L, D)
-            return self.heads(hidden[:, -1])
-        n_coarse = coarse_history.shape[1] * coarse_history.shape[2]
-        vis_mask = torch.ones(b, vis.shape[1], dtype=torch.long, device=vis.device)
-        if history_mask is not None:
-            vis_mask[:, :n_coarse] = history_mask.to(torch.long).repeat_interleave(coarse_history.shape[2], dim=1)
-        if attention_mask is None:
-            attention_mask = torch.ones_like(input_ids)
-        mask = torch.cat([vis_mask, attention_mask.to(torch.long)], dim=1)  # (B, V + L)
-        hidden = self.backbone(inputs_embeds=embeds, attention_mask=mask).last_hidden_state  # (B, V+L, D)
-        # E_T: the last VALID position (right padding in a batch).
-        pos = torch.arange(mask.shape[1], device=mask.device)
-        last = (mask * pos).argmax(dim=1)  # (B,)
-        e_t = hidden[torch.arange(b, device=hidden.device), last]  # (B, D)
-        return self.heads(e_t)
+            hidden = self.backbone(inputs_embeds=embeds).last_hidden_state  # (B, S, D)
+            out = self.heads(hidden[:, -1])
+        else:
+            hidden = self.backbone(inputs_embeds=embeds, attention_mask=mask).last_hidden_state  # (B, S, D)
+            # E_T: the last VALID position (right padding of visual_then_text; always the last one
+            # in text_then_visual).
+            pos = torch.arange(mask.shape[1], device=mask.device)
+            last = (mask * pos).argmax(dim=1)  # (B,)
+            out = self.heads(hidden[torch.arange(b, device=hidden.device), last])
+        if patch_hidden:
+            out["patch_hidden"] = hidden[:, first_fine:first_fine + self.config.fine_tokens]
+        return out
 
     def _last_only_supported(self) -> bool:
         bb = self.backbone
@@ -381,13 +435,14 @@ class SeekFollowVLA(nn.Module):
 
     def forward_pixels(self, dino_pixels: torch.Tensor, siglip_pixels: torch.Tensor, input_ids: torch.Tensor,
                        attention_mask: torch.Tensor | None = None,
-                       history_mask: torch.Tensor | None = None) -> dict[str, torch.Tensor | None]:
+                       history_mask: torch.Tensor | None = None,
+                       patch_hidden: bool = False) -> dict[str, torch.Tensor | None]:
         """Whole windows from pixels: dino_pixels, siglip_pixels (B, T, 3, S, S), oldest first."""
         b, t = dino_pixels.shape[:2]
         fine, coarse = self.encode_frames(dino_pixels.flatten(0, 1), siglip_pixels.flatten(0, 1))
         fine = fine.view(b, t, *fine.shape[1:])[:, -1]  # (B, 64, C)
         coarse = coarse.view(b, t, *coarse.shape[1:])[:, :-1]  # (B, T-1, 4, C)
-        return self.forward_tokens(fine, coarse, input_ids, attention_mask, history_mask)
+        return self.forward_tokens(fine, coarse, input_ids, attention_mask, history_mask, patch_hidden=patch_hidden)
 
     # ------------------------------------------------------------------ losses
     def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
@@ -399,10 +454,11 @@ class SeekFollowVLA(nn.Module):
         or (B, M, 3); "stage" (B,) long z_T, needed by dual-td.
         """
         args = (batch["input_ids"], batch.get("attention_mask"), batch.get("history_mask"))
+        patches = self.config.target_patch_weight > 0 and "target_patch" in batch
         if "fine" in batch:
-            out = self.forward_tokens(batch["fine"], batch["coarse"], *args)
+            out = self.forward_tokens(batch["fine"], batch["coarse"], *args, patch_hidden=patches)
         else:
-            out = self.forward_pixels(batch["dino_pixels"], batch["siglip_pixels"], *args)
+            out = self.forward_pixels(batch["dino_pixels"], batch["siglip_pixels"], *args, patch_hidden=patches)
         target = batch["waypoints"] / self.waypoint_scale.to(batch["waypoints"].dtype)
         l_wp = masked_waypoint_mse(out["waypoints"], target, batch["waypoint_mask"])
         loss_dict = {"l_wp": float(l_wp.detach())}
@@ -425,11 +481,17 @@ class SeekFollowVLA(nn.Module):
             loss = loss + self.config.memory_weight * mem
             loss_dict["mem"] = float(mem.detach())
             loss_dict.update(accs)
+        if patches:
+            patch, accs = self.target_patch_loss(out["patch_hidden"], batch["target_patch"])
+            loss = loss + self.config.target_patch_weight * patch
+            loss_dict["patch"] = float(patch.detach())
+            loss_dict.update(accs)
         loss_dict["loss"] = float(loss.detach())
         return loss, loss_dict
 
     AUX_NAMES = ("visible", "bearing", "distance")
     MEMORY_NAMES = ("memory_bearing", "memory_distance")
+    PATCH_FIELDS = ("aux_patch_recall", "aux_patch_precision")
 
     def aux_loss(self, e_t: torch.Tensor, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
         """Mean CE of the three auxiliary heads, and each head's accuracy ("aux_visible_acc", ...);
@@ -443,6 +505,21 @@ class SeekFollowVLA(nn.Module):
         labels "memory_bearing_bin" and "memory_distance_bin" (B,) long, invalid = the last class."""
         labels = (batch["memory_bearing_bin"], batch["memory_distance_bin"])
         return _grouped_ce(self.memory_head(e_t), self.memory_sizes(), labels, self.MEMORY_NAMES)
+
+    def target_patch_loss(self, patch_hidden: torch.Tensor,
+                          target: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+        """Mean binary cross-entropy of the target-patch head over the current frame's fine tokens
+        against ``target`` (B, 64), 1 = the patch shows the target; its recall and precision at 0.5
+        (PATCH_FIELDS, each left out when the batch has no true, or no predicted, target patch)."""
+        logits = self.target_patch_head(patch_hidden)[..., 0]                      # (B, 64)
+        target = target.to(logits.dtype)
+        loss = F.binary_cross_entropy_with_logits(logits, target)
+        pred = logits.detach() > 0
+        true = target > 0.5
+        hit = float((pred & true).sum())
+        n_true, n_pred = float(true.sum()), float(pred.sum())
+        recall, precision = self.PATCH_FIELDS
+        return loss, {**({recall: hit / n_true} if n_true else {}), **({precision: hit / n_pred} if n_pred else {})}
 
     def materialize(self, device: str | torch.device = "cpu") -> "SeekFollowVLA":
         """A model built on the meta device -> uninitialised storage on `device` (no random init, no copy).

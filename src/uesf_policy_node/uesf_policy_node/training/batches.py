@@ -130,6 +130,8 @@ class BatchMaker:
         labelled = all("target_visible" in eps[ep].labels for ep, _ in samples)
         if self.config.aux_heads and labelled:
             out.update({k: torch.from_numpy(v).to(dev) for k, v in aux_targets(eps, samples, self.config).items()})
+        if self.config.target_patch_weight > 0 and labelled:
+            out["target_patch"] = torch.from_numpy(target_patches(eps, samples, self.config)).to(dev)
         if self.config.memory_bins and labelled:
             span = (self.config.window - 1) * self.config.history_stride
             spans = [0 if s else span for s in (still or [False] * len(samples))]
@@ -151,6 +153,22 @@ def aux_targets(episodes, samples, config) -> dict[str, np.ndarray]:
     invalid_d = len(config.aux_distance_edges) + 1
     return {"target_visible": vis.astype(np.int64), "target_bearing_bin": np.where(vis, b_bin, nb),
             "target_distance_bin": np.where(vis, d_bin, invalid_d)}
+
+
+def target_patches(episodes, samples, config) -> np.ndarray:
+    """Labels of the target-patch head (B, fine_tokens) float32: 1 where the current frame's patch
+    shows the target (the simulator's ``patch_person`` label is 0, the episode's first person), row-major
+    like the fine tokens."""
+    grids = [episodes[e].labels.get("patch_person") for e, _ in samples]
+    missing = [episodes[e].path for (e, _), g in zip(samples, grids) if g is None]
+    if missing:
+        raise ds.DatasetError(f"{missing[0]} has no patch_person label, which the target-patch head learns "
+                              "from: regenerate the data with gen_data (it stores the simulator's labels)")
+    rows = np.stack([g[t] for g, (_, t) in zip(grids, samples)]).reshape(len(samples), -1)   # (B, G*G)
+    if rows.shape[1] != config.fine_tokens:
+        raise ds.DatasetError(f"the patch labels are a {math.isqrt(rows.shape[1])}^2 grid, the model's current "
+                              f"frame has {config.fine_tokens} fine tokens: they must match")
+    return (rows == 0).astype(np.float32)
 
 
 NEVER_SEEN = np.iinfo(np.int64).max   # last_seen's age before the target's first sighting

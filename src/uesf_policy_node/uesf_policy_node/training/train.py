@@ -40,7 +40,7 @@ import sys
 from dataclasses import asdict
 
 from ..model.checkpoint import CheckpointError
-from ..model.configuration_seekfollow import HEADS
+from ..model.configuration_seekfollow import HEADS, TOKEN_ORDERS
 from ..model.presets import preset_names
 from ..training import dataset as ds
 from .optim import DEFAULT_HPARAMS_FOR, HPARAM_PRESETS, OptimConfig
@@ -126,6 +126,14 @@ def parse_args(argv=None) -> TrainConfig:
                    help="memory head on E_T: the target's last-seen sector (N over 360 deg) and distance, "
                         "needs labelled data (default: the --init checkpoint's, else none; docs/training.md)")
     p.add_argument("--memory-weight", type=float, default=None, help="weight of the memory loss (default 0.5)")
+    p.add_argument("--token-order", choices=TOKEN_ORDERS, default=None,
+                   help="the backbone's token order: visual_then_text (visual tokens, then the instruction) or "
+                        "text_then_visual (the instruction first, so every patch sees it; E_T at the EOS after "
+                        "the visual tokens). Default: the --init checkpoint's, else visual_then_text; docs/model.md")
+    p.add_argument("--target-patch-weight", type=float, default=None, metavar="W",
+                   help="target-patch head: per fine token of the current frame, 'this patch shows the target', "
+                        "BCE with weight W; needs --token-order text_then_visual and labelled data (default: the "
+                        "--init checkpoint's, else none; docs/training.md)")
     p.add_argument("--hidden-repeat", type=int, default=1, metavar="K",
                    help="training windows whose current frame does not show the target appear K times per epoch "
                         "(the regain is rare in the data and decides the episode; needs labelled data)")
@@ -163,6 +171,7 @@ def parse_args(argv=None) -> TrainConfig:
                            token_noise=a.token_noise, token_dropout=a.token_dropout,
                            history_dropout=a.history_dropout, history_dropout_scope=a.history_dropout_scope,
                            memory_bins=a.memory_bins, memory_weight=a.memory_weight, hidden_repeat=a.hidden_repeat,
+                           token_order=a.token_order, target_patch_weight=a.target_patch_weight,
                            outcomes=tuple(a.outcomes) if a.outcomes else None,
                            select_on=a.select_on, vision_from=a.vision_from,
                            grad_accum=a.grad_accum, global_batch=a.global_batch,

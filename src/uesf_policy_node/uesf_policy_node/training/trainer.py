@@ -35,7 +35,7 @@ from ..model.checkpoint import (
     read_state_json,
     save_checkpoint,
 )
-from ..model.configuration_seekfollow import HEADS
+from ..model.configuration_seekfollow import HEADS, TOKEN_ORDERS
 from ..model.modeling_seekfollow import SeekFollowVLA
 from ..model.presets import preset_names
 from ..training import dataset as ds
@@ -67,9 +67,11 @@ TRAINING_FILE = "training.json"
 OPTIMIZER_FILE = "optimizer.safetensors"
 STATE_FILE = "trainer_state.json"
 BEST_TMP_DIR = ".best.tmp"
-# aux_*_acc: validation accuracy of the auxiliary heads (--aux-heads), blank otherwise
-# the names aux_loss and memory_loss report
-AUX_ACC_FIELDS = tuple(f"aux_{n}_acc" for n in SeekFollowVLA.AUX_NAMES + SeekFollowVLA.MEMORY_NAMES)
+# aux_*_acc: validation accuracy of the auxiliary heads (--aux-heads), blank otherwise, with
+# the names aux_loss and memory_loss report; aux_patch_recall / _precision: the target-patch head's
+# (--target-patch-weight), blank without it or without target patches
+AUX_ACC_FIELDS = tuple(f"aux_{n}_acc" for n in SeekFollowVLA.AUX_NAMES + SeekFollowVLA.MEMORY_NAMES) \
+    + SeekFollowVLA.PATCH_FIELDS
 METRIC_FIELDS = ("step", "epoch", "phase", "loss", "l_wp", "ce", "router_acc", "lr", "val_loss",
                  "samples_per_s", "unique_frames", "wall_s") + AUX_ACC_FIELDS + ("paper_loss",)
 # what picks the best checkpoint and counts patience: the validation mean of
@@ -134,6 +136,8 @@ class TrainConfig:
     history_dropout_scope: str = "all"  # all | in-view: only windows whose current frame shows the target
     memory_bins: int | None = None  # add the memory head with this many sectors (None: the --init checkpoint's)
     memory_weight: float | None = None  # None: the checkpoint config's (0.5)
+    token_order: str | None = None  # TOKEN_ORDERS (None: the --init checkpoint's, else visual_then_text)
+    target_patch_weight: float | None = None  # > 0: add the target-patch head (None: the --init checkpoint's)
     outcomes: tuple[str, ...] | None = None  # train on the episodes that ended so only (None: all)
     hidden_repeat: int = 1  # windows whose current frame does not show the target appear this many times per epoch
     select_on: str = "paper"  # SELECT_ON: the validation figure that keeps the best checkpoint
@@ -247,6 +251,7 @@ class Trainer:
             # the options that learn from (or sample by) the simulator's labels
             needs = [flag for flag, on in (("--aux-heads", self.config.aux_heads),
                                            ("--memory-bins", self.config.memory_bins),
+                                           ("--target-patch-weight", self.config.target_patch_weight > 0),
                                            ("--hidden-repeat", d is self.train_set and cfg.hidden_repeat != 1)) if on]
             unlabelled = [e.path for e in d.episodes if "target_visible" not in e.labels]
             if needs and unlabelled:
@@ -323,6 +328,10 @@ class Trainer:
             if cfg.history_stride is not None and cfg.history_stride != config.history_stride:
                 raise CheckpointError(f"{self.last} was trained with history stride {config.history_stride}, not "
                                       f"{cfg.history_stride}: resume with --history-stride {config.history_stride} "
+                                      "or use a new --out")
+            if cfg.token_order is not None and cfg.token_order != config.token_order:
+                raise CheckpointError(f"{self.last} was trained with token order {config.token_order}, not "
+                                      f"{cfg.token_order}: resume with --token-order {config.token_order} "
                                       "or use a new --out")
             return model, tok
         if cfg.resume:
@@ -415,6 +424,20 @@ class Trainer:
             model.enable_memory_head(int(self.cfg.memory_bins))
         if self.cfg.memory_weight is not None:
             model.config.memory_weight = float(self.cfg.memory_weight)
+        if self.cfg.token_order is not None:
+            if self.cfg.token_order not in TOKEN_ORDERS:
+                raise ValueError(f"--token-order {self.cfg.token_order!r} unknown: use one of {TOKEN_ORDERS}")
+            model.config.token_order = self.cfg.token_order
+        if self.cfg.target_patch_weight is not None:
+            if not self.cfg.target_patch_weight >= 0:
+                raise ValueError(f"--target-patch-weight {self.cfg.target_patch_weight} must be >= 0")
+            model.config.target_patch_weight = float(self.cfg.target_patch_weight)
+            if model.config.target_patch_weight > 0:
+                torch.manual_seed(self.cfg.seed + 3)
+                model.enable_target_patch_head()
+        if model.config.target_patch_weight > 0 and model.config.token_order != "text_then_visual":
+            raise ValueError("the target-patch head needs --token-order text_then_visual (the patches must have "
+                             f"seen the instruction); the model's order is {model.config.token_order!r}")
         return model, tok
 
     def _load_last(self) -> None:
@@ -471,6 +494,8 @@ class Trainer:
                 "token_noise": self.cfg.token_noise, "token_dropout": self.cfg.token_dropout,
                 "history_dropout": self.cfg.history_dropout, "history_dropout_scope": self.cfg.history_dropout_scope,
                 "memory_bins": int(self.config.memory_bins), "memory_weight": float(self.config.memory_weight),
+                "token_order": self.config.token_order,
+                "target_patch_weight": float(self.config.target_patch_weight),
                 "hidden_repeat": int(self.cfg.hidden_repeat), "select_on": self.cfg.select_on,
                 "vision_from": self.cfg.vision_from,
                 "data": {"train": self.train_set.summary(), "val": self.val_set.summary() if self.val_set else None,
