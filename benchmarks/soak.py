@@ -18,7 +18,9 @@ names):
   them, and each late tick with the longest camera interval around it: over
   150 ms too, the world stood still (the node's timer runs on sim time), under it
   the controller itself was late; and whether an episode started in it (the bridge
-  builds the next episode's world and renders its first frame between two ticks);
+  builds the next episode's world and renders its first frame between two ticks); and
+  the cause that the policy node's own /diagnostics and the next interval tell
+  (`late_tick_cause`: world paused, slow step, tick skipped, delivered late, unknown);
 - camera, scan and command rates;
 - messages recorded vs published: per stamped topic, the stamps this script
   received after the bag's first one against the bag's count, and how many of
@@ -61,6 +63,9 @@ RECORD_TOPICS = (*STAMPED_TOPICS, "/cmd_vel", "/cmd_vel_in", "/odom", "/clock")
 PAGE_KB = 1                       # VmRSS is reported in kB
 LATE_MS = 150.0                   # the issue's bound on a control tick
 EPISODE_START_SLACK_S = 0.3       # an episode start this close to a late tick is taken as its cause
+PERIOD_MS = 100.0                 # the control period (policy.yaml's control_rate_hz 10)
+BUNCHED_MS = 50.0                 # a command this soon after a late one was published on time behind it
+POLICY_DIAG = "uesf_policy"       # the policy node's DiagnosticStatus name (uesf_policy_node.ros.node)
 
 
 def percentile(xs: list[float], q: float) -> float:
@@ -90,6 +95,34 @@ def late_gaps(ticks: list[float], frames: list[float], late_ms: float = LATE_MS)
         longest = max(((y - x) * 1e3 for x, y in zip(around, around[1:])), default=float("nan"))
         out.append((a, (b - a) * 1e3, longest))
     return out
+
+
+def diag_after(diags: list[tuple[float, int, float]], t: float) -> tuple[int, float] | None:
+    """The policy node's report on the second that holds time t: diags are (arrival [s], skipped_ticks,
+    step_ms_max since the previous report), in order.  -> (ticks it skipped in that second, its longest
+    step in it [ms]) from the first report after t; None without one (or without the one before)."""
+    i = bisect.bisect_left([d[0] for d in diags], t)
+    if i == 0 or i >= len(diags):
+        return None
+    return diags[i][1] - diags[i - 1][1], diags[i][2]
+
+
+def late_tick_cause(camera_gap_ms: float, next_ms: float | None, diag: tuple[int, float] | None) -> str:
+    """Why a command interval was late, from what the soak sees:
+    - "world paused": the camera paused as long (the bridge built a world; sim time stood still);
+    - "slow step": the node skipped a period and one of its steps that second took over a period;
+    - "tick skipped": the node skipped a period with no step that long (its sim-time timer saw the
+      clock move two periods at once);
+    - "delivered late": the node skipped nothing and the next command came right behind this one
+      (published on time, delivered in a bunch);
+    - "unknown": none of these (e.g. no diagnostics around it)."""
+    if camera_gap_ms > LATE_MS:
+        return "world paused"
+    if diag is not None and diag[0] > 0:
+        return "slow step" if diag[1] > PERIOD_MS else "tick skipped"
+    if diag is not None and next_ms is not None and next_ms < BUNCHED_MS:
+        return "delivered late"
+    return "unknown"
 
 
 def spans_episode_start(a: float, b: float, starts: list[float], slack_s: float = EPISODE_START_SLACK_S) -> bool:
@@ -150,6 +183,10 @@ class Listener:
         self.node.create_subscription(String, "/uesf/episode", self._episode_event,
                                       QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                                                  durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        # the policy node's own report each second: its skipped ticks and its longest step
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.diags: list[tuple[float, int, float]] = []
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._diagnostics, qos)
         self.ex = SingleThreadedExecutor()
         self.ex.add_node(self.node)
         self.thread = threading.Thread(target=self.ex.spin, daemon=True)
@@ -163,6 +200,19 @@ class Listener:
                 if topic in self.stamps:
                     self.stamps[topic].append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
         return cb
+
+    def _diagnostics(self, msg):
+        now = time.monotonic()
+        for status in msg.status:
+            if status.name != POLICY_DIAG:
+                continue
+            v = {kv.key: kv.value for kv in status.values}
+            try:
+                row = (now, int(v["skipped_ticks"]), float(v.get("step_ms_max", "nan")))
+            except (KeyError, ValueError):
+                continue
+            with self.lock:
+                self.diags.append(row)
 
     def _episode_event(self, msg):
         now = time.monotonic()
@@ -275,6 +325,7 @@ def run(minutes: float, work: Path, warmup_s: float = WARMUP_S) -> dict:
         arrivals = {k: list(v) for k, v in listener.arrivals.items()}
         ours = {k: list(v) for k, v in listener.stamps.items()}
         starts = list(listener.episode_starts)
+        diags = list(listener.diags)
     window = t_end - t_start
     ticks = [t for t in arrivals["/cmd_vel_in"] if t_start <= t <= t_end]
     frames = [t for t in arrivals["/camera/image_raw"] if t_start <= t <= t_end]
@@ -299,14 +350,26 @@ def run(minutes: float, work: Path, warmup_s: float = WARMUP_S) -> dict:
         "rss_mb_series": series, "warmup_s": warmup_s,
         "tick_ms": gap_stats(ticks),
         "frame_ms": gap_stats(frames),
-        "late_ticks": [{"at_s": a - t_start, "ms": ms, "camera_gap_ms": cam,
-                        "episode_start": spans_episode_start(a, a + ms / 1e3, starts)}
+        "late_ticks": [_late_tick(a, ms, cam, t_start, ticks, starts, diags)
                        for a, ms, cam in late_gaps(ticks, frames)],
         "episode_starts": sum(1 for t in starts if t_start <= t <= t_end),
         "rates_hz": rates, "recorded_vs_published": compare, "bag_counts": counts,
         "bag_opens": bag_ok, "bag_error": bag_error, "exit_codes": codes,
         "load_average": os.getloadavg()[0],
     }
+
+
+def _late_tick(a: float, ms: float, cam: float, t_start: float, ticks: list[float], starts: list[float],
+               diags: list[tuple[float, int, float]]) -> dict:
+    b = a + ms / 1e3
+    i = bisect.bisect_left(ticks, b)
+    next_ms = (ticks[i + 1] - ticks[i]) * 1e3 if i + 1 < len(ticks) else None
+    diag = diag_after(diags, b)
+    return {"at_s": a - t_start, "ms": ms, "camera_gap_ms": cam,
+            "episode_start": spans_episode_start(a, b, starts), "next_ms": next_ms,
+            "policy_skipped": None if diag is None else diag[0],
+            "policy_step_ms_max": None if diag is None else diag[1],
+            "cause": late_tick_cause(cam, next_ms, diag)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -342,6 +405,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  late ticks at one of the {out['episode_starts']} episode starts: {len(late) - len(inside)} (the bridge "
           "sends the new instruction one period before the first frame); inside episodes: "
           f"{len(inside)}, max {max((g['ms'] for g in inside), default=0.0):.1f} ms")
+    causes = {}
+    for g in late:
+        causes[g["cause"]] = causes.get(g["cause"], 0) + 1
+    print("  late ticks by cause: " + (", ".join(f"{k} {v}" for k, v in sorted(causes.items())) or "none"))
+    for g in inside:
+        print(f"    inside an episode at {g['at_s']:.1f} s: {g['ms']:.1f} ms, camera {g['camera_gap_ms']:.1f} ms, "
+              f"next {g['next_ms'] if g['next_ms'] is None else round(g['next_ms'], 1)} ms, policy skipped "
+              f"{g['policy_skipped']}, longest step {g['policy_step_ms_max']} ms: {g['cause']}")
     print("  rates: " + ", ".join(f"{k} {v:.2f} Hz" for k, v in out["rates_hz"].items()))
     for topic, c in out["recorded_vs_published"].items():
         print(f"  {topic}: recorded {c['recorded']} / published {c['published']} "

@@ -332,12 +332,14 @@ def test_diagnostics(bus, policy, checkpoint_config):
     assert got is not None, "no /diagnostics with status uesf_policy"
     level, v = got
     for key in ("inference_ms", "inference_ms_p50", "frames_in_window", "checkpoint", "device", "phase",
-                "skipped_ticks", "control_rate_hz", "trained"):
+                "skipped_ticks", "control_rate_hz", "trained", "step_ms_p50", "step_ms_max"):
         assert key in v, f"missing diagnostics key {key}: {sorted(v)}"
     assert Path(v["checkpoint"]).resolve() == Path(ckpt_dir).resolve()
     assert v["device"] == "cpu"
     assert v["trained"] == str(bool(cfg.trained)).lower()
     assert float(v["inference_ms"]) > 0 and float(v["inference_ms_p50"]) > 0
+    # a tick holds the model step: its steady-clock time is at least the step's
+    assert float(v["step_ms_p50"]) >= 0.9 * float(v["inference_ms_p50"]) and float(v["step_ms_max"]) > 0
     assert 1 <= int(v["frames_in_window"]) <= cfg.window
     assert 0.5 * CONTROL_HZ <= float(v["control_rate_hz"]) <= 1.3 * CONTROL_HZ
     if not cfg.trained:

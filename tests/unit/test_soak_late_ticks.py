@@ -25,3 +25,17 @@ def test_a_late_tick_is_put_down_to_an_episode_start_only_near_one():
     assert soak.spans_episode_start(0.3, 0.6, [0.05])                 # just before (the event leads the frame)
     assert not soak.spans_episode_start(1.0, 1.4, starts)             # none near
     assert not soak.spans_episode_start(0.2, 0.6, [])
+
+
+def test_a_late_tick_is_put_down_to_what_the_policy_node_reported_that_second():
+    soak = load_benchmark("soak")
+    diags = [(1.0, 0, 30.0), (2.0, 1, 140.0), (3.0, 1, 35.0), (4.0, 2, 40.0)]
+    assert soak.diag_after(diags, 1.5) == (1, 140.0)      # the report after it covers (1.0, 2.0]
+    assert soak.diag_after(diags, 3.5) == (1, 40.0)
+    assert soak.diag_after(diags, 0.5) is None and soak.diag_after(diags, 4.5) is None
+    assert soak.late_tick_cause(400.0, 100.0, (1, 30.0)) == "world paused"
+    assert soak.late_tick_cause(120.0, 100.0, soak.diag_after(diags, 1.5)) == "slow step"
+    assert soak.late_tick_cause(120.0, 100.0, soak.diag_after(diags, 3.5)) == "tick skipped"
+    assert soak.late_tick_cause(120.0, 5.0, soak.diag_after(diags, 2.5)) == "delivered late"
+    assert soak.late_tick_cause(120.0, 100.0, soak.diag_after(diags, 2.5)) == "unknown"
+    assert soak.late_tick_cause(120.0, 5.0, None) == "unknown"

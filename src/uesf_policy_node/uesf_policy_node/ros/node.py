@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 import statistics
 import sys
+import time
 from collections import deque
 from dataclasses import dataclass
 
@@ -234,7 +235,8 @@ class PolicyNode(Node):
         self._last_tick_ns = None
         self._tick_times = deque(maxlen=RATE_TICKS)     # node-clock seconds
         self._inference_ms = deque(maxlen=STATS_STEPS)  # runtime-measured model time
-        self._step_ms = deque(maxlen=STATS_STEPS)       # whole tick incl. publishing
+        self._step_ms = deque(maxlen=STATS_STEPS)       # whole tick incl. publishing, steady clock
+        self._step_ms_max_recent = 0.0                  # the longest tick since the last diagnostics
 
     def _create_io(self) -> None:
         s = self.settings
@@ -324,6 +326,7 @@ class PolicyNode(Node):
     # -- control ------------------------------------------------------------
     def _on_tick(self) -> None:
         t0 = self.get_clock().now()
+        wall0 = time.perf_counter()     # the step's own duration: the node clock may be sim time
         self._count_tick(t0)
         if self._instruction is None:
             self._go_idle("waiting for an instruction on /uesf/instruction")
@@ -374,7 +377,9 @@ class PolicyNode(Node):
         if result.router_weights is not None:
             self._publish_router(result.router_weights)
         self._publish_waypoints(result.waypoints)
-        self._step_ms.append((self.get_clock().now() - t0).nanoseconds * 1e-6)
+        step_ms = (time.perf_counter() - wall0) * 1e3
+        self._step_ms.append(step_ms)
+        self._step_ms_max_recent = max(self._step_ms_max_recent, step_ms)
 
     def _count_tick(self, now) -> None:
         """Count this tick and the periods skipped since the previous one."""
@@ -458,10 +463,12 @@ class PolicyNode(Node):
         last_ms = self._inference_ms[-1] if self._inference_ms else float("nan")
         p50 = statistics.median(self._inference_ms) if self._inference_ms else float("nan")
         step_p50 = statistics.median(self._step_ms) if self._step_ms else float("nan")
+        step_max, self._step_ms_max_recent = self._step_ms_max_recent, 0.0
         values = {
             "inference_ms": f"{last_ms:.2f}",
             "inference_ms_p50": f"{p50:.2f}",
             "step_ms_p50": f"{step_p50:.2f}",
+            "step_ms_max": f"{step_max:.2f}",
             "frames_in_window": str(self._rt.frames_in_window),
             "window": str(cfg.window),
             "history_stride": str(cfg.history_stride),
