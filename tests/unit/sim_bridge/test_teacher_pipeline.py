@@ -606,6 +606,12 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     assert all(r["entries"] > 0 and r["l_wp"] >= 0 and r["ratio"] > 0 for r in split["groups"].values())
     assert "| all |" in format_table(split)
     assert split["commands"]["all"]["windows"] >= 2 and "R^2 omega" in format_table(split)
+    # the target-patch head scored against the labels, per setting
+    from helpers import load_benchmark
+    patches_row = load_benchmark("target_patches").score(out, [labelled], stride=2)["single"]
+    assert patches_row["windows"] > 2 and patches_row["target_patches"] > 0
+    assert all(0.0 <= patches_row[k] <= 1.0 for k in ("recall", "precision", "other_person"))
+    assert patches_row["other_person"] == 0.0          # a single-person episode has no one else
     # the copycat probe: a still history changes the command only where the history was not still already
     from uesf_policy_node.training.probes import copycat
     first = copycat(out, [labelled], stride=100, min_step=0)          # the first step of each episode
