@@ -107,10 +107,13 @@ def diag_after(diags: list[tuple[float, int, float]], t: float) -> tuple[int, fl
     return diags[i][1] - diags[i - 1][1], diags[i][2]
 
 
-def late_tick_cause(camera_gap_ms: float, next_ms: float | None, diag: tuple[int, float] | None) -> str:
+def late_tick_cause(camera_gap_ms: float, next_ms: float | None, diag: tuple[int, float] | None,
+                    late_ms: float = LATE_MS + PERIOD_MS) -> str:
     """Why a command interval was late, from what the soak sees:
     - "world paused": the camera paused as long (the bridge built a world; sim time stood still);
-    - "slow step": the node skipped a period and one of its steps that second took over a period;
+    - "slow step": the node skipped a period and one of its steps that second took over a period, or
+      it skipped none and its longest step that second is at least the interval's lateness
+      (late_ms, the interval, minus one period);
     - "tick skipped": the node skipped a period with no step that long (its sim-time timer saw the
       clock move two periods at once);
     - "delivered late": the node skipped nothing and the next command came right behind this one
@@ -120,6 +123,8 @@ def late_tick_cause(camera_gap_ms: float, next_ms: float | None, diag: tuple[int
         return "world paused"
     if diag is not None and diag[0] > 0:
         return "slow step" if diag[1] > PERIOD_MS else "tick skipped"
+    if diag is not None and diag[1] >= late_ms - PERIOD_MS:
+        return "slow step"      # a step that long holds the one-threaded executor: the tick fires late
     if diag is not None and next_ms is not None and next_ms < BUNCHED_MS:
         return "delivered late"
     return "unknown"
@@ -369,7 +374,7 @@ def _late_tick(a: float, ms: float, cam: float, t_start: float, ticks: list[floa
             "episode_start": spans_episode_start(a, b, starts), "next_ms": next_ms,
             "policy_skipped": None if diag is None else diag[0],
             "policy_step_ms_max": None if diag is None else diag[1],
-            "cause": late_tick_cause(cam, next_ms, diag)}
+            "cause": late_tick_cause(cam, next_ms, diag, ms)}
 
 
 def main(argv: list[str] | None = None) -> int:

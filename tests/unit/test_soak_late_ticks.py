@@ -38,4 +38,7 @@ def test_a_late_tick_is_put_down_to_what_the_policy_node_reported_that_second():
     assert soak.late_tick_cause(120.0, 100.0, soak.diag_after(diags, 3.5)) == "tick skipped"
     assert soak.late_tick_cause(120.0, 5.0, soak.diag_after(diags, 2.5)) == "delivered late"
     assert soak.late_tick_cause(120.0, 100.0, soak.diag_after(diags, 2.5)) == "unknown"
+    # no period skipped, but a 35 ms step explains 130 ms and not 160 ms
+    assert soak.late_tick_cause(120.0, 100.0, (0, 35.0), late_ms=130.0) == "slow step"
+    assert soak.late_tick_cause(120.0, 100.0, (0, 35.0), late_ms=160.0) == "unknown"
     assert soak.late_tick_cause(120.0, 5.0, None) == "unknown"
