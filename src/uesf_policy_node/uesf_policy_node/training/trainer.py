@@ -435,6 +435,8 @@ class Trainer:
             if model.config.target_patch_weight > 0:
                 torch.manual_seed(self.cfg.seed + 3)
                 model.enable_target_patch_head()
+            elif hasattr(model, "target_patch_head"):   # switched off: the saved checkpoint must match its config
+                del model.target_patch_head
         if model.config.target_patch_weight > 0 and model.config.token_order != "text_then_visual":
             raise ValueError("the target-patch head needs --token-order text_then_visual (the patches must have "
                              f"seen the instruction); the model's order is {model.config.token_order!r}")
