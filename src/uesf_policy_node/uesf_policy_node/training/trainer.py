@@ -432,14 +432,12 @@ class Trainer:
             if not self.cfg.target_patch_weight >= 0:
                 raise ValueError(f"--target-patch-weight {self.cfg.target_patch_weight} must be >= 0")
             model.config.target_patch_weight = float(self.cfg.target_patch_weight)
-            if model.config.target_patch_weight > 0:
+        if model.config.target_patch_weight > 0:
+            if not hasattr(model, "target_patch_head"):
                 torch.manual_seed(self.cfg.seed + 3)
-                model.enable_target_patch_head()
-            elif hasattr(model, "target_patch_head"):   # switched off: the saved checkpoint must match its config
-                del model.target_patch_head
-        if model.config.target_patch_weight > 0 and model.config.token_order != "text_then_visual":
-            raise ValueError("the target-patch head needs --token-order text_then_visual (the patches must have "
-                             f"seen the instruction); the model's order is {model.config.token_order!r}")
+            model.enable_target_patch_head()   # refuses an order whose patches have not seen the instruction
+        elif hasattr(model, "target_patch_head"):   # switched off: the saved checkpoint must match its config
+            del model.target_patch_head
         return model, tok
 
     def _load_last(self) -> None:
