@@ -26,6 +26,7 @@ WAIT_S = 20.0
 # longer while other tests (a second pytest-xdist worker) load the CPU.
 RESTART_WAIT_S = 60.0
 CONFIG = "src/uesf_bringup/config"
+EPISODES = ",".join(f"test-single-{i:04d}" for i in range(8))
 
 
 class Graph:
@@ -87,9 +88,12 @@ def test_policy_killed_then_restarted(rclpy_node, spawn, ros2_cmd, repo_root, tm
         spawn([ros2_cmd, "run", "uesf_policy_node", "collision_monitor", "--ros-args",
                "--params-file", str(repo_root / CONFIG / "collision_monitor.yaml"),
                "-p", "use_sim_time:=true", "-p", "cmd_vel_in_topic:=/cmd_vel_in"], "monitor")
+        # Realtime: the world runs from the bridge's start, and an episode ends when the seek budget
+        # (50 s) runs out, after which an idle bridge publishes no images.  A model load on a busy
+        # CPU can take longer than that, so the bridge is given episodes enough for the whole test.
         bridge = spawn([ros2_cmd, "run", "uesf_sim_bridge", "bridge", "--ros-args",
                         "-p", "mode:=realtime", "-p", "exit_on_done:=false",
-                        "-p", "episode_ids:=test-single-0000"], "bridge")
+                        "-p", f"episode_ids:={EPISODES}"], "bridge")
         policy = _policy(ros2_cmd, repo_root, tmp_path, "policy")
         assert policy.wait_for("uesf_policy ready", READY_TIMEOUT_S), policy.output()
         # the policy drives through the monitor: states that answer real input
@@ -116,7 +120,7 @@ def test_policy_killed_then_restarted(rclpy_node, spawn, ros2_cmd, repo_root, tm
         try:
             assert policy2.wait_for("uesf_policy ready", READY_TIMEOUT_S), policy2.output()
             assert graph.wait("phase", lambda p: p in ("seek", "follow", "unknown"), RESTART_WAIT_S,
-                              t0=t_restart), policy2.output()
+                              t0=t_restart), policy2.output() + bridge.output()
             assert graph.wait("state", lambda s: s["polygon"] != "no_input", RESTART_WAIT_S,
                               t0=t_restart)
         finally:

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import subprocess
 import sys
 
@@ -184,20 +183,6 @@ def test_hparam_presets():
     hp = optim.HPARAM_PRESETS["tiny"]
     lrs = [optim.lr_at(s, 1000, hp) for s in range(1000)]
     assert max(lrs) == pytest.approx(hp.lr) and lrs[-1] < 0.2 * hp.lr and lrs[0] < lrs[hp.warmup]
-
-
-def test_torchrun_ddp_two_ranks(data_dir, tmp_path):
-    """The same script under torchrun: 2 CPU ranks (gloo), batches sharded, rank 0 saves."""
-    out = tmp_path / "ddp"
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
-           "-m", "uesf_policy_node.training.train", "--head", "dual-pa", "--data", str(data_dir), "--out", str(out),
-           "--steps", "1", *FAST]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    meta = json.loads((out / "training.json").read_text())
-    assert meta["world_size"] == 2 and meta["state"]["step"] == 1
-    assert meta["state"]["samples_seen"] == 2 * 8
 
 
 def test_history_stride_trains_and_the_runtime_sees_the_windows_training_saw(data_dir, tmp_path, capsys):

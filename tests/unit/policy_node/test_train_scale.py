@@ -151,6 +151,10 @@ def test_fsdp_two_ranks_matches_ddp_saves_one_checkpoint_and_resumes(data_dir, t
             "--steps", "4", *FAST]
     ddp, fsdp, fsdp_then_ddp = tmp_path / "ddp", tmp_path / "fsdp", tmp_path / "fsdp_then_ddp"
     _torchrun(*args, "--out", ddp, "--strategy", "ddp")
+    # DDP: batches sharded over the ranks, rank 0 saves.
+    meta = json.loads((ddp / "training.json").read_text())
+    assert (meta["strategy"], meta["world_size"], meta["state"]["step"]) == ("ddp", 2, 4)
+    assert meta["state"]["samples_seen"] == 4 * 2 * 8
     proc = _torchrun(*args, "--out", fsdp, "--strategy", "fsdp", "--stop-after", "2")
     assert "train: global batch 16 = 8 per rank x 2 rank(s) x 1 accumulated" in proc.stdout
     assert [s for s, _ in _losses(fsdp)] == [1, 2]

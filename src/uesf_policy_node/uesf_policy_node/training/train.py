@@ -36,6 +36,7 @@ Plain torch; no rclpy.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from dataclasses import asdict
 
@@ -211,5 +212,18 @@ def main(argv=None) -> int:
     return 0
 
 
+def _exit(rc: int) -> None:
+    """Leave with `rc`.  A rank under torchrun flushes its output and leaves with os._exit: after
+    destroy_process_group, the interpreter's finalisation can hang now and then (gloo and autograd
+    worker threads racing the GIL's teardown, pytorch/pytorch#75097), with every file already
+    written, and torchrun then waits for that rank for ever.  Seen once in the suite (2 CPU ranks,
+    a DDP resume): the run had printed its last line and saved, and torchrun waited 300 s."""
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    sys.exit(rc)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    _exit(main())
