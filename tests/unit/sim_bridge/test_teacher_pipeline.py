@@ -477,6 +477,16 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     assert report["state"]["step"] == 4 and 0.0 <= report["val_metrics"]["class_acc"] <= 1.0
     assert report["val_metrics"]["person_depth_mae_m"] >= 0.0      # the target is in view: person patches
     assert (perc / "last" / "state.json").is_file() and (perc / "metrics.csv").stat().st_size > 0
+    # --eval-only scores the saved towers and heads as the run's last validation did, writing nothing
+    capsys.readouterr()
+    before = sorted(p.name for p in perc.rglob("*"))
+    assert perception.main(["--eval-only", "--init", str(perc), "--val", str(labelled), "--threads", "1"]) == 0
+    scored = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key, value in report["val_metrics"].items():
+        assert scored[key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
+    assert sorted(p.name for p in perc.rglob("*")) == before
+    assert perception.main(["--eval-only", "--init", str(labelled), "--val", str(labelled)]) == 2
+    assert "has no perception_heads.safetensors" in capsys.readouterr().err
     # killed between the two renames of the state swap: --resume takes last.old and goes on
     again = tmp_path / "again"
     import shutil

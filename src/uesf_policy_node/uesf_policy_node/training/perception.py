@@ -376,12 +376,32 @@ def _rmtree(path: Path) -> None:
     shutil.rmtree(path, ignore_errors=True)
 
 
+def _eval_only(p: argparse.ArgumentParser, args) -> int:
+    """`--eval-only`: the validation metrics of --init's towers and heads on --val, as one JSON line."""
+    if not args.init or not args.val:
+        p.error("--eval-only scores --init (a perception OUT) on --val: give both")
+    if not (Path(args.init) / HEADS_FILE).is_file():
+        print(f"perception: {args.init} has no {HEADS_FILE}: --eval-only needs a perception OUT", file=sys.stderr)
+        return 2
+    try:
+        cfg = PerceptionConfig(val_frames=args.val_frames)
+        # The label classes and attribute values come from --val (the heads' sizes must match them).
+        trainer = PerceptionTrainer(args.val, args.val, "", args.head, cfg, threads=args.threads, init=args.init)
+        metrics = trainer.validate()
+    except (ValueError, CheckpointError, ds.DatasetError) as e:
+        print(f"perception: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({"init": str(args.init), "val": [str(v) for v in args.val], "frames": cfg.val_frames,
+                      **metrics}))
+    return 0
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="perception", description="Pretrain the tiny towers on single frames "
                                 "against the simulator's labels.")
-    p.add_argument("--data", nargs="+", required=True, help="gen_data directories with labels")
+    p.add_argument("--data", nargs="+", default=None, help="gen_data directories with labels (to train on)")
     p.add_argument("--val", nargs="*", default=[], help="validation gen_data directories")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", default=None)
     p.add_argument("--head", default="dual-td", help="head of the checkpoint OUT becomes (single, dual-pa, dual-td)")
     p.add_argument("--steps", type=int, default=PerceptionConfig.steps)
     p.add_argument("--batch", type=int, default=PerceptionConfig.batch)
@@ -391,10 +411,20 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--resume", action="store_true")
     p.add_argument("--init", default=None, help="start from a perception OUT's towers and heads (new optimizer)")
+    p.add_argument("--eval-only", action="store_true",
+                   help="score --init's towers and heads on --val (--val-frames frames) and print the metrics as "
+                        "one JSON line; trains nothing and writes nothing (--out is not needed)")
+    p.add_argument("--val-frames", type=int, default=PerceptionConfig.val_frames,
+                   help="validation frames drawn (seeded) from --val")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
+    if args.eval_only:
+        return _eval_only(p, args)
+    if args.data is None or args.out is None:
+        p.error("--data and --out are required (except with --eval-only)")
     try:
-        cfg = PerceptionConfig(lr=args.lr, batch=args.batch, steps=args.steps, val_every=args.val_every)
+        cfg = PerceptionConfig(lr=args.lr, batch=args.batch, steps=args.steps, val_every=args.val_every,
+                               val_frames=args.val_frames)
         if args.resume and args.init:
             raise ValueError("--resume continues OUT/last; --init starts from another run: pick one")
         trainer = PerceptionTrainer(args.data, args.val, args.out, args.head, cfg, args.resume, args.threads,
