@@ -485,6 +485,9 @@ def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     for key, value in report["val_metrics"].items():
         assert scored[key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
     assert sorted(p.name for p in perc.rglob("*")) == before
+    # ... and adds one vote per person and frame (the target is in view: there are votes)
+    assert scored["person_votes"] > 0 and all(0.0 <= scored[f"person_acc_{f}"] <= 1.0
+                                              for f in perception.ATTRIBUTE_FIELDS)
     assert perception.main(["--eval-only", "--init", str(labelled), "--val", str(labelled)]) == 2
     assert "has no perception_heads.safetensors" in capsys.readouterr().err
     # killed between the two renames of the state swap: --resume takes last.old and goes on

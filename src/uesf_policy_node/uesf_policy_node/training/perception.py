@@ -248,9 +248,11 @@ class PerceptionTrainer:
         return {k: float(v.detach()) for k, v in out.items()}
 
     @torch.no_grad()
-    def validate(self) -> dict:
+    def validate(self, per_person: bool = False) -> dict:
         """Patch-class accuracy, person-patch recall and precision, depth error (all patches, and the
-        true person patches), attribute accuracy."""
+        true person patches), attribute accuracy.  `per_person` adds `person_acc_<field>`: one vote per
+        person and frame, the attribute heads' log-probabilities averaged over that person's true
+        person patches (`person_votes` of them)."""
         self.model.vision.eval()
         rng = np.random.default_rng(1234)
         items = [self.val_set.frames[i] for i in
@@ -258,7 +260,7 @@ class PerceptionTrainer:
         person = self.train_set.classes.index("person")
         tot = {"patches": 0, "correct": 0, "person_true": 0, "person_hit": 0, "person_pred": 0,
                "depth_abs": 0.0, "person_depth_abs": 0.0, "attr_n": 0, "attr_correct": np.zeros(len(ATTRIBUTE_FIELDS)),
-               "loss": 0.0}
+               "loss": 0.0, "votes": 0, "vote_correct": np.zeros(len(ATTRIBUTE_FIELDS))}
         for i in range(0, len(items), 64):
             b = self._tensors(self.val_set.batch(items[i:i + 64]))
             parts = self.heads(patch_tokens(self.model, b["dino"], b["siglip"]))
@@ -279,6 +281,8 @@ class PerceptionTrainer:
             tot["attr_n"] += int(valid.sum())
             for k, lg in enumerate(parts[2:]):
                 tot["attr_correct"][k] += int(((lg.argmax(-1) == attrs[:, k]) & valid).sum())
+            if per_person:
+                self._person_votes(items[i:i + 64], b["class"].reshape(n, p) == person, parts[2:], tot)
         self.model.vision.train()
         n_frames = len(items)
         return {"val_loss": tot["loss"] / n_frames, "class_acc": tot["correct"] / tot["patches"],
@@ -288,7 +292,23 @@ class PerceptionTrainer:
                 "person_depth_mae_m": (tot["person_depth_abs"] / tot["person_true"] if tot["person_true"]
                                        else float("nan")),
                 **{f"acc_{f}": float(c) / max(tot["attr_n"], 1)
-                   for f, c in zip(ATTRIBUTE_FIELDS, tot["attr_correct"])}}
+                   for f, c in zip(ATTRIBUTE_FIELDS, tot["attr_correct"])},
+                **({"person_votes": tot["votes"],
+                    **{f"person_acc_{f}": float(c) / max(tot["votes"], 1)
+                       for f, c in zip(ATTRIBUTE_FIELDS, tot["vote_correct"])}} if per_person else {})}
+
+    def _person_votes(self, items, is_person: torch.Tensor, attr_logits, tot: dict) -> None:
+        """Per frame and person: the mean log-probability over the person's true person patches."""
+        for j, (e, t) in enumerate(items):
+            who = torch.from_numpy(self.val_set.data.episodes[e].labels["patch_person"][t].reshape(-1)
+                                   .astype(np.int64))
+            table = self.val_set.people[e]
+            for pid in torch.unique(who[(who >= 0) & is_person[j]]).tolist():
+                mask = (who == pid) & is_person[j]
+                for k, lg in enumerate(attr_logits):
+                    vote = int(lg[j][mask].log_softmax(-1).mean(0).argmax())
+                    tot["vote_correct"][k] += vote == table[pid, k]
+                tot["votes"] += 1
 
     def _write(self, directory: Path, state: bool) -> None:
         from safetensors.torch import save_file
@@ -387,7 +407,7 @@ def _eval_only(p: argparse.ArgumentParser, args) -> int:
         cfg = PerceptionConfig(val_frames=args.val_frames)
         # The label classes and attribute values come from --val (the heads' sizes must match them).
         trainer = PerceptionTrainer(args.val, args.val, "", args.head, cfg, threads=args.threads, init=args.init)
-        metrics = trainer.validate()
+        metrics = trainer.validate(per_person=True)
     except (ValueError, CheckpointError, ds.DatasetError) as e:
         print(f"perception: {e}", file=sys.stderr)
         return 2
