@@ -108,8 +108,9 @@ class LabelSet:
         return len(self.frames)
 
     def batch(self, items) -> dict[str, np.ndarray]:
-        """Frames (N, H, W, 3) uint8 and targets: class (N, G, G), depth (N, G, G), attrs (N, F, G, G)."""
-        frames, cls, depth, attrs = [], [], [], []
+        """Frames (N, H, W, 3) uint8 and targets: class (N, G, G), depth (N, G, G), attrs (N, F, G, G), and
+        person (N, G, G): the episode's index of the person each patch shows (-1: none)."""
+        frames, cls, depth, attrs, person = [], [], [], [], []
         for e, t in items:
             ep = self.data.episodes[e]
             frames.append(ep.frame(t))
@@ -119,8 +120,9 @@ class LabelSet:
             table = self.people[e]
             a = np.where(who[None] >= 0, table[np.clip(who, 0, None)].transpose(2, 0, 1), IGNORE)
             attrs.append(a)
+            person.append(who)
         return {"frames": np.stack(frames), "class": np.stack(cls), "depth": np.stack(depth),
-                "attrs": np.stack(attrs)}
+                "attrs": np.stack(attrs), "person": np.stack(person)}
 
 
 class PerceptionHeads(nn.Module):
@@ -262,7 +264,8 @@ class PerceptionTrainer:
                "depth_abs": 0.0, "person_depth_abs": 0.0, "attr_n": 0, "attr_correct": np.zeros(len(ATTRIBUTE_FIELDS)),
                "loss": 0.0, "votes": 0, "vote_correct": np.zeros(len(ATTRIBUTE_FIELDS))}
         for i in range(0, len(items), 64):
-            b = self._tensors(self.val_set.batch(items[i:i + 64]))
+            raw = self.val_set.batch(items[i:i + 64])
+            b = self._tensors(raw)
             parts = self.heads(patch_tokens(self.model, b["dino"], b["siglip"]))
             tot["loss"] += float(losses(parts, b, self.cfg)["loss"]) * len(b["class"])
             pred = parts[0].argmax(-1).reshape(b["class"].shape)
@@ -282,7 +285,8 @@ class PerceptionTrainer:
             for k, lg in enumerate(parts[2:]):
                 tot["attr_correct"][k] += int(((lg.argmax(-1) == attrs[:, k]) & valid).sum())
             if per_person:
-                self._person_votes(items[i:i + 64], b["class"].reshape(n, p) == person, parts[2:], tot)
+                self._person_votes(torch.from_numpy(raw["person"]).reshape(n, p), b["class"].reshape(n, p) == person,
+                                   attrs, parts[2:], tot)
         self.model.vision.train()
         n_frames = len(items)
         return {"val_loss": tot["loss"] / n_frames, "class_acc": tot["correct"] / tot["patches"],
@@ -297,17 +301,17 @@ class PerceptionTrainer:
                     **{f"person_acc_{f}": float(c) / max(tot["votes"], 1)
                        for f, c in zip(ATTRIBUTE_FIELDS, tot["vote_correct"])}} if per_person else {})}
 
-    def _person_votes(self, items, is_person: torch.Tensor, attr_logits, tot: dict) -> None:
-        """Per frame and person: the mean log-probability over the person's true person patches."""
-        for j, (e, t) in enumerate(items):
-            who = torch.from_numpy(self.val_set.data.episodes[e].labels["patch_person"][t].reshape(-1)
-                                   .astype(np.int64))
-            table = self.val_set.people[e]
-            for pid in torch.unique(who[(who >= 0) & is_person[j]]).tolist():
-                mask = (who == pid) & is_person[j]
+    @staticmethod
+    def _person_votes(who: torch.Tensor, is_person: torch.Tensor, attrs: torch.Tensor, attr_logits,
+                      tot: dict) -> None:
+        """Per frame and person (who, is_person: (N, P); attrs: (N, F, P)): the mean log-probability over
+        the person's true person patches against the person's attribute values."""
+        for j in range(who.shape[0]):
+            for pid in torch.unique(who[j][(who[j] >= 0) & is_person[j]]).tolist():
+                mask = (who[j] == pid) & is_person[j]
+                target = attrs[j][:, mask][:, 0]                # the same person: one value per field
                 for k, lg in enumerate(attr_logits):
-                    vote = int(lg[j][mask].log_softmax(-1).mean(0).argmax())
-                    tot["vote_correct"][k] += vote == table[pid, k]
+                    tot["vote_correct"][k] += int(lg[j][mask].log_softmax(-1).mean(0).argmax()) == int(target[k])
                 tot["votes"] += 1
 
     def _write(self, directory: Path, state: bool) -> None:
