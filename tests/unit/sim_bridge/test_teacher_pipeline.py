@@ -465,6 +465,69 @@ def test_speed_probe_fits_the_teachers_speed(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
+def test_person_head_reads_only_each_persons_patches():
+    import torch
+
+    from uesf_policy_node.training import perception
+    torch.manual_seed(0)
+    head = perception.PersonHeads(8, [3, 2])
+    tokens = torch.randn(2, 6, 8)
+    who = torch.tensor([[0, 0, 1, -1, -1, -1], [2, -1, -1, -1, -1, 2]])
+    logits, present = head(tokens, who, 3)
+    assert [tuple(lg.shape) for lg in logits] == [(2, 3, 3), (2, 3, 2)]
+    assert present.tolist() == [[True, True, False], [False, False, True]]
+    # another person's patches and the background do not move person 0's reading
+    changed = tokens.clone()
+    changed[0, 2:] += torch.randn(4, 8)     # (a constant shift would vanish in the LayerNorm)
+    again, _ = head(changed, who, 3)
+    assert torch.allclose(again[0][0, 0], logits[0][0, 0]) and not torch.allclose(again[0][0, 1], logits[0][0, 1])
+    assert torch.isfinite(torch.stack([lg.sum() for lg in logits])).all()
+    # the loss counts only the people present; nobody present -> zero, no NaN
+    targets = torch.tensor([[[2, 1], [0, 0], [1, 1]], [[0, 0], [1, 1], [2, 0]]])
+    loss = perception.person_loss(logits, present, targets)
+    assert loss > 0 and torch.isfinite(loss)
+    none = perception.person_loss(logits, torch.zeros_like(present), targets)
+    assert float(none) == 0.0
+    # a person patch is one whose class is person
+    cls = torch.tensor([[5, 5, 1, 5, 5, 5]])
+    assert perception.person_mask(torch.tensor([[0, 0, 1, 0, -1, 2]]), cls, 5).tolist() == [[0, 0, -1, 0, -1, 2]]
+
+
+def test_perception_person_head_trains_saves_and_scores(labelled, tmp_path, capsys):
+    from safetensors.torch import load_file
+
+    from uesf_policy_node.training import perception
+
+    perc = tmp_path / "perc"
+    args = ["--data", str(labelled), "--val", str(labelled), "--steps", "3", "--batch", "4", "--val-every", "3",
+            "--threads", "1", "--no-progress"]
+    assert perception.main([*args, "--out", str(perc), "--person-weight", "1"]) == 0
+    report = json.loads((perc / "perception.json").read_text())
+    assert report["config"]["person_weight"] == 1.0
+    assert report["val_metrics"]["person_head_n"] > 0      # the target is in view
+    keys = load_file(str(perc / perception.HEADS_FILE)).keys()
+    assert any(k.startswith(perception.PERSON_PREFIX) for k in keys)
+    capsys.readouterr()
+    assert perception.main(["--eval-only", "--init", str(perc), "--val", str(labelled), "--threads", "1"]) == 0
+    scored = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert scored["person_head_n"] == scored["person_votes"] > 0    # the same persons and frames
+    for f in perception.ATTRIBUTE_FIELDS:
+        assert scored[f"person_head_acc_{f}"] == pytest.approx(report["val_metrics"][f"person_head_acc_{f}"])
+    # resumed, the person head and its optimizer state come back
+    assert perception.main([*args[:5], "6", *args[6:], "--out", str(perc), "--person-weight", "1", "--resume"]) == 0
+    assert json.loads((perc / "perception.json").read_text())["state"]["step"] == 6
+    # a run without it has no person keys; --init from it with --person-weight starts a fresh person head
+    plain = tmp_path / "plain"
+    assert perception.main([*args, "--out", str(plain)]) == 0
+    assert not any(k.startswith(perception.PERSON_PREFIX) for k in load_file(str(plain / perception.HEADS_FILE)))
+    assert "person_head_n" not in json.loads((plain / "perception.json").read_text())["val_metrics"]
+    grown = tmp_path / "grown"
+    assert perception.main([*args, "--out", str(grown), "--init", str(plain), "--person-weight", "0.5"]) == 0
+    assert json.loads((grown / "perception.json").read_text())["val_metrics"]["person_head_n"] > 0
+    assert perception.main([*args, "--out", str(tmp_path / "bad"), "--person-weight", "-1"]) == 2
+    assert "person_weight" in capsys.readouterr().err
+
+
 def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):
     from uesf_policy_node.training import feature_cache, perception, train
     from uesf_policy_node.training.batches import FeatureBatchMaker

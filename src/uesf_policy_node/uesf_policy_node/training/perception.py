@@ -7,8 +7,11 @@ against the dense labels gen_data stores beside every frame
 (floor, wall, each furniture kind, person, ...), its depth, and for person
 patches the person's attributes (gender, hair, top and bottom type and colour,
 hat, glasses, backpack: what the instructions name).  The heads are linear on
-each patch token, so the tokens themselves must carry the information; they
-are dropped afterwards, and the towers are frozen and cached
+each patch token, so the tokens themselves must carry the information.  With
+--person-weight > 0 a per-person head is trained beside them: for each person
+in the frame and each attribute, attention pooling over that person's patch
+tokens and a linear layer (a leg patch cannot show a hat; the pooled read-out
+may look at the head patch alone).  The heads are dropped afterwards, and the towers are frozen and cached
 (feature_cache.py) for policy training.
 
     python -m uesf_policy_node.training.perception --data data/train --val data/val --out runs/perception \
@@ -51,6 +54,7 @@ from ..model.preprocessing import FramePreprocessor
 from ..training import dataset as ds
 
 HEADS_FILE = "perception_heads.safetensors"
+PERSON_PREFIX = "person."       # the person head's tensors in HEADS_FILE
 REPORT_FILE = "perception.json"
 METRICS_FILE = "metrics.csv"
 STATE_DIR = "last"
@@ -73,6 +77,7 @@ class PerceptionConfig:
     weight_decay: float = 0.01
     depth_weight: float = 0.5
     attribute_weight: float = 1.0
+    person_weight: float = 0.0     # > 0: the per-person attribute head (PersonHeads) is trained too
     val_every: int = 250
     val_frames: int = 512
     seed: int = 0
@@ -80,6 +85,8 @@ class PerceptionConfig:
     def __post_init__(self):
         if not self.lr > 0 or self.batch < 1 or self.steps < 1 or self.val_every < 1 or self.val_frames < 1:
             raise ValueError("need lr > 0 and batch, steps, val_every, val_frames >= 1")
+        if not self.person_weight >= 0:
+            raise ValueError("need person_weight >= 0")
 
 
 class LabelSet:
@@ -102,15 +109,19 @@ class LabelSet:
                                       "regenerate one of them")
             people = ep.entry["spec"]["people"]
             self.people.append(np.array([[self.space[f].index(str(p["attributes"][f])) for f in ATTRIBUTE_FIELDS]
-                                         for p in people], dtype=np.int64))
+                                         for p in people], dtype=np.int64).reshape(len(people), len(ATTRIBUTE_FIELDS)))
+        self.max_people = max(len(t) for t in self.people)
 
     def __len__(self) -> int:
         return len(self.frames)
 
-    def batch(self, items) -> dict[str, np.ndarray]:
-        """Frames (N, H, W, 3) uint8 and targets: class (N, G, G), depth (N, G, G), attrs (N, F, G, G), and
-        person (N, G, G): the episode's index of the person each patch shows (-1: none)."""
-        frames, cls, depth, attrs, person = [], [], [], [], []
+    def batch(self, items, max_people: int | None = None) -> dict[str, np.ndarray]:
+        """Frames (N, H, W, 3) uint8 and targets: class (N, G, G), depth (N, G, G), attrs (N, F, G, G),
+        person (N, G, G): the episode's index of the person each patch shows (-1: none), and
+        person_attrs (N, K, F): each of the episode's people's attribute values (IGNORE past its people;
+        K = max_people, default this set's largest episode)."""
+        k = self.max_people if max_people is None else max_people
+        frames, cls, depth, attrs, person, person_attrs = [], [], [], [], [], []
         for e, t in items:
             ep = self.data.episodes[e]
             frames.append(ep.frame(t))
@@ -121,8 +132,11 @@ class LabelSet:
             a = np.where(who[None] >= 0, table[np.clip(who, 0, None)].transpose(2, 0, 1), IGNORE)
             attrs.append(a)
             person.append(who)
+            if len(table) > k:
+                raise ds.DatasetError(f"{ep.path}: {len(table)} people, more than the {k} the person head has")
+            person_attrs.append(np.pad(table, ((0, k - len(table)), (0, 0)), constant_values=IGNORE))
         return {"frames": np.stack(frames), "class": np.stack(cls), "depth": np.stack(depth),
-                "attrs": np.stack(attrs), "person": np.stack(person)}
+                "attrs": np.stack(attrs), "person": np.stack(person), "person_attrs": np.stack(person_attrs)}
 
 
 class PerceptionHeads(nn.Module):
@@ -137,6 +151,46 @@ class PerceptionHeads(nn.Module):
     def forward(self, tokens: torch.Tensor) -> list[torch.Tensor]:
         # tokens (N, P, C) -> [class (N, P, K), depth (N, P, 1), attr_i (N, P, V_i) ...]
         return list(self.out(self.norm(tokens)).split(self.sizes, dim=-1))
+
+
+class PersonHeads(nn.Module):
+    """One attribute read-out per person in the frame: for each field, attention pooling over that person's
+    patch tokens (a learnt score per patch, softmax within the person's patches), then a linear layer.
+    A patch-level head is asked for the hat on a leg patch; this one may look at the head patch alone."""
+
+    def __init__(self, channels: int, attribute_sizes: list[int]):
+        super().__init__()
+        self.norm = nn.LayerNorm(channels)
+        self.score = nn.Linear(channels, len(attribute_sizes))
+        self.out = nn.ModuleList(nn.Linear(channels, v) for v in attribute_sizes)
+
+    def forward(self, tokens: torch.Tensor, who: torch.Tensor, k: int) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """tokens (N, P, C), who (N, P): person index per patch (-1: none), k: people per frame ->
+        per field logits (N, k, V_f), and present (N, k): the person has at least one patch."""
+        x = self.norm(tokens)
+        ids = torch.arange(k, device=who.device)
+        mask = who[:, None, :] == ids[None, :, None]                            # (N, K, P)
+        present = mask.any(-1)
+        score = self.score(x).transpose(1, 2)[:, None]                          # (N, 1, F, P)
+        score = score.masked_fill(~mask[:, :, None, :], float("-inf"))
+        weights = torch.nan_to_num(score.softmax(-1), nan=0.0)                  # absent people: all -inf
+        pooled = torch.einsum("nkfp,npc->nkfc", weights, x)
+        return [head(pooled[:, :, i]) for i, head in enumerate(self.out)], present
+
+
+def person_mask(who: torch.Tensor, cls: torch.Tensor, person_class: int) -> torch.Tensor:
+    """(N, P) person index per patch where the patch is a person patch, else -1 (the patches the
+    per-person votes and head read)."""
+    return torch.where(cls == person_class, who, torch.full_like(who, -1))
+
+
+def person_loss(logits: list[torch.Tensor], present: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """Mean over fields of the cross-entropy over the people present (targets (N, K, F))."""
+    t = targets.masked_fill(~present[..., None], IGNORE)
+    if not (t[..., 0] != IGNORE).any():
+        return torch.zeros((), device=targets.device)
+    return sum(F.cross_entropy(lg.reshape(-1, lg.shape[-1]), t[..., i].reshape(-1), ignore_index=IGNORE)
+               for i, lg in enumerate(logits)) / len(logits)
 
 
 def losses(parts: list[torch.Tensor], batch: dict[str, torch.Tensor], cfg: PerceptionConfig) -> dict:
@@ -184,19 +238,29 @@ class PerceptionTrainer:
         else:
             self.model, self.tokenizer = build_random_model("tiny", head, seed=self.cfg.seed)
         self.pre = FramePreprocessor(self.model.config, "cpu")
-        self.heads = PerceptionHeads(self.model.vision.channels, len(self.train_set.classes),
-                                     [len(self.train_set.space[f]) for f in ATTRIBUTE_FIELDS])
-        self.model.vision.train()
-        params = list(self.model.vision.parameters()) + list(self.heads.parameters())
-        self.optimizer = torch.optim.AdamW(params, lr=self.cfg.lr, weight_decay=self.cfg.weight_decay)
-        self.state = {"step": 0, "seconds": 0.0, "best": None}
+        sizes = [len(self.train_set.space[f]) for f in ATTRIBUTE_FIELDS]
+        self.heads = PerceptionHeads(self.model.vision.channels, len(self.train_set.classes), sizes)
+        # people per frame the person head reads: the most any episode of either set holds
+        self.max_people = max(self.train_set.max_people, self.val_set.max_people if self.val_set else 0)
+        self.person_class = self.train_set.classes.index("person")
         from safetensors.torch import load_file
         where = Path(init) if init and not resume else state_dir
+        heads_file = state_dir / HEADS_FILE if resume else (Path(init) / HEADS_FILE if init else None)
+        self.state = {"step": 0, "seconds": 0.0, "best": None}
         try:   # truncated, bit-flipped, other heads or parameters: one CheckpointError naming the folder
-            if init and not resume and (Path(init) / HEADS_FILE).is_file():
-                self.heads.load_state_dict(load_file(str(Path(init) / HEADS_FILE)))
+            saved = load_file(str(heads_file)) if heads_file is not None and heads_file.is_file() else None
+            # the person head is built when it is trained (person_weight > 0) or was trained before
+            has_person = saved is not None and any(k.startswith(PERSON_PREFIX) for k in saved)
+            self.person_heads = PersonHeads(self.model.vision.channels, sizes) \
+                if self.cfg.person_weight > 0 or has_person else None
+            if saved is not None:
+                self.heads.load_state_dict({k: v for k, v in saved.items() if not k.startswith(PERSON_PREFIX)})
+                if has_person:
+                    self.person_heads.load_state_dict({k[len(PERSON_PREFIX):]: v for k, v in saved.items()
+                                                       if k.startswith(PERSON_PREFIX)})
+            self.model.vision.train()
+            self.optimizer = torch.optim.AdamW(self._params(), lr=self.cfg.lr, weight_decay=self.cfg.weight_decay)
             if resume:
-                self.heads.load_state_dict(load_file(str(state_dir / HEADS_FILE)))
                 opt = load_file(str(state_dir / "optimizer.safetensors"))
                 self._load_optimizer(opt)
         except (*STATE_READ_ERRORS, RuntimeError) as e:
@@ -209,7 +273,8 @@ class PerceptionTrainer:
 
     # -- optimizer state without pickle: moments by parameter position
     def _params(self):
-        return list(self.model.vision.parameters()) + list(self.heads.parameters())
+        return list(self.model.vision.parameters()) + list(self.heads.parameters()) + \
+            (list(self.person_heads.parameters()) if self.person_heads is not None else [])
 
     def _save_optimizer(self, path: Path) -> None:
         from safetensors.torch import save_file
@@ -236,13 +301,29 @@ class PerceptionTrainer:
     def _tensors(self, b: dict) -> dict:
         dino, siglip = self.pre(b["frames"])
         return {"dino": dino, "siglip": siglip, "class": torch.from_numpy(b["class"]),
-                "depth": torch.from_numpy(b["depth"]), "attrs": torch.from_numpy(b["attrs"])}
+                "depth": torch.from_numpy(b["depth"]), "attrs": torch.from_numpy(b["attrs"]),
+                "person": torch.from_numpy(b["person"]), "person_attrs": torch.from_numpy(b["person_attrs"])}
+
+    def _person_forward(self, tokens: torch.Tensor, b: dict):
+        n, p = tokens.shape[:2]
+        who = person_mask(b["person"].reshape(n, p), b["class"].reshape(n, p), self.person_class)
+        return self.person_heads(tokens, who, self.max_people)
+
+    def _losses(self, tokens: torch.Tensor, b: dict) -> tuple[dict, list]:
+        parts = self.heads(tokens)
+        out = losses(parts, b, self.cfg)
+        if self.person_heads is not None:
+            logits, present = self._person_forward(tokens, b)
+            ce_person = person_loss(logits, present, b["person_attrs"])
+            out["loss"] = out["loss"] + self.cfg.person_weight * ce_person
+            out["ce_person"] = ce_person.detach()
+        return out, parts
 
     def step(self, items) -> dict:
         for g in self.optimizer.param_groups:
             g["lr"] = self.lr(self.state["step"])
-        b = self._tensors(self.train_set.batch(items))
-        out = losses(self.heads(patch_tokens(self.model, b["dino"], b["siglip"])), b, self.cfg)
+        b = self._tensors(self.train_set.batch(items, self.max_people))
+        out, _ = self._losses(patch_tokens(self.model, b["dino"], b["siglip"]), b)
         self.optimizer.zero_grad(set_to_none=True)
         out["loss"].backward()
         torch.nn.utils.clip_grad_norm_(self._params(), 1.0)
@@ -252,9 +333,10 @@ class PerceptionTrainer:
     @torch.no_grad()
     def validate(self, per_person: bool = False) -> dict:
         """Patch-class accuracy, person-patch recall and precision, depth error (all patches, and the
-        true person patches), attribute accuracy.  `per_person` adds `person_acc_<field>`: one vote per
-        person and frame, the attribute heads' log-probabilities averaged over that person's true
-        person patches (`person_votes` of them)."""
+        true person patches), attribute accuracy; with a person head, `person_head_acc_<field>` over each
+        person and frame with a true person patch (`person_head_n` of them).  `per_person` adds
+        `person_acc_<field>`: one vote per person and frame, the attribute heads' log-probabilities
+        averaged over that person's true person patches (`person_votes`: the same persons and frames)."""
         self.model.vision.eval()
         rng = np.random.default_rng(1234)
         items = [self.val_set.frames[i] for i in
@@ -262,12 +344,14 @@ class PerceptionTrainer:
         person = self.train_set.classes.index("person")
         tot = {"patches": 0, "correct": 0, "person_true": 0, "person_hit": 0, "person_pred": 0,
                "depth_abs": 0.0, "person_depth_abs": 0.0, "attr_n": 0, "attr_correct": np.zeros(len(ATTRIBUTE_FIELDS)),
-               "loss": 0.0, "votes": 0, "vote_correct": np.zeros(len(ATTRIBUTE_FIELDS))}
+               "loss": 0.0, "votes": 0, "vote_correct": np.zeros(len(ATTRIBUTE_FIELDS)),
+               "head_n": 0, "head_correct": np.zeros(len(ATTRIBUTE_FIELDS))}
         for i in range(0, len(items), 64):
-            raw = self.val_set.batch(items[i:i + 64])
+            raw = self.val_set.batch(items[i:i + 64], self.max_people)
             b = self._tensors(raw)
-            parts = self.heads(patch_tokens(self.model, b["dino"], b["siglip"]))
-            tot["loss"] += float(losses(parts, b, self.cfg)["loss"]) * len(b["class"])
+            tokens = patch_tokens(self.model, b["dino"], b["siglip"])
+            out, parts = self._losses(tokens, b)
+            tot["loss"] += float(out["loss"]) * len(b["class"])
             pred = parts[0].argmax(-1).reshape(b["class"].shape)
             tot["patches"] += pred.numel()
             tot["correct"] += int((pred == b["class"]).sum())
@@ -285,8 +369,13 @@ class PerceptionTrainer:
             for k, lg in enumerate(parts[2:]):
                 tot["attr_correct"][k] += int(((lg.argmax(-1) == attrs[:, k]) & valid).sum())
             if per_person:
-                self._person_votes(torch.from_numpy(raw["person"]).reshape(n, p), b["class"].reshape(n, p) == person,
+                self._person_votes(b["person"].reshape(n, p), b["class"].reshape(n, p) == person,
                                    attrs, parts[2:], tot)
+            if self.person_heads is not None:
+                logits, present = self._person_forward(tokens, b)
+                tot["head_n"] += int(present.sum())
+                for k, lg in enumerate(logits):
+                    tot["head_correct"][k] += int(((lg.argmax(-1) == b["person_attrs"][..., k]) & present).sum())
         self.model.vision.train()
         n_frames = len(items)
         return {"val_loss": tot["loss"] / n_frames, "class_acc": tot["correct"] / tot["patches"],
@@ -299,7 +388,11 @@ class PerceptionTrainer:
                    for f, c in zip(ATTRIBUTE_FIELDS, tot["attr_correct"])},
                 **({"person_votes": tot["votes"],
                     **{f"person_acc_{f}": float(c) / max(tot["votes"], 1)
-                       for f, c in zip(ATTRIBUTE_FIELDS, tot["vote_correct"])}} if per_person else {})}
+                       for f, c in zip(ATTRIBUTE_FIELDS, tot["vote_correct"])}} if per_person else {}),
+                **({"person_head_n": tot["head_n"],
+                    **{f"person_head_acc_{f}": float(c) / max(tot["head_n"], 1)
+                       for f, c in zip(ATTRIBUTE_FIELDS, tot["head_correct"])}}
+                   if self.person_heads is not None else {})}
 
     @staticmethod
     def _person_votes(who: torch.Tensor, is_person: torch.Tensor, attrs: torch.Tensor, attr_logits,
@@ -318,7 +411,10 @@ class PerceptionTrainer:
         from safetensors.torch import save_file
         directory.mkdir(parents=True, exist_ok=True)
         save_checkpoint(self.model, self.tokenizer, directory)
-        save_file({k: v.contiguous() for k, v in self.heads.state_dict().items()}, str(directory / HEADS_FILE))
+        heads = {k: v.contiguous() for k, v in self.heads.state_dict().items()}
+        if self.person_heads is not None:
+            heads.update({PERSON_PREFIX + k: v.contiguous() for k, v in self.person_heads.state_dict().items()})
+        save_file(heads, str(directory / HEADS_FILE))
         if state:
             self._save_optimizer(directory / "optimizer.safetensors")
             (directory / "state.json").write_text(json.dumps(self.state) + "\n")
@@ -365,7 +461,8 @@ class PerceptionTrainer:
                 self.state["step"] += 1
                 self.state["seconds"] = sec0 + time.time() - t_start
                 bar.update(1)
-                bar.set_postfix(loss=f"{m['loss']:.3f}", cls=f"{m['ce_class']:.3f}", attr=f"{m['ce_attr']:.3f}")
+                bar.set_postfix(loss=f"{m['loss']:.3f}", cls=f"{m['ce_class']:.3f}", attr=f"{m['ce_attr']:.3f}",
+                                **({"person": f"{m['ce_person']:.3f}"} if "ce_person" in m else {}))
                 at_end = self.state["step"] >= self.cfg.steps or \
                     (time_limit is not None and time.time() - t_start >= time_limit)
                 if self.val_set is not None and (self.state["step"] % self.cfg.val_every == 0 or at_end):
@@ -430,6 +527,8 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=PerceptionConfig.steps)
     p.add_argument("--batch", type=int, default=PerceptionConfig.batch)
     p.add_argument("--lr", type=float, default=PerceptionConfig.lr)
+    p.add_argument("--person-weight", type=float, default=PerceptionConfig.person_weight,
+                   help="weight of the per-person attribute head's loss (0: no person head)")
     p.add_argument("--val-every", type=int, default=PerceptionConfig.val_every)
     p.add_argument("--time-limit", type=float, default=None, help="seconds for this run (state saved)")
     p.add_argument("--threads", type=int, default=None)
@@ -448,6 +547,7 @@ def main(argv=None) -> int:
         p.error("--data and --out are required (except with --eval-only)")
     try:
         cfg = PerceptionConfig(lr=args.lr, batch=args.batch, steps=args.steps, val_every=args.val_every,
+                               person_weight=args.person_weight,
                                val_frames=args.val_frames)
         if args.resume and args.init:
             raise ValueError("--resume continues OUT/last; --init starts from another run: pick one")
