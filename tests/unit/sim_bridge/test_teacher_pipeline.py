@@ -494,6 +494,7 @@ def test_person_head_reads_only_each_persons_patches():
 
 
 def test_perception_person_head_trains_saves_and_scores(labelled, tmp_path, capsys):
+    import torch
     from safetensors.torch import load_file
 
     from uesf_policy_node.training import perception
@@ -526,6 +527,18 @@ def test_perception_person_head_trains_saves_and_scores(labelled, tmp_path, caps
     assert json.loads((grown / "perception.json").read_text())["val_metrics"]["person_head_n"] > 0
     assert perception.main([*args, "--out", str(tmp_path / "bad"), "--person-weight", "-1"]) == 2
     assert "person_weight" in capsys.readouterr().err
+    # --freeze-towers: a probe; the towers stay those of --init, the heads learn
+    probe = tmp_path / "probe"
+    assert perception.main([*args, "--out", str(probe), "--init", str(plain), "--person-weight", "1",
+                            "--freeze-towers"]) == 0
+    before, after = load_file(str(plain / "model.safetensors")), load_file(str(probe / "model.safetensors"))
+    towers = [k for k in before if k.startswith("vision.")]
+    assert towers and all(torch.equal(before[k], after[k]) for k in towers)
+    init_heads = load_file(str(plain / perception.HEADS_FILE))
+    assert not all(torch.equal(v, init_heads[k]) for k, v in load_file(str(probe / perception.HEADS_FILE)).items()
+                   if not k.startswith(perception.PERSON_PREFIX))
+    assert perception.main([*args, "--out", str(probe), "--person-weight", "1", "--resume"]) == 2
+    assert "--freeze-towers" in capsys.readouterr().err
 
 
 def test_perception_cache_and_frozen_training(labelled, tmp_path, capsys):

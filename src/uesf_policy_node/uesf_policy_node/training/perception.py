@@ -78,6 +78,7 @@ class PerceptionConfig:
     depth_weight: float = 0.5
     attribute_weight: float = 1.0
     person_weight: float = 0.0     # > 0: the per-person attribute head (PersonHeads) is trained too
+    freeze_towers: bool = False    # train the heads only: a probe of what the towers already encode
     val_every: int = 250
     val_frames: int = 512
     seed: int = 0
@@ -247,6 +248,13 @@ class PerceptionTrainer:
         where = Path(init) if init and not resume else state_dir
         heads_file = state_dir / HEADS_FILE if resume else (Path(init) / HEADS_FILE if init else None)
         self.state = {"step": 0, "seconds": 0.0, "best": None}
+        if resume:
+            self.state.update(read_state_json(state_dir / "state.json",
+                                              {"step": "count", "seconds": "number", "best": "number?"}))
+            if bool(self.state.get("freeze_towers", False)) != self.cfg.freeze_towers:
+                raise ValueError(f"{state_dir} was trained {'with' if self.state.get('freeze_towers') else 'without'}"
+                                 " --freeze-towers: resume it the same way")
+        self.state["freeze_towers"] = self.cfg.freeze_towers
         try:   # truncated, bit-flipped, other heads or parameters: one CheckpointError naming the folder
             saved = load_file(str(heads_file)) if heads_file is not None and heads_file.is_file() else None
             # the person head is built when it is trained (person_weight > 0) or was trained before
@@ -267,13 +275,11 @@ class PerceptionTrainer:
             raise CheckpointError(f"{where}: {HEADS_FILE} or optimizer.safetensors cannot be read "
                                   f"({type(e).__name__}: {(str(e).strip().splitlines() or [''])[0][:100]}): "
                                   f"{RESUME_FIX}") from None
-        if resume:
-            self.state.update(read_state_json(state_dir / "state.json",
-                                              {"step": "count", "seconds": "number", "best": "number?"}))
 
     # -- optimizer state without pickle: moments by parameter position
     def _params(self):
-        return list(self.model.vision.parameters()) + list(self.heads.parameters()) + \
+        return ([] if self.cfg.freeze_towers else list(self.model.vision.parameters())) + \
+            list(self.heads.parameters()) + \
             (list(self.person_heads.parameters()) if self.person_heads is not None else [])
 
     def _save_optimizer(self, path: Path) -> None:
@@ -323,7 +329,9 @@ class PerceptionTrainer:
         for g in self.optimizer.param_groups:
             g["lr"] = self.lr(self.state["step"])
         b = self._tensors(self.train_set.batch(items, self.max_people))
-        out, _ = self._losses(patch_tokens(self.model, b["dino"], b["siglip"]), b)
+        with torch.set_grad_enabled(not self.cfg.freeze_towers):
+            tokens = patch_tokens(self.model, b["dino"], b["siglip"])
+        out, _ = self._losses(tokens, b)
         self.optimizer.zero_grad(set_to_none=True)
         out["loss"].backward()
         torch.nn.utils.clip_grad_norm_(self._params(), 1.0)
@@ -529,6 +537,8 @@ def main(argv=None) -> int:
     p.add_argument("--lr", type=float, default=PerceptionConfig.lr)
     p.add_argument("--person-weight", type=float, default=PerceptionConfig.person_weight,
                    help="weight of the per-person attribute head's loss (0: no person head)")
+    p.add_argument("--freeze-towers", action="store_true",
+                   help="train the heads only, on the towers of --init (a probe of what they encode)")
     p.add_argument("--val-every", type=int, default=PerceptionConfig.val_every)
     p.add_argument("--time-limit", type=float, default=None, help="seconds for this run (state saved)")
     p.add_argument("--threads", type=int, default=None)
@@ -547,7 +557,7 @@ def main(argv=None) -> int:
         p.error("--data and --out are required (except with --eval-only)")
     try:
         cfg = PerceptionConfig(lr=args.lr, batch=args.batch, steps=args.steps, val_every=args.val_every,
-                               person_weight=args.person_weight,
+                               person_weight=args.person_weight, freeze_towers=args.freeze_towers,
                                val_frames=args.val_frames)
         if args.resume and args.init:
             raise ValueError("--resume continues OUT/last; --init starts from another run: pick one")
