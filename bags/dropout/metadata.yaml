@@ -5,26 +5,26 @@ rosbag2_bagfile_information:
     camera_dropout: 2:1.5
     checkpoint: default
     checkpoint_sha256: 
-      500df9c4c7ae20aa5a48a93c67a2fb543745ed03d940bf8f5dc4423e13ae0f16
+      92bcbc28b9f6ac2c464168096ea1857258a154372482a9ac5d5d1f8a46c2bd97
     episode_id: test-single-0001
     episode_ids: test-single-0001
     recorded_by: ros2 run uesf_bringup sim
     recorder_dropped: '0'
   duration:
-    nanoseconds: 5823825080
+    nanoseconds: 4759706386
   files:
   - duration:
-      nanoseconds: 5823825080
+      nanoseconds: 4759706386
     message_count: 690
     path: episode_000.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797871502122429907
+      nanoseconds_since_epoch: 1797914125685533098
   message_count: 690
   relative_file_paths:
   - episode_000.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797871502122429907
+    nanoseconds_since_epoch: 1797914125685533098
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 45

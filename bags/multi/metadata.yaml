@@ -4,29 +4,29 @@ rosbag2_bagfile_information:
   custom_data:
     checkpoint: default
     checkpoint_sha256: 
-      500df9c4c7ae20aa5a48a93c67a2fb543745ed03d940bf8f5dc4423e13ae0f16
+      92bcbc28b9f6ac2c464168096ea1857258a154372482a9ac5d5d1f8a46c2bd97
     episode_id: test-multi-0000
     episode_ids: test-multi-0000
     recorded_by: ros2 run uesf_bringup sim
     recorder_dropped: '0'
   duration:
-    nanoseconds: 5681185354
+    nanoseconds: 5946164086
   files:
   - duration:
-      nanoseconds: 5681185354
-    message_count: 728
+      nanoseconds: 5946164086
+    message_count: 944
     path: episode_000.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797871479510210388
-  message_count: 728
+      nanoseconds_since_epoch: 1797914109453960817
+  message_count: 944
   relative_file_paths:
   - episode_000.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797871479510210388
+    nanoseconds_since_epoch: 1797914109453960817
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 60
+  - message_count: 78
     topic_metadata:
       name: /camera/image_raw
       offered_qos_profiles:
@@ -49,7 +49,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 60
+  - message_count: 78
     topic_metadata:
       name: /camera/camera_info
       offered_qos_profiles:
@@ -95,7 +95,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/String
       type_description_hash: 
         RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
-  - message_count: 60
+  - message_count: 78
     topic_metadata:
       name: /odom
       offered_qos_profiles:
@@ -118,7 +118,7 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Odometry
       type_description_hash: 
         RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0
-  - message_count: 60
+  - message_count: 78
     topic_metadata:
       name: /scan
       offered_qos_profiles:
@@ -141,7 +141,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/LaserScan
       type_description_hash: 
         RIHS01_64c191398013af96509d518dac71d5164f9382553fce5c1f8cca5be7924bd828
-  - message_count: 60
+  - message_count: 78
     topic_metadata:
       name: /tf
       offered_qos_profiles:
@@ -187,7 +187,7 @@ rosbag2_bagfile_information:
       type: tf2_msgs/msg/TFMessage
       type_description_hash: 
         RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087
-  - message_count: 60
+  - message_count: 78
     topic_metadata:
       name: /clock
       offered_qos_profiles:
@@ -210,7 +210,7 @@ rosbag2_bagfile_information:
       type: rosgraph_msgs/msg/Clock
       type_description_hash: 
         RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-  - message_count: 60
+  - message_count: 78
     topic_metadata:
       name: /uesf/ground_truth/robot
       offered_qos_profiles:
@@ -233,7 +233,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 60
+  - message_count: 78
     topic_metadata:
       name: /uesf/ground_truth/people
       offered_qos_profiles:
@@ -279,7 +279,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/String
       type_description_hash: 
         RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
-  - message_count: 61
+  - message_count: 79
     topic_metadata:
       name: /cmd_vel
       offered_qos_profiles:
@@ -302,7 +302,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Twist
       type_description_hash: 
         RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a
-  - message_count: 61
+  - message_count: 79
     topic_metadata:
       name: /uesf/phase
       offered_qos_profiles:
@@ -325,7 +325,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/String
       type_description_hash: 
         RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
-  - message_count: 60
+  - message_count: 78
     topic_metadata:
       name: /uesf/router_weights
       offered_qos_profiles:
@@ -348,7 +348,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float32MultiArray
       type_description_hash: 
         RIHS01_0599f6f85b4bfca379873a0b4375a0aca022156bd2d7021275d116ed1fa8bfe0
-  - message_count: 60
+  - message_count: 78
     topic_metadata:
       name: /uesf/waypoints
       offered_qos_profiles:

@@ -4,26 +4,26 @@ rosbag2_bagfile_information:
   custom_data:
     checkpoint: default
     checkpoint_sha256: 
-      500df9c4c7ae20aa5a48a93c67a2fb543745ed03d940bf8f5dc4423e13ae0f16
+      92bcbc28b9f6ac2c464168096ea1857258a154372482a9ac5d5d1f8a46c2bd97
     episode_id: test-single-0000
     episode_ids: test-single-0000
     recorded_by: ros2 run uesf_bringup sim
     recorder_dropped: '0'
   duration:
-    nanoseconds: 5624493183
+    nanoseconds: 4997385357
   files:
   - duration:
-      nanoseconds: 5624493183
-    message_count: 728
+      nanoseconds: 4997385357
+    message_count: 727
     path: episode_000.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797871458550547396
-  message_count: 728
+      nanoseconds_since_epoch: 1797914093971987098
+  message_count: 727
   relative_file_paths:
   - episode_000.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797871458550547396
+    nanoseconds_since_epoch: 1797914093971987098
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 60
@@ -371,7 +371,7 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Path
       type_description_hash: 
         RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b
-  - message_count: 2
+  - message_count: 1
     topic_metadata:
       name: /diagnostics
       offered_qos_profiles:
