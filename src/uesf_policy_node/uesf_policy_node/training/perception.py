@@ -224,7 +224,8 @@ class PerceptionTrainer:
         self.out = Path(out)
         self.command = command
         self.train_set = LabelSet(data)
-        self.val_set = LabelSet(val) if val else None
+        same = val and [str(Path(v)) for v in val] == [str(Path(d)) for d in data]
+        self.val_set = self.train_set if same else (LabelSet(val) if val else None)   # indexed once
         torch.manual_seed(self.cfg.seed)
         state_dir = self.out / STATE_DIR
         if resume and not (state_dir / "state.json").is_file() and \
