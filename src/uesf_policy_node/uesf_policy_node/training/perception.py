@@ -11,8 +11,8 @@ each patch token, so the tokens themselves must carry the information.  With
 --person-weight > 0 a per-person head is trained beside them: for each person
 in the frame and each attribute, attention pooling over that person's patch
 tokens and a linear layer (a leg patch cannot show a hat; the pooled read-out
-may look at the head patch alone).  The heads are dropped afterwards, and the towers are frozen and cached
-(feature_cache.py) for policy training.
+may look at the head patch alone).  The heads are dropped afterwards, and the
+towers are frozen and cached (feature_cache.py) for policy training.
 
     python -m uesf_policy_node.training.perception --data data/train --val data/val --out runs/perception \
         --head dual-td --time-limit 1800          # + --resume after an interruption
@@ -311,20 +311,22 @@ class PerceptionTrainer:
                 "depth": torch.from_numpy(b["depth"]), "attrs": torch.from_numpy(b["attrs"]),
                 "person": torch.from_numpy(b["person"]), "person_attrs": torch.from_numpy(b["person_attrs"])}
 
-    def _person_forward(self, tokens: torch.Tensor, b: dict):
-        n, p = tokens.shape[:2]
-        who = person_mask(b["person"].reshape(n, p), b["class"].reshape(n, p), self.person_class)
-        return self.person_heads(tokens, who, self.max_people)
+    def _person_who(self, b: dict) -> torch.Tensor:
+        """(N, P) person index of each true person patch, else -1 (what the votes and the person head read)."""
+        n = b["class"].shape[0]
+        return person_mask(b["person"].reshape(n, -1), b["class"].reshape(n, -1), self.person_class)
 
-    def _losses(self, tokens: torch.Tensor, b: dict) -> tuple[dict, list]:
+    def _losses(self, tokens: torch.Tensor, b: dict) -> tuple[dict, list, tuple | None]:
+        """The losses, the patch heads' outputs, and the person head's (logits, present) when it has one."""
         parts = self.heads(tokens)
         out = losses(parts, b, self.cfg)
+        person = None
         if self.person_heads is not None:
-            logits, present = self._person_forward(tokens, b)
-            ce_person = person_loss(logits, present, b["person_attrs"])
+            person = self.person_heads(tokens, self._person_who(b), self.max_people)
+            ce_person = person_loss(*person, b["person_attrs"])
             out["loss"] = out["loss"] + self.cfg.person_weight * ce_person
             out["ce_person"] = ce_person.detach()
-        return out, parts
+        return out, parts, person
 
     def step(self, items) -> dict:
         for g in self.optimizer.param_groups:
@@ -332,7 +334,7 @@ class PerceptionTrainer:
         b = self._tensors(self.train_set.batch(items, self.max_people))
         with torch.set_grad_enabled(not self.cfg.freeze_towers):
             tokens = patch_tokens(self.model, b["dino"], b["siglip"])
-        out, _ = self._losses(tokens, b)
+        out, _, _ = self._losses(tokens, b)
         self.optimizer.zero_grad(set_to_none=True)
         out["loss"].backward()
         torch.nn.utils.clip_grad_norm_(self._params(), 1.0)
@@ -350,7 +352,7 @@ class PerceptionTrainer:
         rng = np.random.default_rng(1234)
         items = [self.val_set.frames[i] for i in
                  rng.choice(len(self.val_set), min(self.cfg.val_frames, len(self.val_set)), replace=False)]
-        person = self.train_set.classes.index("person")
+        person = self.person_class
         tot = {"patches": 0, "correct": 0, "person_true": 0, "person_hit": 0, "person_pred": 0,
                "depth_abs": 0.0, "person_depth_abs": 0.0, "attr_n": 0, "attr_correct": np.zeros(len(ATTRIBUTE_FIELDS)),
                "loss": 0.0, "votes": 0, "vote_correct": np.zeros(len(ATTRIBUTE_FIELDS)),
@@ -359,7 +361,7 @@ class PerceptionTrainer:
             raw = self.val_set.batch(items[i:i + 64], self.max_people)
             b = self._tensors(raw)
             tokens = patch_tokens(self.model, b["dino"], b["siglip"])
-            out, parts = self._losses(tokens, b)
+            out, parts, person_out = self._losses(tokens, b)
             tot["loss"] += float(out["loss"]) * len(b["class"])
             pred = parts[0].argmax(-1).reshape(b["class"].shape)
             tot["patches"] += pred.numel()
@@ -378,10 +380,9 @@ class PerceptionTrainer:
             for k, lg in enumerate(parts[2:]):
                 tot["attr_correct"][k] += int(((lg.argmax(-1) == attrs[:, k]) & valid).sum())
             if per_person:
-                self._person_votes(b["person"].reshape(n, p), b["class"].reshape(n, p) == person,
-                                   attrs, parts[2:], tot)
-            if self.person_heads is not None:
-                logits, present = self._person_forward(tokens, b)
+                self._person_votes(self._person_who(b), attrs, parts[2:], tot)
+            if person_out is not None:
+                logits, present = person_out
                 tot["head_n"] += int(present.sum())
                 for k, lg in enumerate(logits):
                     tot["head_correct"][k] += int(((lg.argmax(-1) == b["person_attrs"][..., k]) & present).sum())
@@ -404,13 +405,12 @@ class PerceptionTrainer:
                    if self.person_heads is not None else {})}
 
     @staticmethod
-    def _person_votes(who: torch.Tensor, is_person: torch.Tensor, attrs: torch.Tensor, attr_logits,
-                      tot: dict) -> None:
-        """Per frame and person (who, is_person: (N, P); attrs: (N, F, P)): the mean log-probability over
-        the person's true person patches against the person's attribute values."""
+    def _person_votes(who: torch.Tensor, attrs: torch.Tensor, attr_logits, tot: dict) -> None:
+        """Per frame and person (who: (N, P), the person index of each true person patch, else -1;
+        attrs: (N, F, P)): the mean log-probability over the person's patches against their values."""
         for j in range(who.shape[0]):
-            for pid in torch.unique(who[j][(who[j] >= 0) & is_person[j]]).tolist():
-                mask = (who[j] == pid) & is_person[j]
+            for pid in torch.unique(who[j][who[j] >= 0]).tolist():
+                mask = who[j] == pid
                 target = attrs[j][:, mask][:, 0]                # the same person: one value per field
                 for k, lg in enumerate(attr_logits):
                     tot["vote_correct"][k] += int(lg[j][mask].log_softmax(-1).mean(0).argmax()) == int(target[k])
