@@ -43,13 +43,7 @@ gen --split val --episodes "$VAL_EPISODES" --out "$VAL"
 gen --split train --episodes "$TRAIN_EPISODES" --out "$DATA"
 
 stage "2/6 perception pretraining -> $RUNS/perception"
-if finished "$RUNS/perception/last/state.json" "$PERCEPTION_STEPS"; then
-  echo "[train_follow] $RUNS/perception: done ($PERCEPTION_STEPS steps)"
-else
-  resume=(); [ -f "$RUNS/perception/last/state.json" ] && resume=(--resume)
-  python -m uesf_policy_node.training.perception --data "$DATA" --val "$VAL" --out "$RUNS/perception" \
-    --head dual-td --steps "$PERCEPTION_STEPS" --threads "$THREADS" --no-progress "${resume[@]}"
-fi
+train_perception "$RUNS/perception" "$PERCEPTION_STEPS" --data "$DATA" --val "$VAL" --threads "$THREADS"
 
 stage "3/6 feature caches (frozen towers of $RUNS/perception)"
 cache "$DATA" "$VAL"

@@ -25,15 +25,8 @@ bash scripts/train_follow.sh
 ROUNDS=2 bash scripts/train_seekfollow.sh
 
 stage "2/3 perception on every labelled train frame -> $RUNS_FOLLOW/perception"
-data=(data/follow data/follow-r1 data/follow-r2 data/sf data/sf-r1 data/sf-r2)
-if finished "$RUNS_FOLLOW/perception/last/state.json" "$PERCEPTION_STEPS"; then
-  echo "[$PIPELINE] $RUNS_FOLLOW/perception: done ($PERCEPTION_STEPS steps)"
-else
-  resume=(); [ -f "$RUNS_FOLLOW/perception/last/state.json" ] && resume=(--resume)
-  python -m uesf_policy_node.training.perception --data "${data[@]}" --val data/sf-val \
-    --out "$RUNS_FOLLOW/perception" --head dual-td --steps "$PERCEPTION_STEPS" --threads "$THREADS" \
-    --no-progress "${resume[@]}"
-fi
+train_perception "$RUNS_FOLLOW/perception" "$PERCEPTION_STEPS" --val data/sf-val --threads "$THREADS" \
+  --data data/follow data/follow-r1 data/follow-r2 data/sf data/sf-r1 data/sf-r2
 
 stage "3/3 both pipelines on those towers, on hard-linked copies in $P2"
 mkdir -p "$P2"

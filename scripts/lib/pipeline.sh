@@ -24,6 +24,17 @@ sys.exit(0 if state["step"] >= int(sys.argv[2]) or state.get("stopped") == "pati
 PY
 }
 
+# train_perception OUT STEPS [args...]: perception pretraining of the tiny towers (dual-td checkpoint),
+# resumed from OUT/last; skipped once finished.  The caller passes --data, --val and --threads.
+train_perception() {
+  local out=$1 steps=$2; shift 2
+  local state="$out/last/state.json"
+  if finished "$state" "$steps"; then echo "[$PIPELINE] $out: done ($steps steps)"; return; fi
+  local resume=(); [ -f "$state" ] && resume=(--resume)
+  python -m uesf_policy_node.training.perception "$@" --out "$out" --head dual-td --steps "$steps" \
+    --no-progress "${resume[@]}"
+}
+
 # train_policy OUT STEPS INIT [args...]: the tiny policy (head $HEAD, default dual-td) on cached
 # tokens with the best recipe's flags (docs/training.md), from INIT's weights, or resumed from
 # OUT/last; skipped once finished.  The caller passes --data, --val and --threads (and
