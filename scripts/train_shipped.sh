@@ -31,7 +31,9 @@ train_perception "$RUNS_FOLLOW/perception" "$PERCEPTION_STEPS" --val data/sf-val
 stage "3/3 both pipelines on those towers, on hard-linked copies in $P2"
 mkdir -p "$P2"
 for d in follow follow-val sf sf-val; do
-  if [ ! -d "$P2/$d" ]; then cp -al "data/$d" "$P2/$d.tmp" && mv "$P2/$d.tmp" "$P2/$d"; fi
+  if [ ! -d "$P2/$d" ]; then   # a copy killed half-way is made again (cp into an existing dir would nest)
+    rm -rf "$P2/$d.tmp" && cp -al "data/$d" "$P2/$d.tmp" && mv "$P2/$d.tmp" "$P2/$d"
+  fi
 done
 DATA=$P2/follow VAL=$P2/follow-val RUNS=$RUNS_FOLLOW OUTPUTS=outputs/perc2 ROUNDS=1 \
   bash scripts/train_follow.sh
